@@ -1,0 +1,35 @@
+# uav_rl: the two commands of the README are `make train` and `make test`.
+SHELL := /bin/bash
+ROOT := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ENV := source $(ROOT)/env.sh
+
+.PHONY: setup test test-fast lint train demo bench clean
+
+## create .venv, install pinned requirements, repair wheel CMake paths, colcon build
+setup:
+	@bash scripts/setup.sh
+
+## set up, then run the whole test suite (multi-process tests inside a private netns with only lo)
+test: setup
+	@$(ENV) && bash scripts/run_tests.sh $(PYTEST_ARGS)
+
+## core unit tests only (no ROS processes)
+test-fast: setup
+	@$(ENV) && bash scripts/run_tests.sh -m "not ros" $(PYTEST_ARGS)
+
+lint: setup
+	@$(ENV) && flake8 src tests scripts --max-line-length 99 --exclude build,install,log
+
+## set up, then the main job: train SC0 through the graph, record the bag, write the report
+train: setup
+	@$(ENV) && bash scripts/train.sh $(ARGS)
+
+## set up, then bring up the demo graph for a few seconds (talker + listener via the launcher)
+demo: setup
+	@$(ENV) && timeout -s INT 8 ros2 launch src/uav_common/launch/demo.yaml; test $$? -le 0 -o $$? -eq 124
+
+bench: setup
+	@$(ENV) && bash scripts/bench.sh
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>uav_agent</name>
+  <version>0.1.0</version>
+  <description>Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, SAC, trainer and policy nodes, evaluation.</description>
+  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>uav_common</exec_depend>
+  <exec_depend>uav_msgs</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>uav_sim</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

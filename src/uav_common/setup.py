@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'uav_common'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='uav_rl maintainers',
+    maintainer_email='uav-rl@example.com',
+    description='Topic contract, launcher, MCAP recorder and player of the uav_rl graph.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'launch = uav_common.launcher:main',
+            'demo_talker = uav_common.demo:talker_main',
+            'demo_listener = uav_common.demo:listener_main',
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""Shared pieces of the uav_rl graph. Importing this package does not import rclpy."""

@@ -1,0 +1,179 @@
+"""Process launcher: brings up a graph from a launch YAML (see :mod:`uav_common.launch_config`).
+
+Each node runs as its own process (own session, so the launcher decides who gets which signal).
+Every line a node prints is prefixed with ``[name]``. SIGINT/SIGTERM to the launcher is forwarded
+as SIGINT to every node; a node still alive after ``shutdown_timeout`` gets SIGKILL. If a required
+node dies the launcher stops the rest and exits 1 naming the node and its exit code; if a node
+marked ``exit_on_finish`` exits 0, the launcher stops the rest and exits 0.
+
+Executables are resolved as ``ros2 run`` does: ``<prefix>/lib/<package>/<executable>`` with the
+prefix from the ament index on ``AMENT_PREFIX_PATH``, so a launch file runs unchanged on a full
+ROS 2 install. Pure Python (no rclpy).
+"""
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from uav_common.launch_config import LaunchConfigError, load_launch
+
+
+class ExecutableNotFound(LaunchConfigError):
+    """A package or executable that the ament index does not know."""
+
+
+def find_executable(package, executable):
+    """Return the path of ``executable`` of ``package`` as ``ros2 run`` would find it."""
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        raise ExecutableNotFound(
+            f'package {package!r} not found in the ament index (AMENT_PREFIX_PATH); '
+            'did you build and source env.sh?') from None
+    path = Path(prefix) / 'lib' / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise ExecutableNotFound(f'no executable {executable!r} in package {package!r} '
+                                 f'(looked for {path})')
+    return str(path)
+
+
+def node_command(spec, executable_path):
+    """Argv of one node: the executable, its arguments, then the ROS arguments."""
+    cmd = [executable_path, *spec.arguments, '--ros-args', '-r', f'__node:={spec.name}',
+           '-r', f'__ns:={spec.namespace}']
+    for path in spec.parameter_files:
+        cmd += ['--params-file', path]
+    for name, value in spec.parameters:
+        cmd += ['-p', f'{name}:={value}']
+    for src, dst in spec.remappings:
+        cmd += ['-r', f'{src}:={dst}']
+    return cmd
+
+
+class _Proc:
+    def __init__(self, spec, popen):
+        self.spec = spec
+        self.popen = popen
+        self.reader = None
+
+
+class Launcher:
+    """Run a :class:`~uav_common.launch_config.LaunchSpec` until it ends; see module doc."""
+
+    def __init__(self, spec, out=None):
+        self.spec = spec
+        self._out = out or sys.stdout
+        self._lock = threading.Lock()
+        self._procs = []
+        self._stop = threading.Event()
+        self._stop_reason = None
+
+    def _print(self, line):
+        with self._lock:
+            self._out.write(line if line.endswith('\n') else line + '\n')
+            self._out.flush()
+
+    def _pump(self, proc):
+        prefix = f'[{proc.spec.name}] '
+        for raw in iter(proc.popen.stdout.readline, b''):
+            self._print(prefix + raw.decode('utf-8', 'replace').rstrip('\n'))
+        proc.popen.stdout.close()
+
+    def request_stop(self, reason='signal'):
+        """Ask the launcher to shut the graph down (thread- and signal-safe)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        self._stop.set()
+
+    def start(self):
+        """Resolve every executable first (fail before starting anything), then start all."""
+        commands = [(s, node_command(s, find_executable(s.package, s.executable)))
+                    for s in self.spec.nodes]
+        for spec, cmd in commands:
+            env = dict(os.environ)
+            env.update(dict(spec.env))
+            env.setdefault('PYTHONUNBUFFERED', '1')
+            env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+            popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+            proc = _Proc(spec, popen)
+            proc.reader = threading.Thread(target=self._pump, args=(proc,), daemon=True)
+            proc.reader.start()
+            self._procs.append(proc)
+            self._print(f'[launch] started {spec.name} (pid {popen.pid}): {" ".join(cmd)}')
+
+    def _signal_all(self, sig):
+        for proc in self._procs:
+            if proc.popen.poll() is None:
+                try:
+                    os.killpg(proc.popen.pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def shutdown(self):
+        """SIGINT to every live node, then SIGKILL after the timeout. Returns when all exited."""
+        self._signal_all(signal.SIGINT)
+        deadline = time.monotonic() + self.spec.shutdown_timeout
+        while time.monotonic() < deadline and any(p.popen.poll() is None for p in self._procs):
+            time.sleep(0.02)
+        for proc in self._procs:
+            if proc.popen.poll() is None:
+                self._print(f'[launch] {proc.spec.name} did not exit within '
+                            f'{self.spec.shutdown_timeout:g} s of SIGINT: killing it')
+        self._signal_all(signal.SIGKILL)
+        for proc in self._procs:
+            proc.popen.wait()
+            proc.reader.join(timeout=2.0)
+
+    def run(self):
+        """Start the graph and supervise it. Returns the launcher's exit code."""
+        self.start()
+        code = 0
+        reported = set()
+        while not self._stop.is_set():
+            for proc in self._procs:
+                rc = proc.popen.poll()
+                if rc is None or proc.spec.name in reported:
+                    continue
+                reported.add(proc.spec.name)
+                if rc == 0 and proc.spec.exit_on_finish:
+                    self._print(f'[launch] {proc.spec.name} finished: shutting down the graph')
+                    self.request_stop('finished')
+                elif proc.spec.required:
+                    self._print(f'[launch] ERROR: required node {proc.spec.name} exited with '
+                                f'code {rc}: shutting down the graph')
+                    code = 1
+                    self.request_stop(f'{proc.spec.name} exited with code {rc}')
+                else:
+                    self._print(f'[launch] {proc.spec.name} exited with code {rc} '
+                                '(not required)')
+            self._stop.wait(0.05)
+        self.shutdown()
+        self._print(f'[launch] all nodes exited ({self._stop_reason})')
+        return code
+
+
+def main(argv=None):
+    """``launch FILE``: run a launch YAML. Exit 0 on a clean stop, 1 if a node died, 2 on bad input."""
+    parser = argparse.ArgumentParser(prog='launch', description=__doc__.splitlines()[0])
+    parser.add_argument('file', help='launch YAML')
+    args = parser.parse_args(argv)
+    try:
+        spec = load_launch(args.file)
+        launcher = Launcher(spec)
+        signal.signal(signal.SIGINT, lambda *_: launcher.request_stop('SIGINT'))
+        signal.signal(signal.SIGTERM, lambda *_: launcher.request_stop('SIGTERM'))
+        code = launcher.run()
+    except LaunchConfigError as exc:
+        sys.stderr.write(f'launch: error: {exc}\n')
+        return 2
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""The Jazzy entry-point idiom, once: init, spin, clean shutdown on Ctrl-C or SIGTERM."""
+import signal
+import sys
+
+
+def run_node(make_node, args=None, spin=None):
+    """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
+
+    ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
+    SIGTERM is turned into a clean shutdown like SIGINT. Exceptions other than the shutdown ones
+    propagate after cleanup so the process exits non-zero with a traceback.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args if args is not None else sys.argv)
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    node = None
+    try:
+        node = make_node()
+        if spin is None:
+            rclpy.spin(node)
+        else:
+            spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

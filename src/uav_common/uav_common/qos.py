@@ -1,0 +1,47 @@
+"""QoS profiles of the uav_rl contract: the one place they are defined.
+
+Lock-step mode (training, evaluation) is reliable with bounded queues so that nothing is lost;
+real-time mode (playback, hardware-like) uses best-effort sensor data. Imports rclpy.
+"""
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+LOCKSTEP = 'lockstep'
+REALTIME = 'realtime'
+MODES = (LOCKSTEP, REALTIME)
+
+#: depth of lock-step queues: a few control steps of slack, bounded
+LOCKSTEP_DEPTH = 10
+
+
+def sensor_qos(mode: str) -> QoSProfile:
+    """Sensor topics (odom, pose, imu, range, cameras, status, target, codes)."""
+    if mode == LOCKSTEP:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    if mode == REALTIME:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+    raise ValueError(f'unknown stepping mode {mode!r}; expected one of {MODES}')
+
+
+def command_qos() -> QoSProfile:
+    """``motors/command``: reliable in both modes (a command is never silently dropped)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def clock_qos() -> QoSProfile:
+    """``/clock``: reliable publisher, compatible with rclpy's best-effort time source."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def report_qos() -> QoSProfile:
+    """``agent/episode``: reliable, the last 100 kept for late joiners."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -1,0 +1,158 @@
+"""Shared fixtures: loopback DDS profile, a private ROS domain per session, process helpers."""
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PROFILE = ROOT / 'config' / 'fastdds_loopback.xml'
+
+# Before any node starts: DDS stays on loopback, whatever the caller's shell had.
+os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)
+os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(PROFILE)
+os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+# A domain of our own so that parallel runs on one machine do not see each other.
+os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(50, 99)))
+os.environ.setdefault('UAV_WS', str(ROOT))
+os.environ['PYTHONUNBUFFERED'] = '1'
+os.environ['RCUTILS_COLORIZED_OUTPUT'] = '0'
+
+sys.path.insert(0, str(ROOT / 'tests'))
+
+
+class Proc:
+    """A child process whose combined output is collected line by line in the background."""
+
+    def __init__(self, argv, env=None, cwd=None):
+        full_env = dict(os.environ)
+        full_env.update(env or {})
+        self.argv = [str(a) for a in argv]
+        self.popen = subprocess.Popen(self.argv, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      env=full_env, cwd=cwd, start_new_session=True)
+        self.lines = []
+        self._cv = threading.Condition()
+        self._reader = threading.Thread(target=self._pump, daemon=True)
+        self._reader.start()
+
+    def _pump(self):
+        for raw in iter(self.popen.stdout.readline, b''):
+            with self._cv:
+                self.lines.append(raw.decode('utf-8', 'replace').rstrip('\n'))
+                self._cv.notify_all()
+        with self._cv:
+            self._cv.notify_all()
+
+    @property
+    def output(self):
+        """All output so far, one string."""
+        with self._cv:
+            return '\n'.join(self.lines)
+
+    def wait_for(self, predicate, timeout):
+        """Wait until ``predicate(output)`` is true; fail the test with the output if not."""
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                text = '\n'.join(self.lines)
+                if predicate(text):
+                    return text
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.popen.poll() is not None and not self._reader.is_alive()):
+                    break
+                self._cv.wait(min(left, 0.2))
+        pytest.fail(f'timed out after {timeout} s waiting on {self.argv[:3]}; '
+                    f'rc={self.popen.poll()} output:\n{self.output[-4000:]}')
+
+    def wait_line(self, text, timeout=30.0):
+        """Wait for ``text`` in the output."""
+        return self.wait_for(lambda out: text in out, timeout)
+
+    def signal(self, sig=signal.SIGINT):
+        """Send a signal to the process group."""
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, sig)
+
+    def wait(self, timeout):
+        """Wait for exit; returns the exit code, fails the test on timeout."""
+        try:
+            rc = self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            pytest.fail(f'{self.argv[:3]} did not exit within {timeout} s; output:\n'
+                        f'{self.output[-4000:]}')
+        self._reader.join(timeout=5)
+        return rc
+
+    def kill(self):
+        """SIGKILL the process group and reap it."""
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.popen.wait()
+
+
+@pytest.fixture
+def spawn():
+    """Start processes with ``spawn(argv, env=None)``; all are killed at teardown."""
+    procs = []
+
+    def _spawn(argv, env=None, cwd=None):
+        proc = Proc(argv, env=env, cwd=cwd)
+        procs.append(proc)
+        return proc
+
+    yield _spawn
+    for proc in procs:
+        proc.signal(signal.SIGINT)
+    deadline = time.monotonic() + 5
+    for proc in procs:
+        try:
+            proc.popen.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+        proc.kill()
+
+
+@pytest.fixture
+def ros_node():
+    """An rclpy context and node in the test process: ``ros_node(name)``; shut down at teardown."""
+    import rclpy
+    from rclpy.context import Context
+    created = []
+
+    def _make(name):
+        ctx = Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node(name, context=ctx)
+        created.append((ctx, node))
+        return node
+
+    yield _make
+    for ctx, node in created:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def spin_until(node, predicate, timeout):
+    """Spin ``node`` until ``predicate()`` is true or ``timeout`` [s] passes; returns the result."""
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            executor.spin_once(timeout_sec=0.05)
+        return bool(predicate())
+    finally:
+        executor.remove_node(node)
