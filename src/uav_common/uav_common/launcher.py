@@ -92,8 +92,14 @@ class Launcher:
 
     def start(self):
         """Resolve every executable first (fail before starting anything), then start all."""
-        commands = [(s, node_command(s, find_executable(s.package, s.executable)))
-                    for s in self.spec.nodes]
+        commands = []
+        for i, node in enumerate(self.spec.nodes):
+            try:
+                exe = find_executable(node.package, node.executable)
+            except ExecutableNotFound as exc:
+                key = 'package' if 'not found in the ament index' in str(exc) else 'executable'
+                raise ExecutableNotFound(f'{self.spec.source}: nodes[{i}].{key}: {exc}') from None
+            commands.append((node, node_command(node, exe)))
         for spec, cmd in commands:
             env = dict(os.environ)
             env.update(dict(spec.env))

@@ -1,0 +1,65 @@
+"""The loopback DDS profile: a node binds sockets on 127.0.0.1 only."""
+import os
+from pathlib import Path
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from conftest import PROFILE, ROOT
+
+NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+
+
+def _socket_inodes(pid):
+    inodes = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[8:-1])
+    return inodes
+
+
+def _bound_addresses(pid):
+    """(proto, local address hex, port) of every inet socket the process owns."""
+    inodes = _socket_inodes(pid)
+    found = []
+    for proto in ('udp', 'udp6', 'tcp', 'tcp6'):
+        for line in Path(f'/proc/{pid}/net/{proto}').read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[9] in inodes:
+                addr, port = cols[1].split(':')
+                found.append((proto, addr, int(port, 16)))
+    return found
+
+
+def test_profile_is_loopback_only():
+    root = ET.parse(PROFILE).getroot()
+    assert root.findall('.//f:useBuiltinTransports', NS)[0].text == 'false'
+    types = [t.text for t in root.findall('.//f:transport_descriptor/f:type', NS)]
+    assert sorted(types) == ['SHM', 'UDPv4']
+    allowed = [a.text for a in root.findall('.//f:interfaceWhiteList/f:address', NS)]
+    assert allowed == ['127.0.0.1']
+    for tag in ('metatrafficUnicastLocatorList', 'initialPeersList', 'defaultUnicastLocatorList'):
+        addrs = [a.text for a in root.findall(f'.//f:{tag}//f:address', NS)]
+        assert addrs == ['127.0.0.1'], tag
+    assert not root.findall('.//f:metatrafficMulticastLocatorList', NS)
+
+
+def test_environment_points_at_the_profile():
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(PROFILE)
+    env_sh = (ROOT / 'env.sh').read_text()
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE=' in env_sh and 'fastdds_loopback.xml' in env_sh
+
+
+@pytest.mark.ros
+def test_a_node_binds_only_loopback(spawn):
+    talker = spawn([ROOT / 'install/uav_common/lib/uav_common/demo_talker'])
+    talker.wait_line('published 1 commands', timeout=30)
+    bound = _bound_addresses(talker.popen.pid)
+    assert bound, 'the node opened no inet socket at all: is DDS running?'
+    loopback = {'0100007F'}
+    bad = [b for b in bound if b[1] not in loopback]
+    assert not bad, f'sockets bound outside 127.0.0.1: {bad}'
