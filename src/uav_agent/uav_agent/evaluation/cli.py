@@ -1,0 +1,130 @@
+"""``evaluate``: score a policy (PID baseline or SAC actor checkpoint) on the fixed protocol.
+
+    evaluate --policy pid|<actor.pt> --scenario SC0 --out DIR [--bag FILE] [--episodes N]
+             [--no-corners] [--limit N] [--seed S] [--airframe thesis] [--pid-config YAML]
+             [--arena-limit auto|on|off]
+
+In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
+scores the episodes of a recorded bag instead (no simulation). ``--graph`` (sim node and policy
+node in lock-step) is not available yet: it exits with a message. Writes report.md,
+metrics.json, episodes.csv and eval_*.png into DIR.
+"""
+import argparse
+import dataclasses
+import sys
+import time
+
+from uav_agent.errors import CheckpointError
+from uav_agent.task import TaskConfig
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n\n')[0])
+    p.add_argument('--policy', default='pid', help="'pid' or the path of an actor checkpoint")
+    p.add_argument('--scenario', default='SC0', choices=('SC0', 'SC1', 'SC2', 'SC3'))
+    p.add_argument('--out', required=True, help='output folder of the report')
+    p.add_argument('--bag', default=None, help='score the episodes of this bag (.mcap or dir)')
+    p.add_argument('--namespace', default='uav', help='vehicle namespace in the bag')
+    p.add_argument('--episodes', type=int, default=None,
+                   help='sampled episodes (default: SC0 0 besides the 216 corners, else 20)')
+    p.add_argument('--no-corners', action='store_true', help='SC0: leave out the 216 corners')
+    p.add_argument('--limit', type=int, default=0, help='keep N episodes spread over the set')
+    p.add_argument('--seed', type=int, default=7, help='seed of sampled episode 0')
+    p.add_argument('--airframe', default='thesis', help='airframe profile (thesis, ardrone2)')
+    p.add_argument('--pid-config', default=None, help='YAML of PidConfig fields')
+    p.add_argument('--arena-limit', default='auto', choices=('auto', 'on', 'off'),
+                   help='terminate on leaving the flight limit; auto = off in SC0 (the '
+                        'original and Table 5.1 have no global limit there), on elsewhere')
+    p.add_argument('--stage', default=None, help='observation stage override (actor only)')
+    p.add_argument('--graph', action='store_true', help='run through the ROS graph')
+    p.add_argument('--prefix', default='eval_', help='file name prefix of the figures')
+    return p
+
+
+def _task_config(args, base=None):
+    base = base or TaskConfig()
+    arena = {'on': True, 'off': False, 'auto': args.scenario != 'SC0'}[args.arena_limit]
+    return dataclasses.replace(base, terminate_outside_arena=arena)
+
+
+def main(argv=None):
+    """Entry point; returns the exit code (0 ok, 2 bad input)."""
+    args = _parser().parse_args(argv)
+    from uav_agent.evaluation import metrics, protocol, report
+    out = args.out
+    started = time.monotonic()
+    scene = arena = None
+    try:
+        from uav_sim.scene import load_scene
+        scene = load_scene(args.scenario)
+        arena = scene.flight_limit
+    except Exception:  # noqa: BLE001 - figures work without obstacles
+        scene = None
+    if args.graph:
+        sys.stderr.write('evaluate: --graph is not implemented yet; run in-process (default) '
+                         'or record a bag of the graph and pass --bag\n')
+        return 2
+    if args.bag is not None:
+        task = _task_config(args)
+        try:
+            trajs = protocol.trajectories_from_bag(args.bag, args.namespace, task)
+        except (ValueError, OSError) as exc:
+            sys.stderr.write(f'evaluate: {exc}\n')
+            return 2
+        policy_name, source = 'from bag', f'bag {args.bag}'
+    else:
+        from uav_sim.airframe import load_airframe
+        from uav_sim.world import World, WorldConfig
+        sampled = args.episodes if args.episodes is not None else (
+            0 if args.scenario == 'SC0' and not args.no_corners else 20)
+        try:
+            pconf = protocol.ProtocolConfig(scenario=args.scenario,
+                                            corners=not args.no_corners, sampled=sampled,
+                                            seed=args.seed, limit=args.limit)
+        except protocol.ProtocolError as exc:
+            sys.stderr.write(f'evaluate: {exc}\n')
+            return 2
+        specs = protocol.build_protocol(pconf)
+        world = World(WorldConfig(scenario=args.scenario, airframe=args.airframe,
+                                  rangers=args.scenario != 'SC0'))
+        try:
+            if args.policy == 'pid':
+                from uav_agent.evaluation.pid import load_pid_config, PidConfig
+                pid_cfg = load_pid_config(args.pid_config) if args.pid_config else PidConfig()
+                policy = protocol.PidPolicy(load_airframe(args.airframe), world.dt, pid_cfg)
+                task = _task_config(args)
+                policy_name = 'PID baseline (cascaded, saturated)'
+            else:
+                policy = protocol.ActorPolicy(args.policy, stage=args.stage)
+                task = _task_config(args, policy.config.task)
+                policy_name = f'SAC actor {args.policy}'
+        except (ValueError, CheckpointError) as exc:
+            sys.stderr.write(f'evaluate: {exc}\n')
+            world.close()
+            return 2
+        trajs = protocol.run_in_process(policy, specs, world, task)
+        world.close()
+        corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''
+        source = (f'in-process World, {len(specs)} episodes ({corners}{sampled} sampled, '
+                  f'seed {args.seed}, limit {args.limit or "none"})')
+    per, summary = metrics.evaluate_episodes(trajs)
+    figures, rep = report.make_figures(trajs, per, out, prefix=args.prefix, scene=scene,
+                                       arena=arena, name=policy_name)
+    elapsed = time.monotonic() - started
+    meta = {'policy': policy_name, 'scenario': args.scenario, 'airframe': args.airframe,
+            'source': source,
+            'termination': (f'collision, distance > {task.max_distance} m, '
+                            + ('leaving the flight limit, ' if task.terminate_outside_arena
+                               else '') + f'time limit {task.max_steps} steps'),
+            'command': 'evaluate ' + ' '.join(argv if argv is not None else sys.argv[1:]),
+            'wall time': f'{elapsed:.1f} s'}
+    path = report.write_report(out, summary, per, trajs, meta, figures, rep)
+    sys.stdout.write(f'evaluate: {summary.episodes} episodes, survival '
+                     f'{100 * summary.rates["survival_rate"]:.1f} %, mean distance '
+                     f'{summary.mean["mean_distance"]:.3f} m, return '
+                     f'{summary.mean["episode_return"]:.1f}; report {path}\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

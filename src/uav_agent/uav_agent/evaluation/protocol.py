@@ -1,0 +1,370 @@
+"""The fixed, seeded evaluation protocol and the runs that produce episode trajectories.
+
+Protocol per scenario (:func:`build_protocol`): SC0 = the 216 corner starts of the thesis'
+robustness test (constants.md) plus ``sampled`` starts drawn by the world's start sampler;
+SC1-SC3 = ``sampled`` starts and targets. Sampled episode ``i`` resets the world with seed
+``seed + i``, so a protocol is the same on every run and every machine.
+
+Three sources give the same :class:`~uav_agent.evaluation.metrics.EpisodeTrajectory` through
+one :class:`TrajectoryRecorder` (reward and end of episode from :mod:`uav_agent.task`, the
+agent's own functions, so the scores are those the agent trains on):
+
+- :func:`run_in_process`: a :class:`uav_sim.world.World` and a :class:`Policy` in this process;
+- :func:`trajectories_from_bag`: odom, target, status and motors/command of a recorded bag;
+- the graph (:mod:`uav_agent.evaluation.graph`): the sim node and a policy node (``pid`` or
+  ``policy``) in lock-step, observed by the evaluator, which also drives the resets.
+
+Pure Python (numpy, torch only for an actor); no rclpy.
+"""
+from dataclasses import dataclass
+import math
+from typing import Callable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from uav_agent.evaluation.metrics import EpisodeTrajectory
+from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
+from uav_agent.loop import corner_starts
+from uav_agent.task import EndReason, end_reason, reward, TaskConfig
+
+SCENARIOS = ('SC0', 'SC1', 'SC2', 'SC3')
+#: EndReason -> metrics end-reason name
+REASON_NAMES = {r: r.name.lower() for r in EndReason}
+
+
+class ProtocolError(ValueError):
+    """A protocol setting that cannot be used (names the key and value)."""
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Which episodes make up an evaluation."""
+
+    scenario: str = 'SC0'
+    """Scenario: SC0, SC1, SC2 or SC3."""
+    corners: bool = True
+    """SC0 only: include the 216 corner starts (x, y +-1.5, z 1.2/2.2, angles 0/+-0.785)."""
+    sampled: int = 0
+    """Number of starts (and, SC1-SC3, targets) drawn by the world's sampler."""
+    seed: int = 7
+    """Seed of sampled episode 0; episode i uses ``seed + i``."""
+    max_steps: int = 250
+    """Episode horizon [steps] (12.5 s at 20 Hz), a time limit."""
+    limit: int = 0
+    """Keep only this many episodes, evenly spread over the protocol (0 = all)."""
+
+    def __post_init__(self):
+        """Check values."""
+        if self.scenario not in SCENARIOS:
+            raise ProtocolError(f'scenario {self.scenario!r} is not one of {SCENARIOS}')
+        if self.sampled < 0 or self.limit < 0 or self.max_steps < 1:
+            raise ProtocolError(f'sampled={self.sampled}, limit={self.limit} must be >= 0 and '
+                                f'max_steps={self.max_steps} >= 1')
+        if self.scenario != 'SC0' and self.sampled == 0:
+            raise ProtocolError(f'{self.scenario} has no corner set: set sampled > 0')
+        if self.scenario == 'SC0' and not self.corners and self.sampled == 0:
+            raise ProtocolError('SC0 with corners off needs sampled > 0')
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode of a protocol."""
+
+    label: str
+    """Human-readable name (``corner 17``, ``sampled 3``)."""
+    seed: Optional[int]
+    """Seed passed to the world's reset (None = continue the world's stream)."""
+    start: Optional[Tuple[np.ndarray, np.ndarray]]
+    """(position (3,) [m, world], rpy (3,) [rad]) or None to let the sampler draw it."""
+    target: Optional[np.ndarray] = None
+    """Target [m, world] (3,) or None for the scenario's target."""
+
+
+def build_protocol(config: ProtocolConfig) -> List[EpisodeSpec]:
+    """Return the ordered episode list of ``config`` (deterministic)."""
+    specs: List[EpisodeSpec] = []
+    if config.scenario == 'SC0' and config.corners:
+        for i, (pos, rpy) in enumerate(corner_starts()):
+            specs.append(EpisodeSpec(label=f'corner {i}', seed=config.seed + 100000 + i,
+                                     start=(pos, rpy)))
+    for i in range(config.sampled):
+        specs.append(EpisodeSpec(label=f'sampled {i}', seed=config.seed + i, start=None))
+    if config.limit and config.limit < len(specs):
+        idx = np.linspace(0, len(specs) - 1, config.limit).round().astype(int)
+        specs = [specs[i] for i in idx]
+    return specs
+
+
+def quat_to_rpy(q):
+    """Roll, pitch, yaw [rad] (ZYX) of quaternion (x, y, z, w), (3,) float64."""
+    x, y, z, w = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+class TrajectoryRecorder:
+    """Accumulates the StepStates and commands of one episode into an EpisodeTrajectory.
+
+    ``start(state)`` with the step-0 state, then ``add(pwm, next_state)`` per step; it returns
+    the end reason (EndReason.NONE while the episode goes on). Arrays are preallocated for
+    ``max_steps`` steps. Reward and end of episode are uav_agent.task's.
+    """
+
+    def __init__(self, task_config: TaskConfig = TaskConfig()):
+        """Preallocate for ``task_config.max_steps``."""
+        self.task = task_config
+        n = task_config.max_steps
+        self._t = np.zeros(n + 1)
+        self._pos = np.zeros((n + 1, 3))
+        self._vel = np.zeros((n + 1, 3))
+        self._rpy = np.zeros((n + 1, 3))
+        self._rates = np.zeros((n + 1, 3))
+        self._coll = np.zeros(n + 1, dtype=bool)
+        self._pwm = np.zeros((n, 4))
+        self._rew = np.zeros(n)
+        self._target = np.zeros(3)
+        self._k = 0
+        self._t0 = 0
+        self.reason = EndReason.NONE
+        self._rot = np.empty((3, 3))
+
+    def _put(self, k, state):
+        self._t[k] = (state.stamp_ns - self._t0) * 1e-9
+        self._pos[k] = state.position
+        rot = quat_to_matrix(state.orientation, self._rot)
+        self._vel[k] = rot @ state.linear_velocity
+        self._rpy[k] = quat_to_rpy(state.orientation)
+        self._rates[k] = state.angular_velocity
+        self._coll[k] = state.collision
+
+    def start(self, state):
+        """Begin an episode at ``state`` (step 0)."""
+        self._k = 0
+        self._t0 = int(state.stamp_ns)
+        self._target[:] = state.target
+        self.reason = EndReason.NONE
+        self._put(0, state)
+
+    @property
+    def steps(self):
+        """Steps recorded so far."""
+        return self._k
+
+    def add(self, pwm, state):
+        """Record command ``pwm`` (4,) [%] and the state it led to; returns the EndReason."""
+        if self._k >= self.task.max_steps:
+            raise ProtocolError(f'episode already has max_steps={self.task.max_steps} steps')
+        self._pwm[self._k] = pwm
+        self._rew[self._k] = reward(self.task, state)
+        self._k += 1
+        self._put(self._k, state)
+        self.reason = end_reason(self.task, state)
+        if self.reason == EndReason.NONE and self._k >= self.task.max_steps:
+            self.reason = EndReason.TIME_LIMIT   # the recorder's step count is the horizon
+        return self.reason
+
+    def finish(self, reason=None, scenario='SC0', episode=0, label=''):
+        """Return the recorded episode as an EpisodeTrajectory (copies)."""
+        reason = self.reason if reason is None else reason
+        n = self._k
+        if n < 1:
+            raise ProtocolError('episode has no step: nothing to score')
+        return EpisodeTrajectory(
+            t=self._t[:n + 1].copy(), position=self._pos[:n + 1].copy(),
+            velocity=self._vel[:n + 1].copy(), rpy=self._rpy[:n + 1].copy(),
+            angular_velocity=self._rates[:n + 1].copy(), pwm=self._pwm[:n].copy(),
+            target=self._target.copy(), reward=self._rew[:n].copy(),
+            end_reason=REASON_NAMES[EndReason(reason)], scenario=scenario, episode=episode,
+            label=label, collision=self._coll[:n + 1].copy())
+
+
+class Policy:
+    """What the protocol drives: ``reset(state)`` at step 0, ``act(state) -> pwm (4,) [%]``."""
+
+    name = 'policy'
+
+    def reset(self, state):
+        """Start of an episode (step-0 state)."""
+
+    def act(self, state):
+        """PWM (4,) float32 [%] in [0, 100] answering ``state``."""
+        raise NotImplementedError
+
+
+class PidPolicy(Policy):
+    """The cascaded PID baseline (:mod:`uav_agent.evaluation.pid`)."""
+
+    name = 'pid'
+
+    def __init__(self, airframe, dt, config: PidConfig = PidConfig()):
+        """Build the controller for ``airframe`` at control period ``dt`` [s]."""
+        self.controller = PidController(airframe, dt, config)
+
+    def reset(self, state):
+        """Clear the integrators."""
+        self.controller.reset()
+
+    def act(self, state):
+        """PWM from the cascade."""
+        return self.controller.act(state)
+
+
+class ActorPolicy(Policy):
+    """A trained SAC actor (uav_agent actor checkpoint), deterministic: a = tanh(mu)."""
+
+    name = 'sac'
+
+    def __init__(self, path, stage=None):
+        """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
+        import dataclasses
+
+        import torch
+
+        from uav_agent.checkpoint import load_actor
+        from uav_agent.observation import ObservationBuilder, OBS_DIM
+        from uav_agent.task import Task
+
+        self.actor, self.config, (offset, scale), self.meta = load_actor(path)
+        obs_cfg = self.config.observation
+        if stage is not None:
+            obs_cfg = dataclasses.replace(obs_cfg, stage=stage)
+        self.task = Task(self.config.task, ObservationBuilder(obs_cfg, offset, scale))
+        self.offset, self.scale = float(offset), float(scale)
+        self._torch = torch
+        self._obs = torch.zeros(1, OBS_DIM)
+        self._pwm = np.zeros(4, dtype=np.float32)
+        self.path = str(path)
+
+    def reset(self, state):
+        """Start an episode: reset the observation builder."""
+        self._obs[0] = self._torch.from_numpy(self.task.reset(state))
+        self._fresh = True
+
+    def act(self, state):
+        """Deterministic action of the actor mapped to PWM with the checkpoint's map."""
+        if not self._fresh:
+            self._obs[0] = self._torch.from_numpy(self.task.builder.build(state))
+        self._fresh = False
+        with self._torch.inference_mode():
+            a = self.actor(self._obs)[0].numpy()
+        np.clip(self.offset + self.scale * a, 0.0, 100.0, out=self._pwm)
+        return self._pwm
+
+
+def _start_state(start):
+    from uav_sim.world import StartState
+    pos, rpy = start
+    return StartState(position=np.asarray(pos, float), rpy=np.asarray(rpy, float),
+                      linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+
+
+def run_in_process(policy: Policy, specs: Sequence[EpisodeSpec], world,
+                   task_config: TaskConfig = TaskConfig(),
+                   progress: Optional[Callable[[int, EpisodeTrajectory], None]] = None):
+    """Fly ``specs`` with ``policy`` in ``world`` (a uav_sim World); returns trajectories.
+
+    ``progress(i, trajectory)`` is called after each episode.
+    """
+    recorder = TrajectoryRecorder(task_config)
+    out: List[EpisodeTrajectory] = []
+    scenario = world.config.scenario
+    for i, spec in enumerate(specs):
+        start = _start_state(spec.start) if spec.start is not None else None
+        state = world.reset(seed=spec.seed, start=start, target=spec.target)
+        recorder.start(state)
+        policy.reset(state)
+        reason = EndReason.NONE
+        while reason == EndReason.NONE:
+            pwm = np.array(policy.act(state), dtype=np.float32)
+            state = world.step(pwm)
+            reason = recorder.add(state.last_command, state)
+        traj = recorder.finish(scenario=scenario, episode=i, label=spec.label)
+        out.append(traj)
+        if progress is not None:
+            progress(i, traj)
+    return out
+
+
+def _stamp_ns(header):
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def trajectories_from_bag(path, namespace='uav', task_config: TaskConfig = TaskConfig()):
+    """Rebuild every episode of a recorded bag (odom, target, status, motors/command).
+
+    Steps are matched by header.stamp (the lock-step key); an episode is the run of steps with
+    one ``status.episode_id``; a step without its command (the last one of an episode) ends
+    it. Messages are decoded from the stored schemas (no ROS install needed). Returns a list of
+    EpisodeTrajectory, in episode order; raises uav_common's BagError for a bad file and
+    ProtocolError if the bag holds no complete step.
+    """
+    from uav_common import topics
+    from uav_common.bag import reader
+    from uav_common.state import StepState
+
+    names = {topics.resolve(namespace, n): n for n in
+             (topics.ODOM, topics.TARGET, topics.STATUS, topics.MOTOR_COMMAND)}
+    steps = {}      # stamp -> (StepState, set of topics seen)
+    commands = {}   # stamp -> pwm
+    required = {topics.ODOM, topics.TARGET, topics.STATUS}
+    for topic, msg, _ in reader.read_messages(str(path), topics=list(names),
+                                              decode='dynamic'):
+        kind = names[topic]
+        stamp = _stamp_ns(msg.header)
+        if kind == topics.MOTOR_COMMAND:
+            commands[stamp] = np.array(msg.pwm, dtype=np.float32)
+            continue
+        st, seen = steps.setdefault(stamp, (StepState(stamp_ns=stamp), set()))
+        seen.add(kind)
+        if kind == topics.ODOM:
+            p, o = msg.pose.pose.position, msg.pose.pose.orientation
+            st.position = np.array([p.x, p.y, p.z])
+            st.orientation = np.array([o.x, o.y, o.z, o.w])
+            v, w = msg.twist.twist.linear, msg.twist.twist.angular
+            st.linear_velocity = np.array([v.x, v.y, v.z])
+            st.angular_velocity = np.array([w.x, w.y, w.z])
+        elif kind == topics.TARGET:
+            st.target = np.array([msg.point.x, msg.point.y, msg.point.z])
+        else:
+            st.episode_id, st.step = int(msg.episode_id), int(msg.step)
+            st.collision, st.collision_with = bool(msg.collision), str(msg.collision_with)
+            st.inside_arena = bool(msg.inside_arena)
+            st.scenario = str(msg.scenario)
+    complete = [st for _, (st, seen) in sorted(steps.items()) if required <= seen]
+    if not complete:
+        raise ProtocolError(f'{path}: no step with odom, target and status on one stamp under '
+                            f'namespace {namespace!r}')
+    episodes = []
+    current = []
+    for st in complete:
+        if current and (st.episode_id != current[-1].episode_id or st.step <= current[-1].step):
+            episodes.append(current)
+            current = []
+        current.append(st)
+    if current:
+        episodes.append(current)
+    recorder = TrajectoryRecorder(task_config)
+    out = []
+    for i, ep in enumerate(episodes):
+        if ep[0].step != 0 or len(ep) < 2:
+            continue  # the bag started mid-episode or holds a single observation
+        recorder.start(ep[0])
+        reason = EndReason.NONE
+        for prev, st in zip(ep[:-1], ep[1:]):
+            cmd = commands.get(prev.stamp_ns)
+            if cmd is None or recorder.steps >= task_config.max_steps:
+                break
+            reason = recorder.add(cmd, st)
+            if reason != EndReason.NONE:
+                break
+        if recorder.steps == 0:
+            continue
+        if reason == EndReason.NONE:
+            reason = EndReason.OBSERVATION_TIMEOUT   # the bag stops before the episode's end
+        out.append(recorder.finish(reason, scenario=ep[0].scenario, episode=len(out),
+                                   label=f'episode {ep[0].episode_id}'))
+    if not out:
+        raise ProtocolError(f'{path}: no episode starting at step 0 with commands')
+    return out
