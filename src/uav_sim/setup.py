@@ -18,10 +18,13 @@ setup(
     zip_safe=False,
     maintainer='uav_rl maintainers',
     maintainer_email='uav-rl@example.com',
-    description='PyBullet quadrotor world (thesis airframe, ten ultrasonic rangers, two cameras, scenarios SC0-SC3) and the simulator node of the uav_rl topic contract.',
+    description=('PyBullet quadrotor world (thesis airframe, ten ultrasonic rangers, two '
+                 'cameras, scenarios SC0-SC3) and the simulator node of the uav_rl topic '
+                 'contract.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'sim_node = uav_sim.node:main',
         ],
     },
 )

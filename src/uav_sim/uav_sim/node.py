@@ -1,0 +1,278 @@
+"""``sim_node``: the PyBullet world behind the DESIGN.md topic contract (thin rclpy wrapper).
+
+Publishes under its namespace (default ``uav``): ``odom``, ``pose``, ``imu``, ``range``,
+``status``, ``target`` (+ ``camera/{front,floor}/image_raw`` and ``camera_info`` when
+``cameras``), and the global ``/clock``; subscribes ``motors/command``; serves ``sim/reset``.
+
+Modes (parameter ``mode``):
+
+- ``lockstep``: after a ``sim/reset`` call and after each step it publishes ``/clock`` and then
+  every step topic with the same stamp t, and waits for a ``motors/command`` stamped t; only then
+  it advances one control period. Commands with another stamp are ignored and counted (warned,
+  throttled). While waiting longer than ``lockstep_warn_after`` [s, wall] it warns (throttled):
+  a stall is reported, never silent. Nothing is published before the first ``sim/reset``.
+- ``realtime``: a steady-clock timer steps the world every ``1 / (control_hz *
+  real_time_factor)`` s with the latest command; a command older than ``command_timeout``
+  [s, sim time] is cut to zero PWM (warned). The world is reset at start-up.
+
+Clock: this node is the clock source. It publishes ``/clock`` from the world's sim time and
+stamps every message with the world's time, not with its node clock, so it works with
+``use_sim_time`` false (the default here) or true; its own timers use the steady (wall) clock
+because in lock-step sim time only advances when a command arrives.
+"""
+import sys
+import time
+
+import numpy as np
+
+from uav_common import qos, topics
+from uav_common.convert import set_stamp, start_from_request, stamp_to_ns, StepMessages
+from uav_common.node_main import run_node
+
+
+def _descriptor(description, read_only=True, int_range=None, float_range=None,
+                choices=None):
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if choices:
+        desc.additional_constraints = f'one of {list(choices)}'
+    if int_range is not None:
+        desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
+                                           step=1)]
+    if float_range is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                        to_value=float(float_range[1]),
+                                                        step=0.0)]
+    return desc
+
+
+#: name -> (default, description, options for _descriptor)
+PARAMETERS = {
+    'scenario': ('SC0', 'Scenario at start: SC0, SC1, SC2, SC3 or a scene YAML path '
+                        '(sim/reset may switch it)', {}),
+    'airframe': ('thesis', 'Airframe: thesis | ardrone2 | path to an airframe YAML', {}),
+    'physics_hz': (240, 'Physics rate [Hz], a multiple of control_hz',
+                   dict(int_range=(1, 10000))),
+    'control_hz': (20, 'Control rate [Hz]: one command per 1/control_hz s of sim time',
+                   dict(int_range=(1, 1000))),
+    'camera_hz': (20, 'Camera render rate [Hz], divides control_hz', dict(int_range=(1, 1000))),
+    'rangers': (True, 'Compute the ten ultrasonic rangers (else they read +inf)', {}),
+    'cameras': (False, 'Render and publish the front and floor cameras', {}),
+    'ray_count': (16, 'Rays per ranger cone', dict(int_range=(1, 1000))),
+    'ranger_fov': (0.5236, 'Full cone angle of each ranger [rad]',
+                   dict(float_range=(0.01, 3.0))),
+    'image_size': (64, 'Camera image width = height [px]', dict(int_range=(8, 1024))),
+    'camera_fov_deg': (60.0, 'Vertical field of view of the cameras [deg]',
+                       dict(float_range=(1.0, 179.0))),
+    'sampler': ('discretized_uniform', 'Start-state sampler',
+                dict(choices=('discretized_uniform', 'uniform', 'fixed'))),
+    'imu_noise_std': (0.0, 'IMU white-noise std [rad/s and m/s^2]',
+                      dict(float_range=(0.0, 10.0))),
+    'motor_lag': (False, 'First-order motor lag (airframe time constant)', {}),
+    'seed': (-1, 'Seed of the world RNG; -1 = fresh entropy', dict(int_range=(-1, 2**31 - 1))),
+    'mode': (qos.LOCKSTEP, 'Stepping mode', dict(choices=qos.MODES)),
+    'real_time_factor': (1.0, 'realtime mode: sim seconds per wall second',
+                         dict(float_range=(0.01, 1000.0))),
+    'command_timeout': (0.5, 'realtime mode: a command older than this [s, sim time] is cut '
+                             'to zero PWM', dict(float_range=(0.0, 3600.0), read_only=False)),
+    'lockstep_warn_after': (2.0, 'lockstep mode: warn when no matching command arrived for '
+                                 'this long [s, wall]',
+                            dict(float_range=(0.01, 3600.0), read_only=False)),
+}
+
+
+def _make_node():
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from uav_msgs.msg import MotorCommand
+    from uav_msgs.srv import ResetEpisode
+
+    from uav_sim.scene import SceneError
+    from uav_sim.world import InvalidCommand, StartState, World, WorldConfig
+
+    class SimNode(Node):
+        """The simulator node (see the module docstring)."""
+
+        def __init__(self):
+            super().__init__('sim')
+            p = {}
+            for name, (default, text, opts) in PARAMETERS.items():
+                opts = dict(opts)
+                read_only = opts.pop('read_only', True)
+                p[name] = self.declare_parameter(
+                    name, default, _descriptor(text, read_only=read_only, **opts)).value
+            # rclpy silently ignores overrides of undeclared parameters: make a typo fail
+            overrides = getattr(self, '_parameter_overrides', {}) or {}
+            unknown = sorted(set(overrides) - set(PARAMETERS) - {'use_sim_time'})
+            if unknown:
+                raise ValueError(f'sim_node: unknown parameters {unknown}; declared: '
+                                 f'{sorted(PARAMETERS)}')
+            if p['mode'] not in qos.MODES:
+                raise ValueError(f'parameter mode={p["mode"]!r} not one of {qos.MODES}')
+            self._mode = p['mode']
+            config = WorldConfig(
+                scenario=p['scenario'], airframe=p['airframe'], physics_hz=p['physics_hz'],
+                control_hz=p['control_hz'], camera_hz=p['camera_hz'], rangers=p['rangers'],
+                cameras=p['cameras'], ray_count=p['ray_count'], ranger_fov=p['ranger_fov'],
+                image_size=p['image_size'], camera_fov_deg=p['camera_fov_deg'],
+                sampler=p['sampler'], imu_noise_std=p['imu_noise_std'],
+                motor_lag=p['motor_lag'])
+            self._world = World(config, seed=p['seed'] if p['seed'] >= 0 else None)
+            self._command_timeout_ns = int(p['command_timeout'] * 1e9)
+            self._warn_after = float(p['lockstep_warn_after'])
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+            front = self._world.cameras[0]
+            self._msgs = StepMessages(config.ranger_fov, config.ranger_max_range,
+                                      images=config.cameras, image_size=config.image_size,
+                                      focal_px=front.focal_px if front else None)
+            sensor_qos = qos.sensor_qos(self._mode)
+            self._pubs = [(self.create_publisher(type(m), name, sensor_qos), m)
+                          for name, m in self._msgs.items()]
+            self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.clock_qos())
+            self._clock_msg = ClockMsg()
+            self.create_subscription(MotorCommand, topics.MOTOR_COMMAND, self._on_command,
+                                     qos.command_qos())
+            self.create_service(ResetEpisode, topics.SRV_RESET, self._on_reset)
+            self._SceneError, self._InvalidCommand = SceneError, InvalidCommand
+            self._StartState = StartState
+            self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._state = None
+            self._ignored = 0
+            self._rejected = 0
+            self._published_at = time.monotonic()
+            self._pwm = np.zeros(4, dtype=np.float64)
+            self._pwm_at_ns = 0
+            self._cut = False
+            self.steps = 0
+            self._publish_clock(self._world.time_ns)
+            if self._mode == qos.LOCKSTEP:
+                self.create_timer(0.5, self._watchdog, clock=self._steady)
+            else:
+                period = 1.0 / (config.control_hz * p['real_time_factor'])
+                self._publish(self._world.reset())
+                self.create_timer(period, self._tick, clock=self._steady)
+            self.get_logger().info(
+                f'sim ready: mode={self._mode} scenario={self._world.scenario} '
+                f'airframe={config.airframe} (hover PWM {self._world.airframe.hover_pwm():.2f}) '
+                f'physics={config.physics_hz} Hz control={config.control_hz} Hz '
+                f'rangers={config.rangers} cameras={config.cameras}')
+
+        # -------------------------------------------------------------- helpers
+        def _on_set_parameters(self, params):
+            for param in params:
+                if param.name == 'command_timeout':
+                    self._command_timeout_ns = int(param.value * 1e9)
+                elif param.name == 'lockstep_warn_after':
+                    self._warn_after = float(param.value)
+            return SetParametersResult(successful=True)
+
+        def _publish_clock(self, stamp_ns):
+            set_stamp(self._clock_msg.clock, stamp_ns)
+            self._clock_pub.publish(self._clock_msg)
+
+        def _publish(self, state):
+            self._state = state
+            self._msgs.fill(state)
+            self._publish_clock(state.stamp_ns)
+            for pub, msg in self._pubs:
+                pub.publish(msg)
+            self._published_at = time.monotonic()
+
+        # -------------------------------------------------------------- callbacks
+        def _on_command(self, msg):
+            if self._mode == qos.REALTIME:
+                pwm = np.asarray(msg.pwm, dtype=np.float64)
+                if not np.all(np.isfinite(pwm)):
+                    self._rejected += 1
+                    self.get_logger().error(
+                        f'rejected non-finite command {pwm.tolist()} ({self._rejected} so far)',
+                        throttle_duration_sec=2.0)
+                    return
+                self._pwm = pwm
+                self._pwm_at_ns = self._world.time_ns
+                self._cut = False
+                return
+            stamp = stamp_to_ns(msg.header.stamp)
+            if self._state is None or stamp != self._state.stamp_ns:
+                self._ignored += 1
+                expected = 'none (call sim/reset first)' if self._state is None else \
+                    str(self._state.stamp_ns)
+                self.get_logger().warn(
+                    f'ignored motors/command stamped {stamp} ns, waiting for {expected} '
+                    f'({self._ignored} ignored so far)', throttle_duration_sec=2.0)
+                return
+            try:
+                state = self._world.step(msg.pwm)
+            except self._InvalidCommand as exc:
+                self._rejected += 1
+                self.get_logger().error(f'rejected command stamped {stamp}: {exc} '
+                                        f'({self._rejected} so far)', throttle_duration_sec=2.0)
+                return
+            self.steps += 1
+            self._publish(state)
+
+        def _tick(self):
+            if self._world.time_ns - self._pwm_at_ns > self._command_timeout_ns:
+                if not self._cut and self._pwm.any():
+                    self.get_logger().warn(
+                        f'no motors/command for {self._command_timeout_ns / 1e9:.2f} s sim '
+                        f'time: PWM cut to 0', throttle_duration_sec=2.0)
+                self._cut = True
+                self._pwm[:] = 0.0
+            self.steps += 1
+            self._publish(self._world.step(self._pwm))
+
+        def _watchdog(self):
+            if self._state is None:
+                return
+            waited = time.monotonic() - self._published_at
+            if waited > self._warn_after:
+                self.get_logger().warn(
+                    f'lock-step: no motors/command stamped {self._state.stamp_ns} ns for '
+                    f'{waited:.1f} s ({self._ignored} commands with other stamps ignored, '
+                    f'{self._rejected} rejected)', throttle_duration_sec=5.0)
+
+        def _on_reset(self, request, response):
+            try:
+                start = start_from_request(request)
+                if start is not None:
+                    start = self._StartState(**start)
+                target = None
+                if request.use_target:
+                    t = request.target
+                    target = np.array([t.x, t.y, t.z])
+                state = self._world.reset(
+                    seed=request.seed if request.use_seed else None,
+                    scenario=request.scenario or None, start=start, target=target)
+            except (ValueError, RuntimeError, self._SceneError) as exc:
+                response.success = False
+                response.message = str(exc)
+                self.get_logger().error(f'sim/reset refused: {exc}')
+                return response
+            self._pwm[:] = 0.0
+            self._pwm_at_ns = state.stamp_ns
+            self._publish(state)
+            response.success = True
+            response.message = ''
+            set_stamp(response.stamp, state.stamp_ns)
+            response.episode_id = state.episode_id
+            pose = response.start_pose
+            pose.position.x, pose.position.y, pose.position.z = state.position.tolist()
+            q = pose.orientation
+            q.x, q.y, q.z, q.w = state.orientation.tolist()
+            response.target.x, response.target.y, response.target.z = state.target.tolist()
+            return response
+
+        def destroy_node(self):
+            """Close the world, then destroy the node."""
+            self._world.close()
+            super().destroy_node()
+
+    return SimNode()
+
+
+def main(args=None):
+    """Entry point of ``sim_node``."""
+    sys.exit(run_node(_make_node, args))
