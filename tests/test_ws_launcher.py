@@ -122,3 +122,27 @@ def test_ros2_run_stand_in_resolves_through_the_ament_index():
     res = subprocess.run([str(ROOT / 'scripts/bin/ros2'), 'run', 'uav_common', 'nope'],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode != 0 and "no executable 'nope' in package 'uav_common'" in res.stderr
+
+
+@pytest.mark.ros
+def test_nodes_do_not_outlive_a_killed_launcher(spawn, tmp_path):
+    import os
+    _, proc = _launch(spawn, tmp_path, GOOD)
+    out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and '[listener] [INFO]' in o,
+                        timeout=40)
+    pids = [_pid_of(out, n) for n in ('talker', 'listener', 'listener2')]
+    os.kill(proc.popen.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        alive = []
+        for pid in pids:
+            try:
+                os.kill(pid, 0)
+                with open(f'/proc/{pid}/stat') as f:
+                    if f.read().split()[2] != 'Z':
+                        alive.append(pid)
+            except (ProcessLookupError, FileNotFoundError):
+                pass
+        time.sleep(0.1)
+    assert not alive, f'nodes {alive} outlived their launcher'

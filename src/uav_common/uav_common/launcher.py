@@ -22,6 +22,21 @@ import time
 from uav_common.launch_config import LaunchConfigError, load_launch
 
 
+def _die_with_parent(sig=signal.SIGTERM):
+    """Ask Linux to send ``sig`` to this process when its parent dies (no-op elsewhere).
+
+    A launcher or node whose parent is SIGKILLed would otherwise live on as an orphan; with
+    this it gets SIGTERM and shuts down cleanly (nodes finalize, e.g. the recorder's bag).
+    """
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, int(sig), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 class ExecutableNotFound(LaunchConfigError):
     """A package or executable that the ament index does not know."""
 
@@ -106,7 +121,8 @@ class Launcher:
             env.setdefault('PYTHONUNBUFFERED', '1')
             env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
             popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
             proc = _Proc(spec, popen)
             proc.reader = threading.Thread(target=self._pump, args=(proc,), daemon=True)
             proc.reader.start()
@@ -169,6 +185,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog='launch', description=__doc__.splitlines()[0])
     parser.add_argument('file', help='launch YAML')
     args = parser.parse_args(argv)
+    parent = os.getppid()
+    _die_with_parent()
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        return 1
     try:
         spec = load_launch(args.file)
         launcher = Launcher(spec)

@@ -1,5 +1,4 @@
 """The Jazzy entry-point idiom, once: init, spin, clean shutdown on Ctrl-C or SIGTERM."""
-import signal
 import sys
 
 
@@ -7,14 +6,14 @@ def run_node(make_node, args=None, spin=None):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
-    SIGTERM is turned into a clean shutdown like SIGINT. Exceptions other than the shutdown ones
+    rclpy's own signal handlers (SIGINT and SIGTERM in Jazzy) shut the context down, which wakes
+    a blocked ``spin`` (a Python-level handler would not run until the wait returned). Exceptions other than the shutdown ones
     propagate after cleanup so the process exits non-zero with a traceback.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args if args is not None else sys.argv)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None
     try:
         node = make_node()
