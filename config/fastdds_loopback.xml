@@ -3,7 +3,8 @@
   Fast DDS profile that keeps every DDS packet on this machine: shared memory for data between
   local processes, UDPv4 restricted to 127.0.0.1 for discovery and as fallback, no builtin
   transports (they would bind every interface and multicast), unicast-only metatraffic and
-  initial peers on 127.0.0.1. Loaded through FASTRTPS_DEFAULT_PROFILES_FILE (env.sh does it).
+  initial peers on 127.0.0.1. User data locators are left to Fast DDS so that local
+  processes use shared memory (an explicit UDP default unicast list would force UDP). Loaded through FASTRTPS_DEFAULT_PROFILES_FILE (env.sh does it).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -30,9 +31,6 @@
           <transport_id>uav_udp_loopback</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
-        <defaultUnicastLocatorList>
-          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
-        </defaultUnicastLocatorList>
         <builtin>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>

@@ -42,7 +42,7 @@ def test_profile_is_loopback_only():
     assert sorted(types) == ['SHM', 'UDPv4']
     allowed = [a.text for a in root.findall('.//f:interfaceWhiteList/f:address', NS)]
     assert allowed == ['127.0.0.1']
-    for tag in ('metatrafficUnicastLocatorList', 'initialPeersList', 'defaultUnicastLocatorList'):
+    for tag in ('metatrafficUnicastLocatorList', 'initialPeersList'):
         addrs = [a.text for a in root.findall(f'.//f:{tag}//f:address', NS)]
         assert addrs == ['127.0.0.1'], tag
     assert not root.findall('.//f:metatrafficMulticastLocatorList', NS)
