@@ -18,10 +18,16 @@ setup(
     zip_safe=False,
     maintainer='uav_rl maintainers',
     maintainer_email='uav-rl@example.com',
-    description='Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 codes: model, data generation, training, encoder node.',
+    description=('Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 '
+                 'codes: model, data generation, training, encoder node.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'encoder_node = uav_encoder.node:main',
+            'generate_images = uav_encoder.cli:generate_entry',
+            'train_encoder = uav_encoder.cli:train_entry',
+            'encoder_report = uav_encoder.cli:report_entry',
+            'encoder_ablation = uav_encoder.cli:ablation_entry',
         ],
     },
 )

@@ -1,1 +1,5 @@
-"""Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 codes: model, data generation, training, encoder node."""
+"""Convolutional autoencoder for the two 64x64 camera images (2x2 codes).
+
+Model, data generation, offline and online training, checkpoint I/O (pure core) and the
+``encoder_node`` (``node.py``, the only module that imports rclpy).
+"""

@@ -1,0 +1,118 @@
+#!/usr/bin/env python3
+"""Benchmark of the encoder hot path and of online training beside it (CPU, 1 torch thread).
+
+1. Inference of one front/floor pair with :class:`PairEncoder` (preallocated, inference_mode)
+   against a naive baseline measured in the same run (new tensors per call, no_grad): per-pair
+   latency (mean, p50, p99) and pairs/s, and the share of the 50 ms control period it takes.
+2. Codes at the control rate (20 Hz, paced) while the online trainer (thesis rule) trains in its
+   worker thread, against the same loop without it: code rate, latency p99, missed periods, and
+   how many batches the trainer finished / dropped.
+
+Usage: ``source env.sh && python scripts/bench_encoder.py [--checkpoint PATH] [--seconds S]``
+"""
+import argparse
+import platform
+import time
+
+import numpy as np
+import torch
+
+from uav_encoder.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+from uav_encoder.encoder import PairEncoder
+from uav_encoder.model import per_image_mse, to_gray8
+from uav_encoder.online import OnlineConfig, OnlineTrainer
+from uav_encoder.synthetic import synthetic_pair
+
+
+def _naive(model, front, floor):
+    """Encode as a straightforward callback would: convert and allocate on every call."""
+    x = torch.tensor(np.stack([to_gray8(front), to_gray8(floor)]), dtype=torch.float32)
+    x = (x / 255.0).unsqueeze(1)
+    with torch.no_grad():
+        code = model.encode(x)
+        loss = per_image_mse(model.decode(code), x)
+    return code.reshape(2, -1).numpy().copy(), loss.numpy().copy()
+
+
+def _latencies(fn, pairs, n):
+    out = np.empty(n)
+    for i in range(n):
+        f, g = pairs[i % len(pairs)]
+        t = time.perf_counter()
+        fn(f, g)
+        out[i] = time.perf_counter() - t
+    return out
+
+
+def _paced(enc, pairs, seconds, period, trainer=None):
+    """Encode one pair per period for ``seconds``; returns (codes/s, latencies, misses)."""
+    n = int(seconds / period)
+    lat = np.empty(n)
+    misses = 0
+    start = time.perf_counter()
+    for i in range(n):
+        f, g = pairs[i % len(pairs)]
+        t = time.perf_counter()
+        enc.encode(f, g)
+        if trainer is not None:
+            trainer.add(enc.gray)
+        lat[i] = time.perf_counter() - t
+        wake = start + (i + 1) * period
+        now = time.perf_counter()
+        if now > wake:
+            misses += 1
+        else:
+            time.sleep(wake - now)
+    return n / (time.perf_counter() - start), lat, misses
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--checkpoint', default=str(DEFAULT_CHECKPOINT))
+    p.add_argument('--data', default=None, help='image set .npz to encode (default synthetic)')
+    p.add_argument('--calls', type=int, default=2000)
+    p.add_argument('--seconds', type=float, default=10.0, help='per paced run')
+    p.add_argument('--period', type=float, default=0.05, help='control period [s]')
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    model, meta = load_checkpoint(a.checkpoint)
+    if a.data:
+        from uav_encoder.dataset import ImageSet
+        images = ImageSet.load(a.data)
+        pairs = [(images.front[i], images.floor[i]) for i in range(min(len(images), 256))]
+    else:
+        rng = np.random.default_rng(0)
+        pairs = [synthetic_pair(rng) for _ in range(64)]
+    print(f'machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, '
+          f'1 thread; {len(pairs)} {"pairs of " + a.data if a.data else "synthetic pairs"}; '
+          f'checkpoint {a.checkpoint} (code {meta["code_size"]}x{meta["code_size"]})')
+
+    enc = PairEncoder(model)
+    _latencies(enc.encode, pairs, 200)  # warm-up
+    _latencies(lambda f, g: _naive(model, f, g), pairs, 200)
+    base = _latencies(lambda f, g: _naive(model, f, g), pairs, a.calls)
+    fast = _latencies(enc.encode, pairs, a.calls)
+    for name, lat in (('naive baseline', base), ('PairEncoder', fast)):
+        print(f'{name:15s}: mean {lat.mean() * 1e3:.3f} ms, p50 {np.median(lat) * 1e3:.3f} ms, '
+              f'p99 {np.percentile(lat, 99) * 1e3:.3f} ms, {1 / lat.mean():.0f} pairs/s, '
+              f'{100 * lat.mean() / a.period:.1f} % of a {a.period * 1e3:.0f} ms period')
+    print(f'speed-up PairEncoder / baseline: {base.mean() / fast.mean():.2f}x')
+
+    rate0, lat0, miss0 = _paced(enc, pairs, a.seconds, a.period)
+    trainer = OnlineTrainer(model, enc.lock, OnlineConfig()).start()
+    rate1, lat1, miss1 = _paced(enc, pairs, a.seconds, a.period, trainer)
+    st = trainer.stats
+    trainer.stop()
+    for name, rate, lat, miss in (('online off', rate0, lat0, miss0),
+                                  ('online on', rate1, lat1, miss1)):
+        print(f'{name:10s}: {rate:.2f} codes/s (target {1 / a.period:.0f}), latency p50 '
+              f'{np.median(lat) * 1e3:.2f} ms, p99 {np.percentile(lat, 99) * 1e3:.2f} ms, '
+              f'max {lat.max() * 1e3:.2f} ms, {miss} missed periods of {len(lat)}')
+    print(f'code rate with / without online training: {rate1 / rate0:.3f}; trainer: '
+          f'{st.batches_trained} batches trained ({st.converged} reached loss <= '
+          f'{trainer.config.loss_threshold}), {st.batches_dropped} dropped, '
+          f'{st.epochs} Adam steps, {st.images_seen} images')
+
+
+if __name__ == '__main__':
+    main()
