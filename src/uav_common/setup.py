@@ -24,6 +24,9 @@ setup(
             'launch = uav_common.launcher:main',
             'demo_talker = uav_common.demo:talker_main',
             'demo_listener = uav_common.demo:listener_main',
+            'recorder = uav_common.bag.recorder_node:main',
+            'player = uav_common.bag.player_node:main',
+            'bag = uav_common.bag.cli:main',
         ],
     },
 )
