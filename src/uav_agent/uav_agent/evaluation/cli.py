@@ -5,9 +5,9 @@
              [--arena-limit auto|on|off]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
-scores the episodes of a recorded bag instead (no simulation). ``--graph`` (sim node and policy
-node in lock-step) is not available yet: it exits with a message. Writes report.md,
-metrics.json, episodes.csv and eval_*.png into DIR.
+scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
+episodes against a ``sim_node`` process in lock-step (launched, or ``--attach`` to a running
+one). Writes report.md, metrics.json, episodes.csv and eval_*.png into DIR.
 """
 import argparse
 import dataclasses
@@ -37,6 +37,8 @@ def _parser():
                         'original and Table 5.1 have no global limit there), on elsewhere')
     p.add_argument('--stage', default=None, help='observation stage override (actor only)')
     p.add_argument('--graph', action='store_true', help='run through the ROS graph')
+    p.add_argument('--attach', action='store_true',
+                   help='with --graph: use a running sim node instead of launching one')
     p.add_argument('--prefix', default='eval_', help='file name prefix of the figures')
     return p
 
@@ -60,10 +62,6 @@ def main(argv=None):
         arena = scene.flight_limit
     except Exception:  # noqa: BLE001 - figures work without obstacles
         scene = None
-    if args.graph:
-        sys.stderr.write('evaluate: --graph is not implemented yet; run in-process (default) '
-                         'or record a bag of the graph and pass --bag\n')
-        return 2
     if args.bag is not None:
         task = _task_config(args)
         try:
@@ -87,11 +85,14 @@ def main(argv=None):
         specs = protocol.build_protocol(pconf)
         world = World(WorldConfig(scenario=args.scenario, airframe=args.airframe,
                                   rangers=args.scenario != 'SC0'))
+        dt = world.dt
+        if args.graph:  # the graph's sim node is the world; this one only gave dt
+            world.close()
         try:
             if args.policy == 'pid':
                 from uav_agent.evaluation.pid import load_pid_config, PidConfig
                 pid_cfg = load_pid_config(args.pid_config) if args.pid_config else PidConfig()
-                policy = protocol.PidPolicy(load_airframe(args.airframe), world.dt, pid_cfg)
+                policy = protocol.PidPolicy(load_airframe(args.airframe), dt, pid_cfg)
                 task = _task_config(args)
                 policy_name = 'PID baseline (cascaded, saturated)'
             else:
@@ -102,10 +103,23 @@ def main(argv=None):
             sys.stderr.write(f'evaluate: {exc}\n')
             world.close()
             return 2
-        trajs = protocol.run_in_process(policy, specs, world, task)
-        world.close()
+        if args.graph:
+            from uav_agent.errors import ObservationTimeout
+            from uav_agent.evaluation.graph_eval import run_through_graph
+            try:
+                trajs = run_through_graph(policy, specs, task, scenario=args.scenario,
+                                          airframe=args.airframe, namespace=args.namespace,
+                                          launch=not args.attach)
+            except ObservationTimeout as exc:
+                sys.stderr.write(f'evaluate: {exc}\n')
+                return 1
+            where = 'ROS graph (sim_node in lock-step)'
+        else:
+            trajs = protocol.run_in_process(policy, specs, world, task)
+            world.close()
+            where = 'in-process World'
         corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''
-        source = (f'in-process World, {len(specs)} episodes ({corners}{sampled} sampled, '
+        source = (f'{where}, {len(specs)} episodes ({corners}{sampled} sampled, '
                   f'seed {args.seed}, limit {args.limit or "none"})')
     per, summary = metrics.evaluate_episodes(trajs)
     figures, rep = report.make_figures(trajs, per, out, prefix=args.prefix, scene=scene,

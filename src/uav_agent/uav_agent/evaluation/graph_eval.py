@@ -1,0 +1,85 @@
+"""The evaluation protocol through the ROS graph (imports rclpy; not part of the core).
+
+Same episodes, same :class:`~uav_agent.evaluation.protocol.TrajectoryRecorder`, same metrics as
+:func:`~uav_agent.evaluation.protocol.run_in_process`, but the world is a ``sim_node`` in its
+own process, driven in lock-step through ``sim/reset`` and the contract topics by the agent's
+:class:`~uav_agent.graph.GraphStepper`. So a policy is scored exactly as it flies in the graph.
+"""
+from pathlib import Path
+import tempfile
+
+import numpy as np
+
+from uav_agent.errors import ObservationTimeout
+from uav_agent.evaluation.protocol import TrajectoryRecorder
+from uav_agent.task import EndReason, TaskConfig
+
+
+def fly_episode(stepper, policy, recorder, spec, scenario, episode):
+    """Fly one :class:`EpisodeSpec` through ``stepper``; returns its EpisodeTrajectory."""
+    state = stepper.reset(seed=spec.seed, start=spec.start, target=spec.target)
+    recorder.start(state)
+    policy.reset(state)
+    reason = EndReason.NONE
+    pwm = np.zeros(4, dtype=np.float32)
+    while reason == EndReason.NONE:
+        np.clip(policy.act(state), 0.0, 100.0, out=pwm)
+        stepper.send(pwm)
+        try:
+            state = stepper.receive()
+        except ObservationTimeout:
+            reason = EndReason.OBSERVATION_TIMEOUT
+            break
+        reason = recorder.add(pwm, state)
+    return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
+
+
+def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), scenario='SC0',
+                      airframe='thesis', namespace='uav', launch=True, graph_file=None,
+                      timeout_s=10.0, progress=None, run_dir=None):
+    """Fly ``specs`` with ``policy`` against a sim node; returns the trajectories.
+
+    ``launch``: bring up the graph of ``graph_file`` (default ``config/graph_sc0.yaml`` with
+    the recorder dropped) through the uav_common launcher and stop it at the end; otherwise
+    attach to a sim already serving ``/<namespace>/sim/reset``.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from uav_agent.graph import GraphStepper, launch_graph, stop_graph
+    from uav_agent.trainer_node import _share, required_topics
+
+    proc = None
+    if launch:
+        run_dir = Path(run_dir or tempfile.mkdtemp(prefix='uav_eval_'))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        proc, _, _ = launch_graph(graph_file or _share('config', 'graph_sc0.yaml'), run_dir,
+                                  'evaluate', record=False, seed=0, scenario=scenario,
+                                  airframe=airframe, bag_dir=run_dir,
+                                  extra_sim_params={'rangers': scenario != 'SC0'})
+    ctx = Context()
+    rclpy.init(context=ctx, args=['--ros-args', '-r', f'__ns:=/{namespace.strip("/")}'])
+    node = rclpy.create_node('evaluate', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    out = []
+    try:
+        stage = getattr(getattr(policy, 'config', None), 'observation', None)
+        stepper = GraphStepper(node, executor, required_topics(stage.stage if stage else 'SC0'),
+                               timeout_s=timeout_s, reset_timeout_s=max(30.0, timeout_s))
+        if not stepper.wait_for_sim(60.0):
+            raise ObservationTimeout('no sim/reset service within 60 s', ('sim/reset',))
+        recorder = TrajectoryRecorder(task_config)
+        for i, spec in enumerate(specs):
+            out.append(fly_episode(stepper, policy, recorder, spec, scenario, i))
+            if progress is not None:
+                progress(i, out[-1])
+        stepper.close()
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        if proc is not None:
+            stop_graph(proc)
+    return out

@@ -1,0 +1,103 @@
+"""``ros2 run uav_agent pid``: the PID baseline as a lock-step policy node.
+
+Flies episodes against the sim node exactly as ``ros2 run uav_agent policy`` flies an actor:
+resets through ``sim/reset`` (the sim's own start sampler, seeded by episode), answers every
+observation with a command stamped like it, and publishes ``agent/episode`` per episode.
+``episodes:=N`` stops after N (0 = until Ctrl-C).
+"""
+import sys
+
+import numpy as np
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from uav_common import qos, topics
+from uav_common.node_main import run_node
+
+
+class PidNode(Node):
+    """Parameters: airframe, pid_config, episodes, seed, observation_timeout_s."""
+
+    def __init__(self):
+        """Declare parameters (read-only) and build the controller."""
+        super().__init__('pid')
+        from uav_msgs.msg import EpisodeReport
+        from uav_sim.airframe import load_airframe
+
+        from uav_agent.evaluation.pid import load_pid_config, PidConfig
+        from uav_agent.evaluation.protocol import PidPolicy
+
+        def p(name, default, description, **kw):
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True, **kw)).value
+        self.airframe = p('airframe', 'thesis', 'airframe profile the gains are for')
+        cfg_path = p('pid_config', '', "YAML of PidConfig fields ('' = defaults)")
+        self.episodes = p('episodes', 0, 'episodes before exiting (0 = until Ctrl-C)',
+                          integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)])
+        self.seed = p('seed', 0, 'seed of episode 0 (episode i resets with seed + i)',
+                      integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])
+        self.timeout_s = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]')
+        self.control_hz = p('control_hz', 20.0, 'control rate of the sim [Hz]')
+        config = load_pid_config(cfg_path) if cfg_path else PidConfig()
+        self.policy = PidPolicy(load_airframe(self.airframe), 1.0 / self.control_hz, config)
+        self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
+                                                qos.report_qos())
+        self.report = EpisodeReport()
+
+
+def _fill_report(msg, traj, episode_id):
+    from uav_agent.evaluation import metrics
+    from uav_agent.task import EndReason
+    m = metrics.episode_metrics(traj)
+    reason = EndReason[traj.end_reason.upper()]
+    msg.header.frame_id = topics.FRAME_WORLD
+    msg.episode_id = int(episode_id)
+    msg.steps = int(traj.steps)
+    msg.episode_return = float(np.sum(traj.reward))
+    msg.end_reason = int(reason)
+    msg.terminated = reason in (EndReason.COLLISION, EndReason.TOO_FAR, EndReason.OUTSIDE_ARENA)
+    msg.truncated = not msg.terminated
+    msg.travelled_path = float(m['travelled_path'])
+    msg.shortest_path = float(np.linalg.norm(traj.target - traj.position[0]))
+    msg.final_error = float(m['final_error'])
+    msg.mean_distance = float(m['mean_distance'])
+    msg.scenario = traj.scenario
+    return msg
+
+
+def _fly(node: PidNode):
+    from uav_agent.evaluation.graph_eval import fly_episode
+    from uav_agent.evaluation.protocol import EpisodeSpec, TrajectoryRecorder
+    from uav_agent.graph import GraphStepper
+    from uav_agent.trainer_node import required_topics
+    ex = SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    stepper = GraphStepper(node, ex, required_topics('SC0'), timeout_s=node.timeout_s)
+    if not stepper.wait_for_sim(60.0):
+        node.get_logger().error(f'no {topics.SRV_RESET} service within 60 s')
+        return 1
+    recorder = TrajectoryRecorder()
+    i = 0
+    while node.context.ok() and (node.episodes == 0 or i < node.episodes):
+        spec = EpisodeSpec(label=f'episode {i}', seed=node.seed + i, start=None)
+        traj = fly_episode(stepper, node.policy, recorder, spec, 'SC0', i)
+        node.report_pub.publish(_fill_report(node.report, traj, i + 1))
+        node.get_logger().info(f'episode {i + 1}: {traj.steps} steps, return '
+                               f'{node.report.episode_return:.1f}, {traj.end_reason}, mean '
+                               f'distance {node.report.mean_distance:.3f} m')
+        i += 1
+    stepper.close()
+    ex.remove_node(node)
+    return 0
+
+
+def main(args=None):
+    """Entry point of ``ros2 run uav_agent pid``."""
+    result = {}
+    code = run_node(PidNode, args=args, spin=lambda n: result.__setitem__('code', _fly(n)))
+    return result.get('code', code)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
