@@ -1,1 +1,4 @@
-"""Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, SAC, trainer and policy nodes, evaluation."""
+"""Soft Actor-Critic agent of the uav_rl graph.
+
+Observation, reward, SAC, trainer and policy nodes, evaluation.
+"""

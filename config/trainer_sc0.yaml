@@ -1,0 +1,27 @@
+# SC0 (empty scenario) training with the `fast` preset: `ros2 run uav_agent trainer`.
+# Layout: uav_agent.config (every key optional, unknown keys refused). Seeds: `seed` seeds the
+# sim's start-state sampler (first reset), the network initialisation, exploration and replay.
+preset: fast
+seed: 1
+airframe: thesis
+scenario: SC0
+sac: {}                       # overrides of the preset, e.g. {batch_size: 512}
+observation:
+  stage: SC0                  # Table 5.1: 22 values enabled
+  velocity_frame: world
+pwm_map:
+  mode: hover                 # a = 0 hovers; 'original' = clip(100 a, 0, 100) of the thesis
+  hover_max_pwm: 0            # PWM at a = +1; 0 = 4.5 x hover (40.5 for the thesis airframe)
+task:
+  max_distance: 19.5
+  max_steps: 250
+trainer:
+  total_steps: 150000
+  time_budget_s: 1200         # 20 min wall-time budget
+  log_every_s: 10
+  eval_every_steps: 25000
+  eval_starts: 24
+  final_eval_starts: 216
+  checkpoint_every_s: 120
+  run_dir: runs
+  observation_timeout_s: 5.0

@@ -1,0 +1,132 @@
+#!/usr/bin/env python3
+"""Agent benchmark: SAC updates/s, training steps/s in-process and through the ROS graph.
+
+Prints, from one run on this machine (torch on 1 thread, as the trainer runs):
+  - SAC updates/s at batch 256 (``fast`` preset networks) and 4000 (``thesis`` preset: Table 4.2
+    networks and batch);
+  - in-process training steps/s (World + Task + SAC, one update per step, ``fast`` preset);
+  - graph training steps/s (sim_node process, lock-step over DDS, the trainer's GraphStepper,
+    learning overlapped with the sim's step) and the ratio graph / in-process (target >= 0.9);
+  - the same two without learning (the pure stepping cost of each path).
+
+Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]``. Must run where DDS is
+confined to loopback (env.sh sets the profile).
+"""
+import argparse
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bench_updates(preset_name, seconds):
+    from uav_agent.replay import ReplayBuffer
+    from uav_agent.sac import preset, SAC
+    c = preset(preset_name, buffer_size=20_000)
+    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(20_000, 54, 4, np.random.default_rng(0))
+    for _ in range(max(c.batch_size, 5000)):
+        buf.add(rng.normal(size=54), rng.uniform(-1, 1, 4), rng.normal(), rng.normal(size=54),
+                False, False)
+    for _ in range(3):
+        sac.update(buf.sample(c.batch_size))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        sac.update(buf.sample(c.batch_size))
+        n += 1
+    return n / (time.perf_counter() - t0), c
+
+
+def _config(learn):
+    from uav_agent.config import agent_config_from_dict
+    return agent_config_from_dict({'seed': 0, 'sac': {
+        'learning_starts': 300, 'updates_per_step': 1.0 if learn else 0.0}})
+
+
+def bench_steps(stepper, learn, seconds, warmup=600):
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import EpisodeRunner
+    cfg = _config(learn)
+    learner = Learner(cfg)
+    runner = EpisodeRunner(learner, stepper, make_task(cfg, learner.pwm_map), seed=0)
+    for _ in range(warmup):
+        runner.step()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        runner.step()
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='per measurement [s]')
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    s = args.seconds
+    print(f'# bench_agent on {os.cpu_count()} CPUs, torch {torch.__version__}, 1 thread, '
+          f'{s:g} s per figure; load average {os.getloadavg()[0]:.2f}')
+    for name in ('fast', 'thesis'):
+        rate, c = bench_updates(name, s)
+        print(f'SAC updates/s, batch {c.batch_size:4d} ({name}: {c.variant}, policy '
+              f'{c.policy_hidden}, critics {c.q_hidden}): {rate:8.1f}')
+
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import make_world
+    world = make_world(_config(True), rangers=False)
+    inproc = {learn: bench_steps(WorldStepper(world), learn, s) for learn in (False, True)}
+    world.close()
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from uav_agent.graph import GraphStepper
+    from uav_agent.trainer_node import required_topics
+    sim_exe = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
+    sim = subprocess.Popen([str(sim_exe), '--ros-args', '-r', '__ns:=/bench', '-p',
+                            'rangers:=false', '-p', 'seed:=0'], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, start_new_session=True)
+    graph = {}
+    background = {}
+    try:
+        rclpy.init()
+        node = rclpy.create_node('bench_agent', namespace='/bench')
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        stepper = GraphStepper(node, ex, required_topics('SC0'), timeout_s=10.0)
+        if not stepper.wait_for_sim(60.0):
+            sys.exit('bench_agent: sim_node did not come up within 60 s')
+        for learn in (False, True):
+            graph[learn] = bench_steps(stepper, learn, s)
+        bg = GraphStepper(node, ex, required_topics('SC0'), timeout_s=10.0, background=True)
+        stepper.close()
+        for sub in stepper._subs:
+            node.destroy_subscription(sub)
+        for learn in (False, True):
+            background[learn] = bench_steps(bg, learn, s)
+        bg.close()
+        node.destroy_node()
+        rclpy.shutdown()
+    finally:
+        sim.send_signal(2)
+        try:
+            sim.wait(10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+    print(f'stepping only, steps/s:      in-process {inproc[False]:8.1f} | graph '
+          f'{graph[False]:8.1f} | ratio {graph[False] / inproc[False]:.2f}')
+    print(f'training (fast), steps/s:    in-process {inproc[True]:8.1f} | graph '
+          f'{graph[True]:8.1f} | ratio {graph[True] / inproc[True]:.2f} (target >= 0.9)')
+    print(f'graph, spin thread (trainer default): stepping {background[False]:8.1f} | '
+          f'training {background[True]:8.1f} | training ratio '
+          f'{background[True] / inproc[True]:.2f}')
+
+
+if __name__ == '__main__':
+    main()

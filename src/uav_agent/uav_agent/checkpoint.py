@@ -1,0 +1,144 @@
+"""Checkpoints: actor-only (deployment) and full trainer state (resume). No rclpy.
+
+Files are written by ``torch.save`` holding only tensors and plain data (dicts, lists, numbers,
+strings; the config as JSON text, the numpy RNG state as JSON text) and read back with
+``torch.load(weights_only=True)``, which refuses any other pickled object: loading never runs
+arbitrary code. Writes are atomic (temporary file + ``os.replace``) so a kill -9 mid-write leaves
+the previous checkpoint intact. Loading checks the format name, the format version and the
+observation layout id, and raises :class:`CheckpointError` naming the file and the mismatch.
+"""
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from uav_agent.config import AgentConfig, from_json, to_json
+from uav_agent.errors import CheckpointError
+from uav_agent.observation import layout_id, OBS_DIM
+from uav_agent.sac import Actor
+
+ACTOR_FORMAT = 'uav_agent.actor'
+TRAINER_FORMAT = 'uav_agent.trainer'
+VERSION = 1
+
+
+def _atomic_save(obj, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'wb') as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return str(path)
+
+
+def _load(path, expected_format):
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f'{path}: no such checkpoint file')
+    try:
+        data = torch.load(path, map_location='cpu', weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means unusable
+        raise CheckpointError(f'{path}: corrupt or not a uav_agent checkpoint '
+                              f'({type(exc).__name__}: {str(exc).splitlines()[0][:200]})') \
+            from None
+    if not isinstance(data, dict) or 'format' not in data:
+        raise CheckpointError(f'{path}: not a uav_agent checkpoint (no format field)')
+    if data['format'] != expected_format:
+        raise CheckpointError(f'{path}: format {data["format"]!r}, expected {expected_format!r}')
+    if data.get('version') != VERSION:
+        raise CheckpointError(f'{path}: format version {data.get("version")!r}, this code reads '
+                              f'version {VERSION}')
+    try:
+        config = from_json(data['config'])
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f'{path}: stored config unusable: {exc}') from None
+    stored = data.get('layout_id')
+    if stored != layout_id(config.observation) or data.get('obs_dim') != OBS_DIM:
+        raise CheckpointError(f'{path}: observation layout {stored!r} (dim {data.get("obs_dim")})'
+                              f' does not match this code\'s {layout_id(config.observation)!r} '
+                              f'(dim {OBS_DIM})')
+    return data, config
+
+
+def _header(fmt, config):
+    return {'format': fmt, 'version': VERSION, 'config': to_json(config),
+            'layout_id': layout_id(config.observation), 'obs_dim': OBS_DIM}
+
+
+def save_actor(path, actor: Actor, config: AgentConfig, pwm_params, meta=None):
+    """Write the actor alone (+ config, PWM map (low, mid, high), layout) for the policy node."""
+    data = _header(ACTOR_FORMAT, config)
+    data.update(actor=actor.state_dict(), pwm=[float(v) for v in pwm_params],
+                meta=json.dumps(meta or {}))
+    return _atomic_save(data, path)
+
+
+def load_actor(path, expected_layout=None):
+    """Return (actor in eval mode, AgentConfig, PwmMap params (low, mid, high), meta dict).
+
+    ``expected_layout``: the caller's layout id; a different one is refused.
+    """
+    data, config = _load(path, ACTOR_FORMAT)
+    if expected_layout is not None and data['layout_id'] != expected_layout:
+        raise CheckpointError(f'{path}: observation layout {data["layout_id"]!r} differs from '
+                              f'the expected {expected_layout!r}')
+    c = config.sac
+    actor = Actor(OBS_DIM, 4, c.policy_hidden, c.policy_activation)
+    try:
+        actor.load_state_dict(data['actor'])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f'{path}: actor weights do not fit the stored config: '
+                              f'{str(exc).splitlines()[0]}') from None
+    actor.eval()
+    return actor, config, tuple(data['pwm']), json.loads(data.get('meta', '{}'))
+
+
+def save_trainer(path, learner, extra=None):
+    """Write the full trainer state of a :class:`uav_agent.learner.Learner` for resume."""
+    sac = learner.sac
+    data = _header(TRAINER_FORMAT, learner.config)
+    data['modules'] = {name: m.state_dict() for name, m in sac.modules().items()}
+    data['log_alpha'] = sac.log_alpha.detach().clone()
+    data['updates'] = sac.updates
+    data['replay'] = learner.buffer.state_dict()
+    data['counters'] = {'env_steps': learner.env_steps, 'episodes': learner.episodes,
+                        'wall_s': float(learner.elapsed_s()),
+                        'update_credit': float(learner._update_credit)}
+    data['rng'] = {'numpy': json.dumps(learner.np_rng.bit_generator.state),
+                   'replay': json.dumps(learner.buffer.rng.bit_generator.state),
+                   'torch': learner.torch_gen.get_state()}
+    data['extra'] = json.dumps(extra or {})
+    return _atomic_save(data, path)
+
+
+def load_trainer(path, learner_factory):
+    """Rebuild a Learner from a trainer checkpoint: ``learner_factory(config) -> Learner``.
+
+    Returns (learner, extra dict).
+    """
+    data, config = _load(path, TRAINER_FORMAT)
+    learner = learner_factory(config)
+    sac = learner.sac
+    try:
+        for name, module in sac.modules().items():
+            module.load_state_dict(data['modules'][name])
+        with torch.no_grad():
+            sac.log_alpha.copy_(data['log_alpha'])
+        sac.updates = int(data['updates'])
+        learner.buffer.load_state_dict(data['replay'])
+        c = data['counters']
+        learner.env_steps = int(c['env_steps'])
+        learner.episodes = int(c['episodes'])
+        learner.wall_s = float(c['wall_s'])
+        learner._update_credit = float(c['update_credit'])
+        learner.np_rng.bit_generator.state = json.loads(data['rng']['numpy'])
+        learner.buffer.rng.bit_generator.state = json.loads(data['rng']['replay'])
+        learner.torch_gen.set_state(data['rng']['torch'])
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        raise CheckpointError(f'{path}: trainer state does not fit its config: '
+                              f'{type(exc).__name__}: {str(exc).splitlines()[0][:200]}') from None
+    return learner, json.loads(data.get('extra', '{}'))

@@ -1,0 +1,172 @@
+"""Typed configuration of the agent and the trainer, built from YAML-style dicts. Pure Python.
+
+YAML layout (every key optional; unknown keys are refused with the key named)::
+
+    preset: fast            # SAC preset: fast | thesis; ``sac:`` overrides its fields
+    seed: 1
+    airframe: thesis
+    scenario: SC0
+    sac: {batch_size: 256}
+    observation: {velocity_frame: world}
+    task: {max_distance: 19.5}
+    pwm_map: {mode: hover}
+    trainer: {total_steps: 100000, time_budget_s: 1200}
+"""
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+import json
+
+import yaml
+
+from uav_agent.action import PwmMapConfig
+from uav_agent.errors import AgentConfigError
+from uav_agent.observation import ObservationConfig
+from uav_agent.sac import preset, SACConfig
+from uav_agent.task import TaskConfig
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """Run-level settings of training (budget, logging, evaluation, checkpoints)."""
+
+    total_steps: int = 150_000
+    """Stop after this many environment steps (0 = no step budget)."""
+    time_budget_s: float = 1200.0
+    """Stop after this much wall time [s] (0 = none)."""
+    log_every_s: float = 10.0
+    """Progress line and TensorBoard scalars every this many wall seconds."""
+    eval_every_steps: int = 25_000
+    """Deterministic evaluation every this many steps (0 = only at the end)."""
+    eval_starts: int = 24
+    """Corner starts used by periodic evaluations (a fixed spread of the 216); 216 = all."""
+    final_eval_starts: int = 216
+    """Corner starts of the evaluation at the end of training (0 = none)."""
+    checkpoint_every_s: float = 120.0
+    """Full trainer checkpoint every this many wall seconds (and at the end)."""
+    run_dir: str = 'runs'
+    """Directory under which each run gets ``<run_dir>/<run_name>/`` (checkpoints, logs)."""
+    run_name: str = ''
+    """Run name; empty = ``<scenario>-<preset>-s<seed>-<time>``."""
+    observation_timeout_s: float = 5.0
+    """Wall time to wait for a lock-step observation before the episode is cut [s]."""
+    torch_threads: int = 1
+    """torch intra-op threads (1: the sim needs the other core)."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything that defines a learning run (stored in checkpoints)."""
+
+    preset: str = 'fast'
+    """SAC preset name the ``sac`` field started from."""
+    seed: int = 1
+    """Seed of the world sampler, network initialisation, exploration and replay sampling."""
+    airframe: str = 'thesis'
+    """Airframe profile (uav_sim.airframe): thesis | ardrone2."""
+    scenario: str = 'SC0'
+    """Scenario trained."""
+    sac: SACConfig = field(default_factory=lambda: preset('fast'))
+    """SAC hyper-parameters."""
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    """Observation layout settings."""
+    task: TaskConfig = field(default_factory=TaskConfig)
+    """Reward and end of episode."""
+    pwm_map: PwmMapConfig = field(default_factory=PwmMapConfig)
+    """Action -> PWM mapping."""
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    """Run-level settings."""
+
+
+_SECTIONS = {'sac': SACConfig, 'observation': ObservationConfig, 'task': TaskConfig,
+             'pwm_map': PwmMapConfig, 'trainer': TrainerConfig}
+
+
+def _build(cls, base, data, where):
+    if data is None:
+        return base
+    if not isinstance(data, dict):
+        raise AgentConfigError(f'{where}: expected a mapping, got {type(data).__name__}')
+    names = {f.name: f for f in fields(cls)}
+    for key in data:
+        if key not in names:
+            raise AgentConfigError(f'{where}.{key}: unknown key; allowed: {sorted(names)}')
+    values = {}
+    for key, value in data.items():
+        current = getattr(base, key)
+        if isinstance(current, tuple):
+            value = tuple(value)
+        elif isinstance(current, bool):
+            if not isinstance(value, bool):
+                raise AgentConfigError(f'{where}.{key}: expected true/false, got {value!r}')
+        elif isinstance(current, (int, float)) and not isinstance(current, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise AgentConfigError(f'{where}.{key}: expected a number, got {value!r}')
+            if isinstance(current, float):
+                value = float(value)
+            elif not float(value).is_integer():
+                raise AgentConfigError(f'{where}.{key}: expected an integer, got {value!r}')
+            else:
+                value = int(value)
+        elif isinstance(current, str) and not isinstance(value, str):
+            raise AgentConfigError(f'{where}.{key}: expected a string, got {value!r}')
+        values[key] = value
+    return replace(base, **values)
+
+
+def agent_config_from_dict(data, source='<dict>'):
+    """Validate a mapping (the YAML layout above) into an :class:`AgentConfig`."""
+    data = dict(data or {})
+    top = {f.name for f in fields(AgentConfig)}
+    for key in data:
+        if key not in top:
+            raise AgentConfigError(f'{source}: {key}: unknown key; allowed: {sorted(top)}')
+    name = data.get('preset', 'fast')
+    try:
+        base_sac = preset(name)
+        sections = {key: _build(cls, base_sac if key == 'sac' else cls(), data.get(key),
+                                f'{source}: {key}')
+                    for key, cls in _SECTIONS.items()}
+    except AgentConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise AgentConfigError(f'{source}: {exc}') from None
+    cfg = AgentConfig(preset=name, **sections,
+                      **{k: data[k] for k in ('seed', 'airframe', 'scenario') if k in data})
+    if cfg.seed is None or isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int):
+        raise AgentConfigError(f'{source}: seed: expected an integer, got {cfg.seed!r}')
+    return cfg
+
+
+def load_agent_config(path):
+    """Read a YAML file into an :class:`AgentConfig` (errors name the file and key)."""
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise AgentConfigError(f'{path}: cannot read: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise AgentConfigError(f'{path}: malformed YAML: {exc}') from None
+    return agent_config_from_dict(data, source=str(path))
+
+
+def to_dict(cfg):
+    """Plain-data (JSON-safe) form of a config dataclass."""
+    def conv(value):
+        if is_dataclass(value):
+            return {k: conv(v) for k, v in asdict(value).items()}
+        if isinstance(value, dict):
+            return {k: conv(v) for k, v in value.items()}
+        if isinstance(value, tuple):
+            return [conv(v) for v in value]
+        return value
+    return conv(cfg)
+
+
+def to_json(cfg):
+    """JSON text of a config (sorted keys)."""
+    return json.dumps(to_dict(cfg), sort_keys=True)
+
+
+def from_json(text):
+    """Inverse of :func:`to_json` for :class:`AgentConfig`."""
+    data = json.loads(text)
+    return agent_config_from_dict(data, source='<checkpoint config>')

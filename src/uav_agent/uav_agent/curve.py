@@ -1,0 +1,69 @@
+"""Learning-curve figure of a run: episode return vs environment steps and vs wall time.
+
+``python -m uav_agent.curve runs/<run> docs/figures/sc0_learning_curve.png`` reads the run's
+``episodes.csv`` (and ``evals.csv`` when present) and writes a PNG with two panels. No rclpy.
+"""
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+
+def _read(path):
+    with open(path, newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def plot_learning_curve(run_dir, out_png, title=None, window=20):
+    """Write the two-panel PNG; returns the output path."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    run_dir = Path(run_dir)
+    rows = _read(run_dir / 'episodes.csv')
+    if not rows:
+        raise ValueError(f'{run_dir / "episodes.csv"} has no episodes')
+    steps = np.array([float(r['env_steps']) for r in rows])
+    wall = np.array([float(r['wall_s']) for r in rows]) / 60.0
+    ret = np.array([float(r['return']) for r in rows])
+    k = min(window, len(ret))
+    smooth = np.convolve(ret, np.ones(k) / k, mode='valid')
+    evals = _read(run_dir / 'evals.csv') if (run_dir / 'evals.csv').is_file() else []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, x, label in ((axes[0], steps, 'environment steps'),
+                         (axes[1], wall, 'wall time [min]')):
+        ax.plot(x, ret, '.', ms=2, alpha=0.3, color='tab:blue', label='episode return')
+        ax.plot(x[k - 1:], smooth, color='tab:blue', label=f'mean of {k} episodes')
+        if evals:
+            ex = np.array([float(e['env_steps']) if x is steps else float(e['wall_s']) / 60.0
+                           for e in evals])
+            ax.plot(ex, [float(e['mean_return']) for e in evals], 'o-', color='tab:red',
+                    label='deterministic eval (corner starts)')
+        ax.axhline(375.0, color='gray', lw=0.8, ls='--', label='maximum 375')
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel('episode return (eq. 4.3)')
+    axes[0].legend(loc='lower right', fontsize=8)
+    fig.suptitle(title or f'SC0 learning curve: {run_dir.name}')
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return str(out_png)
+
+
+def main(argv=None):
+    """CLI: ``python -m uav_agent.curve RUN_DIR OUT_PNG [--title T]``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('run_dir')
+    parser.add_argument('out_png')
+    parser.add_argument('--title', default=None)
+    args = parser.parse_args(argv)
+    plot_learning_curve(args.run_dir, args.out_png, args.title)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,277 @@
+"""The agent's side of the lock-step contract over ROS (imports rclpy; not part of the core).
+
+:class:`GraphStepper` has the stepper interface of :mod:`uav_agent.loop`: ``reset`` calls
+``sim/reset`` and waits for the first observation; ``send`` publishes ``motors/command`` stamped
+with the observation's stamp and returns at once (the caller learns while the sim steps);
+``receive`` spins until every required topic of the next stamp arrived and returns the
+:class:`uav_common.state.StepState`, or raises :class:`ObservationTimeout` naming the missing
+topics. Also: :func:`launch_graph`, which brings up the nodes the trainer needs.
+"""
+import collections
+import os
+from pathlib import Path
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import yaml
+
+from uav_agent.errors import ObservationTimeout
+from uav_common import qos, topics
+
+
+def _stamp_ns(stamp):
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class GraphStepper:
+    """Lock-step client of the sim node (see module doc)."""
+
+    def __init__(self, node, executor, required_topics, timeout_s=5.0, reset_timeout_s=None,
+                 background=False):
+        """Subscribe to ``required_topics`` (names of :mod:`uav_common.topics`).
+
+        ``background``: spin ``executor`` in a thread of its own, so messages are taken and
+        deserialised while the caller runs its gradient update (torch releases the GIL in its
+        kernels); the caller then only waits on a condition variable. Call :meth:`close`.
+        """
+        from uav_common.lockstep import StepCollector
+        from uav_msgs.msg import MotorCommand
+        from uav_msgs.srv import ResetEpisode
+        from uav_agent.trainer_node import message_types
+        self.node = node
+        self.executor = executor
+        self.timeout_s = float(timeout_s)
+        self.reset_timeout_s = float(reset_timeout_s or max(10.0, timeout_s))
+        self.collector = StepCollector(required_topics)
+        self._complete = collections.deque(maxlen=8)
+        self._last_cmd = np.zeros(4, dtype=np.float32)
+        self._cv = threading.Condition()
+        sensor_qos = qos.sensor_qos(qos.LOCKSTEP)
+        self._subs = [node.create_subscription(message_types()[name], name,
+                                               self._callback(name), sensor_qos)
+                      for name in required_topics]
+        self._pub = node.create_publisher(MotorCommand, topics.MOTOR_COMMAND, qos.command_qos())
+        self._client = node.create_client(ResetEpisode, topics.SRV_RESET)
+        self._srv_type = ResetEpisode
+        self._cmd = MotorCommand()
+        self._cmd.header.frame_id = topics.FRAME_BASE
+        self._stamp_ns = None
+        self.resets = 0
+        self._closed = False
+        self._thread = None
+        if background:
+            self._thread = threading.Thread(target=self._spin_forever, daemon=True,
+                                            name='graph_stepper_spin')
+            self._thread.start()
+
+    def _spin_forever(self):
+        while not self._closed and self.node.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutdown races end the thread
+                if self._closed or not self.node.context.ok():
+                    break
+                raise
+            with self._cv:
+                self._cv.notify_all()
+
+    def close(self):
+        """Stop the background spin thread (if any)."""
+        self._closed = True
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _callback(self, name):
+        add = self.collector.add
+        complete = self._complete
+        last = self._last_cmd
+        cv = self._cv
+
+        def on_message(msg):
+            state = add(name, msg, time.monotonic(), last)
+            if state is not None:
+                with cv:
+                    complete.append(state)
+                    cv.notify_all()
+        return on_message
+
+    def _spin_until(self, predicate, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        if self._thread is not None:
+            with self._cv:
+                while not predicate():
+                    left = deadline - time.monotonic()
+                    if left <= 0 or not self.node.context.ok():
+                        return predicate()
+                    self._cv.wait(min(left, 0.05))
+            return True
+        while not predicate():
+            left = deadline - time.monotonic()
+            if left <= 0 or not self.node.context.ok():
+                return predicate()
+            self.executor.spin_once(timeout_sec=min(left, 0.1))
+        return True
+
+    def wait_for_sim(self, timeout_s, give_up=lambda: False):
+        """Wait until ``sim/reset`` is served; False on timeout or when ``give_up()``."""
+        self._spin_until(lambda: self._client.service_is_ready() or give_up(), timeout_s)
+        return self._client.service_is_ready()
+
+    def reset(self, seed=None, start=None, target=None):
+        """Call ``sim/reset`` (seed, optional start, target); returns the first StepState.
+
+        ``start``: (position (3,) [m, world], rpy (3,) [rad]) or an object with ``position``,
+        ``rpy``, ``linear_velocity`` [world] and ``angular_velocity`` [body].
+        """
+        from uav_common.convert import fill_reset_request, stamp_to_ns
+        if start is not None and not hasattr(start, 'position'):
+            start = _Start(np.asarray(start[0], float), np.asarray(start[1], float))
+        req = fill_reset_request(self._srv_type.Request(), seed=seed, start=start,
+                                 target=target)
+        if not self._client.service_is_ready() and not self.wait_for_sim(self.reset_timeout_s):
+            raise ObservationTimeout(f'service {topics.SRV_RESET} not available within '
+                                     f'{self.reset_timeout_s:g} s', (topics.SRV_RESET,))
+        self._last_cmd[:] = 0.0
+        prev = self._stamp_ns
+        # The sim publishes the episode's first observation (step 0) before it answers. That
+        # observation alone completes the reset: a first service response can be lost while
+        # DDS is still matching the client's response reader (rmw_fastrtps), and waiting for it
+        # would stall the run.
+        first = []
+
+        def started():
+            if not first:
+                q = self._complete
+                while q:
+                    s = q.popleft()
+                    if s.step == 0 and (prev is None or s.stamp_ns > prev):
+                        first.append(s)
+                        break
+            return bool(first) or future.done()
+        future = self._client.call_async(req)
+        if not self._spin_until(started, self.reset_timeout_s):
+            self._client.remove_pending_request(future)
+            raise ObservationTimeout(f'no answer from {topics.SRV_RESET} and no first '
+                                     f'observation within {self.reset_timeout_s:g} s; missing '
+                                     f'topic(s): {", ".join(self.collector.missing())}',
+                                     self.collector.missing())
+        self.resets += 1
+        if first:
+            if not future.done():
+                self._client.remove_pending_request(future)
+            self._stamp_ns = first[0].stamp_ns
+            return first[0]
+        resp = future.result()
+        if not resp.success:
+            raise RuntimeError(f'{topics.SRV_RESET} refused the reset: {resp.message}')
+        stamp = stamp_to_ns(resp.stamp)
+        return self._wait(lambda s: s == stamp, f'stamp {stamp} ns (first of the episode)')
+
+    def send(self, pwm):
+        """Publish ``pwm`` (4,) [%] stamped with the current observation's stamp."""
+        s = self._stamp_ns
+        self._cmd.header.stamp.sec = s // 1_000_000_000
+        self._cmd.header.stamp.nanosec = s % 1_000_000_000
+        self._cmd.pwm[:] = pwm
+        np.clip(pwm, 0.0, 100.0, out=self._last_cmd)
+        self._pub.publish(self._cmd)
+
+    def receive(self):
+        """Return the StepState of the next stamp (after the command just sent)."""
+        cur = self._stamp_ns
+        return self._wait(lambda s: s > cur, f'the stamp after {cur} ns')
+
+    def _pop(self, accept):
+        q = self._complete
+        while q:
+            state = q.popleft()
+            if accept(state.stamp_ns):
+                return state
+        return None
+
+    def _wait(self, accept, what):
+        found = []
+
+        def ready():
+            if not found:
+                state = self._pop(accept)
+                if state is not None:
+                    found.append(state)
+            return bool(found)
+        if not self._spin_until(ready, self.timeout_s):
+            missing = self.collector.missing()
+            raise ObservationTimeout(
+                f'observation for {what} incomplete after {self.timeout_s:g} s; missing '
+                f'topic(s): {", ".join(missing) or "none"}', missing)
+        self._stamp_ns = found[0].stamp_ns
+        return found[0]
+
+
+class _Start:
+    def __init__(self, position, rpy):
+        self.position, self.rpy = position, rpy
+        self.linear_velocity = self.angular_velocity = np.zeros(3)
+
+
+def _die_with_parent():
+    """Ask for SIGTERM to the launcher child when the trainer dies (even by kill -9).
+
+    So the graph it started stops instead of lingering (Linux prctl PR_SET_PDEATHSIG).
+    """
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe,
+                 bag_dir, extra_sim_params=None):
+    """Write the run's launch YAML (from ``graph_file``) and start the launcher process.
+
+    Drops the recorder when ``record`` is false; sets the recorder's output to
+    ``bag_dir/run_name`` and the sim's seed, scenario and airframe. Returns (Popen, bag path).
+    """
+    from uav_common.launcher import find_executable
+    data = yaml.safe_load(Path(graph_file).read_text())
+    nodes = []
+    bag = None
+    for node in data.get('nodes', []):
+        params = node.get('parameters', [])
+        params = [params] if isinstance(params, (str, dict)) else list(params)
+        # relative parameter files stay relative to the original graph file
+        params = [str((Path(graph_file).parent / p).resolve()) if isinstance(p, str)
+                  and not os.path.isabs(p) and (Path(graph_file).parent / p).is_file() else p
+                  for p in params]
+        if node.get('executable') == 'recorder':
+            if not record:
+                continue
+            params.append({'output_dir': str(bag_dir), 'run_name': run_name})
+            bag = str(Path(bag_dir) / run_name)
+        if node.get('package') == 'uav_sim':
+            params.append(dict({'seed': int(seed), 'scenario': scenario,
+                                'airframe': airframe}, **(extra_sim_params or {})))
+        node['parameters'] = params
+        nodes.append(node)
+    data['nodes'] = nodes
+    out = Path(run_dir) / 'graph.yaml'
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    exe = find_executable('uav_common', 'launch')
+    proc = subprocess.Popen([exe, str(out)], start_new_session=True,
+                            preexec_fn=_die_with_parent)
+    return proc, bag, str(out)
+
+
+def stop_graph(proc, timeout_s=15.0):
+    """SIGINT the launcher (it stops its nodes), SIGKILL after ``timeout_s``; returns its code."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            return proc.wait()
+    return proc.returncode

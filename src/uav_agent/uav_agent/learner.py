@@ -1,0 +1,98 @@
+"""The learning agent as one object: SAC + replay + PWM map + task + counters (no rclpy).
+
+Both paths (the in-process loop and the trainer node) drive a :class:`Learner` the same way:
+``act`` -> send PWM -> ``learn`` (overlaps the sim's step) -> receive state -> ``record``.
+"""
+import time
+
+import numpy as np
+import torch
+
+from uav_agent.action import PwmMap
+from uav_agent.config import AgentConfig
+from uav_agent.observation import ObservationBuilder, OBS_DIM
+from uav_agent.replay import ReplayBuffer
+from uav_agent.sac import SAC
+from uav_agent.task import Task
+
+ACT_DIM = 4
+
+
+def hover_pwm_of(airframe_name):
+    """Hover PWM [%] of an airframe profile (from uav_sim's airframe file)."""
+    from uav_sim.airframe import load_airframe
+    return float(load_airframe(airframe_name).hover_pwm())
+
+
+def make_pwm_map(config: AgentConfig):
+    """Build the :class:`PwmMap` of a config (reads the airframe's hover PWM when needed)."""
+    hover = hover_pwm_of(config.airframe) if config.pwm_map.mode == 'hover' else 0.0
+    return PwmMap(config.pwm_map, hover)
+
+
+def make_task(config: AgentConfig, pwm_map: PwmMap):
+    """Build the :class:`Task` (observation builder + reward + end) for ``config``."""
+    builder = ObservationBuilder(config.observation, pwm_map)
+    return Task(config.task, builder)
+
+
+class Learner:
+    """SAC learner with its replay buffer, RNGs and counters."""
+
+    def __init__(self, config: AgentConfig, pwm_map: PwmMap = None):
+        """Seed every stochastic part from ``config.seed`` (0 is a valid seed)."""
+        self.config = config
+        seed = config.seed
+        self.np_rng = np.random.default_rng(seed if seed is not None else None)
+        self.torch_gen = torch.Generator()
+        if seed is not None:
+            self.torch_gen.manual_seed(int(seed))
+        else:
+            self.torch_gen.seed()
+        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen)
+        self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
+                                   np.random.default_rng(self.np_rng.integers(2 ** 63)))
+        self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)
+        self.env_steps = 0
+        """Environment steps recorded."""
+        self.episodes = 0
+        """Episodes finished."""
+        self.wall_s = 0.0
+        """Wall time spent training before this process (restored on resume) [s]."""
+        self._update_credit = 0.0
+        self._action = np.zeros(ACT_DIM, dtype=np.float32)
+        self._t0 = time.monotonic()
+
+    def act(self, obs):
+        """Exploration action (4,) float32 in [-1, 1]: uniform before ``learning_starts``."""
+        if self.env_steps < self.config.sac.learning_starts:
+            self._action[:] = self.np_rng.uniform(-1.0, 1.0, ACT_DIM)
+            return self._action.copy()
+        return self.sac.act(obs)
+
+    def act_deterministic(self, obs):
+        """Deterministic action tanh(mu) (4,) float32."""
+        return self.sac.act(obs, deterministic=True)
+
+    def record(self, obs, action, reward, next_obs, terminated, truncated):
+        """Store a transition and count the step."""
+        self.buffer.add(obs, action, reward, next_obs, terminated, truncated)
+        self.env_steps += 1
+        if self.env_steps > self.config.sac.learning_starts:
+            self._update_credit += self.config.sac.updates_per_step
+
+    def learn(self):
+        """Run the gradient steps that are due (update-to-data ratio); returns how many."""
+        c = self.config.sac
+        n = 0
+        if len(self.buffer) < c.batch_size:
+            return 0
+        while self._update_credit >= 1.0:
+            self.sac.update(self.buffer.sample(c.batch_size))
+            self._update_credit -= 1.0
+            n += 1
+        return n
+
+    def elapsed_s(self):
+        """Total training wall time including earlier (resumed) sessions [s]."""
+        return self.wall_s + (time.monotonic() - self._t0)

@@ -1,0 +1,162 @@
+"""The episode loop shared by the in-process path and the trainer node; corner evaluation.
+
+A *stepper* is the seam between the loop and a world: ``reset(seed, start, target) -> StepState``,
+``send(pwm)`` (start the step), ``receive() -> StepState`` (the state after it). The in-process
+:class:`WorldStepper` steps a :class:`uav_sim.world.World` in ``send``; the trainer node's stepper
+publishes the command in ``send`` and waits for the observation in ``receive``, so gradient
+updates run while the sim steps. No rclpy here.
+"""
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from uav_agent.errors import ObservationTimeout
+from uav_agent.task import EndReason
+
+#: corner starts of the robustness test (constants.md): x, y in {-1.5, 1.5}, z in {1.2, 2.2},
+#: roll, pitch, yaw in {-0.785, 0, 0.785}
+CORNER_XY = (-1.5, 1.5)
+CORNER_Z = (1.2, 2.2)
+CORNER_ANGLES = (-0.785, 0.0, 0.785)
+
+
+def corner_starts():
+    """Return the 216 corner start states as (position (3,), rpy (3,)) tuples, fixed order."""
+    out = []
+    grid = itertools.product(CORNER_XY, CORNER_XY, CORNER_Z, CORNER_ANGLES, CORNER_ANGLES,
+                             CORNER_ANGLES)
+    for x, y, z, r, p, yw in grid:
+        out.append((np.array([x, y, z]), np.array([r, p, yw])))
+    return out
+
+
+def spread(items, n):
+    """``n`` items evenly spread over ``items`` (all when n >= len)."""
+    if n >= len(items):
+        return list(items)
+    idx = np.linspace(0, len(items) - 1, n).round().astype(int)
+    return [items[i] for i in idx]
+
+
+class WorldStepper:
+    """Stepper over an in-process :class:`uav_sim.world.World`."""
+
+    def __init__(self, world):
+        """Wrap ``world``."""
+        self.world = world
+        self._next = None
+
+    def reset(self, seed=None, start=None, target=None):
+        """Reset the world; ``start`` = (position, rpy) or a StartState, or None to sample."""
+        from uav_sim.world import StartState
+        if start is not None and not isinstance(start, StartState):
+            start = StartState(position=np.asarray(start[0], float),
+                               rpy=np.asarray(start[1], float),
+                               linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+        return self.world.reset(seed=seed, start=start, target=target)
+
+    def send(self, pwm):
+        """Step the world now (in-process there is nothing to overlap)."""
+        self._next = self.world.step(pwm)
+
+    def receive(self):
+        """State after the last :meth:`send`."""
+        return self._next
+
+
+@dataclass
+class EvalResult:
+    """Deterministic evaluation over a set of starts."""
+
+    episodes: int
+    survived: int
+    survival_rate: float
+    mean_distance: float
+    """Mean over episodes of the per-episode mean distance to target [m]."""
+    worst_mean_distance: float
+    mean_return: float
+    end_reasons: dict
+
+
+def evaluate(act_fn, stepper, task, pwm_map, starts):
+    """Run one deterministic episode per start; ``act_fn(obs) -> action (4,)``.
+
+    An episode survives when it ends by the time limit (no collision, not too far, in arena).
+    """
+    pwm = np.zeros(4, dtype=np.float32)
+    stats = []
+    for start in starts:
+        state = stepper.reset(start=start)
+        obs = task.reset(state)
+        while True:
+            pwm_map.to_pwm(act_fn(obs), out=pwm)
+            stepper.send(pwm)
+            state = stepper.receive()
+            obs, _, terminated, truncated, _ = task.step(state)
+            if terminated or truncated:
+                break
+        stats.append(task.stats)
+    survived = sum(1 for s in stats if s.end_reason == EndReason.TIME_LIMIT)
+    reasons = {}
+    for s in stats:
+        reasons[s.end_reason.name] = reasons.get(s.end_reason.name, 0) + 1
+    md = [s.mean_distance for s in stats]
+    return EvalResult(episodes=len(stats), survived=survived,
+                      survival_rate=survived / max(1, len(stats)),
+                      mean_distance=float(np.mean(md)), worst_mean_distance=float(np.max(md)),
+                      mean_return=float(np.mean([s.episode_return for s in stats])),
+                      end_reasons=reasons)
+
+
+class EpisodeRunner:
+    """Drives training episodes: one call to :meth:`step` = one environment step.
+
+    ``on_episode(stats)`` is called at every episode end (including cut episodes).
+    """
+
+    def __init__(self, learner, stepper, task, on_episode=None, seed=None):
+        """``seed`` is passed to the first reset only (the world's stream continues after)."""
+        self.learner = learner
+        self.stepper = stepper
+        self.task = task
+        self.on_episode = on_episode
+        self._seed = seed
+        self._obs = None
+        self._pwm = np.zeros(4, dtype=np.float32)
+        self.last_stats = None
+
+    def _reset(self):
+        state = self.stepper.reset(seed=self._seed)
+        self._seed = None
+        self._obs = self.task.reset(state)
+
+    def step(self):
+        """Act, send, learn (overlapping the step), receive, record. Returns updates done."""
+        if self._obs is None:
+            self._reset()
+        learner = self.learner
+        action = learner.act(self._obs)
+        learner.pwm_map.to_pwm(action, out=self._pwm)
+        self.stepper.send(self._pwm)
+        n = learner.learn()
+        try:
+            state = self.stepper.receive()
+        except ObservationTimeout:
+            stats = self.task.cut(EndReason.OBSERVATION_TIMEOUT)
+            self._finish(stats)
+            raise
+        next_obs, r, terminated, truncated, _ = self.task.step(state)
+        learner.record(self._obs, action, r, next_obs, terminated, truncated)
+        if terminated or truncated:
+            self._finish(self.task.stats)
+        else:
+            self._obs = next_obs
+        return n
+
+    def _finish(self, stats):
+        self.learner.episodes += 1
+        self.last_stats = stats
+        self._obs = None
+        if self.on_episode is not None:
+            self.on_episode(stats)

@@ -1,0 +1,358 @@
+"""Soft Actor-Critic (pure torch): the modern form and the thesis form, presets, networks.
+
+- ``variant='modern'`` (default; Haarnoja et al. 2018b): twin soft-Q networks and their Polyak
+  targets, clipped double-Q target, automatic temperature (target entropy -|A|).
+- ``variant='thesis'`` (Algorithm 2.1 / SAC v1 as the reference code ran it): value network V and
+  target V (Polyak), ``num_q`` soft-Q networks (Algorithm 2.1 updates two; the reference code
+  had one), fixed temperature alpha.
+
+Actor: tanh-squashed Gaussian, log-std clamped to [-20, 2]. Q networks of one agent are stored as
+one ensemble (weights (E, in, out), evaluated with ``baddbmm``) so twin critics cost one pass.
+All randomness (initial weights, exploration noise, reparameterisation noise) comes from one
+injected ``torch.Generator``; the replay buffer samples with an injected ``np.random.Generator``.
+"""
+from dataclasses import dataclass, replace
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from uav_agent.errors import AgentConfigError
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+ACTIVATIONS = {'tanh': nn.Tanh, 'relu': nn.ReLU}
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """SAC hyper-parameters (defaults = the ``fast`` preset; ``PRESETS`` has both)."""
+
+    variant: str = 'modern'
+    """``modern`` (twin Q + target Q + auto temperature) or ``thesis`` (V + target V, fixed)."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    buffer_size: int = 300_000
+    """Replay capacity [transitions] (preallocated)."""
+    gamma: float = 0.99
+    """Discount."""
+    lr: float = 1e-3
+    """Adam learning rate of every network and the temperature."""
+    tau: float = 0.005
+    """Polyak factor of the target networks."""
+    updates_per_step: float = 1.0
+    """Gradient steps per environment step (fractional: e.g. 0.5 = one every 2 steps)."""
+    learning_starts: int = 2_000
+    """Environment steps of uniform random actions before learning starts."""
+    policy_hidden: tuple = (64, 64)
+    """Actor hidden layer widths."""
+    policy_activation: str = 'tanh'
+    """Actor activation (``tanh`` as Table 4.2; the reference code ran ReLU by mistake)."""
+    q_hidden: tuple = (128, 128)
+    """Soft-Q (and V) hidden layer widths."""
+    q_activation: str = 'relu'
+    """Critic activation."""
+    num_q: int = 2
+    """Soft-Q networks (thesis variant only; modern always uses 2)."""
+    alpha: float = 0.2
+    """Initial (modern) or fixed (thesis) temperature."""
+    auto_alpha: bool = True
+    """Tune the temperature towards ``target_entropy`` (modern only)."""
+    target_entropy: float = -4.0
+    """Target policy entropy [nats] (-|A|)."""
+    grad_clip: float = 0.0
+    """Global-norm gradient clip of every network, 0 = off."""
+
+    def __post_init__(self):
+        """Validate values."""
+        if self.variant not in ('modern', 'thesis'):
+            raise AgentConfigError(f"sac.variant: {self.variant!r} is not 'modern' or 'thesis'")
+        for key in ('batch_size', 'buffer_size'):
+            if getattr(self, key) < 1:
+                raise AgentConfigError(f'sac.{key} must be >= 1, got {getattr(self, key)}')
+        if self.batch_size > self.buffer_size:
+            raise AgentConfigError(f'sac.batch_size {self.batch_size} exceeds buffer_size '
+                                   f'{self.buffer_size}')
+        if not 0.0 < self.gamma <= 1.0:
+            raise AgentConfigError(f'sac.gamma must be in (0, 1], got {self.gamma}')
+        if not 0.0 < self.tau <= 1.0:
+            raise AgentConfigError(f'sac.tau must be in (0, 1], got {self.tau}')
+        if self.updates_per_step < 0:
+            raise AgentConfigError(f'sac.updates_per_step must be >= 0, got '
+                                   f'{self.updates_per_step}')
+        for key in ('policy_activation', 'q_activation'):
+            if getattr(self, key) not in ACTIVATIONS:
+                raise AgentConfigError(f'sac.{key}: {getattr(self, key)!r} not in '
+                                       f'{sorted(ACTIVATIONS)}')
+        if self.num_q < 1:
+            raise AgentConfigError(f'sac.num_q must be >= 1, got {self.num_q}')
+        object.__setattr__(self, 'policy_hidden', tuple(int(h) for h in self.policy_hidden))
+        object.__setattr__(self, 'q_hidden', tuple(int(h) for h in self.q_hidden))
+
+
+#: Table 4.2 exactly, with the reference code's SAC v1 (V + target V, fixed alpha = 1, tau 0.01,
+#: learning once the buffer holds one batch). Two Q networks as Algorithm 2.1 line 10.
+THESIS = SACConfig(variant='thesis', batch_size=4000, buffer_size=5_000_000, gamma=0.99,
+                   lr=1e-4, tau=0.01, updates_per_step=1.0, learning_starts=4000,
+                   policy_hidden=(64, 64), policy_activation='tanh', q_hidden=(256, 256),
+                   q_activation='relu', num_q=2, alpha=1.0, auto_alpha=False)
+
+#: Tuned for wall time on a 2-core CPU; each departure from THESIS and why:
+FAST = SACConfig(
+    variant='modern',            # twin Q + auto temperature: no alpha to tune per reward scale
+    batch_size=256,              # 16x cheaper updates; SAC benchmarks learn well at 256
+    buffer_size=300_000,         # holds the whole run (< 300 k steps): nothing is forgotten
+    gamma=0.99,
+    lr=1e-3,                     # small nets, few updates: 1e-4 learns too slowly in minutes
+    tau=0.005,                   # standard modern value; targets lag less noise than 0.01 v1
+    updates_per_step=1.0,
+    learning_starts=2_000,       # a few random episodes to seed the critics, then learn
+    policy_hidden=(64, 64), policy_activation='tanh',
+    q_hidden=(128, 128),         # 4x cheaper than 256-256 with no loss on this 22-value task
+    q_activation='relu', alpha=0.2, auto_alpha=True, target_entropy=-4.0)
+
+PRESETS = {'thesis': THESIS, 'fast': FAST}
+
+
+def preset(name, **overrides):
+    """Return the SACConfig of preset ``name`` with ``overrides`` applied (keys checked)."""
+    if name not in PRESETS:
+        raise AgentConfigError(f'unknown SAC preset {name!r}; expected one of {sorted(PRESETS)}')
+    unknown = set(overrides) - set(SACConfig.__dataclass_fields__)
+    if unknown:
+        raise AgentConfigError(f'unknown SAC keys {sorted(unknown)}')
+    return replace(PRESETS[name], **overrides)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers evaluated at once: (E, B, in) -> (E, B, out)."""
+
+    def __init__(self, ensemble, in_features, out_features, generator=None):
+        """Weights initialised as nn.Linear does (uniform +-1/sqrt(in)), per member."""
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_features)
+        w = torch.empty(ensemble, in_features, out_features)
+        w.uniform_(-bound, bound, generator=generator)
+        b = torch.empty(ensemble, 1, out_features).uniform_(-bound, bound, generator=generator)
+        self.weight = nn.Parameter(w)
+        self.bias = nn.Parameter(b)
+
+    def forward(self, x):
+        """(E, B, in) -> (E, B, out)."""
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class Critic(nn.Module):
+    """E soft-Q (input obs+action) or value (input obs) networks as one ensemble."""
+
+    def __init__(self, ensemble, in_dim, hidden, activation, generator=None):
+        """MLP ``in_dim -> hidden... -> 1`` per member."""
+        super().__init__()
+        dims = (in_dim,) + tuple(hidden)
+        layers = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            layers += [EnsembleLinear(ensemble, a, b, generator), ACTIVATIONS[activation]()]
+        layers.append(EnsembleLinear(ensemble, dims[-1], 1, generator))
+        self.net = nn.Sequential(*layers)
+        self.ensemble = ensemble
+
+    def forward(self, x):
+        """(B, in) -> (E, B)."""
+        return self.net(x.unsqueeze(0).expand(self.ensemble, -1, -1)).squeeze(-1)
+
+
+def _linear(a, b, generator):
+    layer = nn.Linear(a, b)
+    bound = 1.0 / math.sqrt(a)
+    with torch.no_grad():
+        layer.weight.uniform_(-bound, bound, generator=generator)
+        layer.bias.uniform_(-bound, bound, generator=generator)
+    return layer
+
+
+class Actor(nn.Module):
+    """Tanh-squashed Gaussian policy: obs (B, obs_dim) -> action (B, act_dim) in [-1, 1]."""
+
+    def __init__(self, obs_dim, act_dim, hidden, activation, generator=None):
+        """MLP trunk, then mean and log-std heads."""
+        super().__init__()
+        dims = (obs_dim,) + tuple(hidden)
+        layers = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            layers += [_linear(a, b, generator), ACTIVATIONS[activation]()]
+        self.trunk = nn.Sequential(*layers)
+        self.mu = _linear(dims[-1], act_dim, generator)
+        self.log_std = _linear(dims[-1], act_dim, generator)
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.hidden, self.activation = tuple(hidden), activation
+
+    def forward(self, obs):
+        """Deterministic action tanh(mu) (B, act_dim)."""
+        return torch.tanh(self.mu(self.trunk(obs)))
+
+    def sample(self, obs, generator=None):
+        """Reparameterised sample: (action (B, A), log-prob (B,)) with the tanh correction."""
+        h = self.trunk(obs)
+        mu = self.mu(h)
+        log_std = self.log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX)
+        std = log_std.exp()
+        eps = torch.randn(mu.shape, generator=generator)
+        u = mu + std * eps
+        a = torch.tanh(u)
+        log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        # log(1 - tanh(u)^2), numerically stable form
+        squash = 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
+        log_prob = log_prob - squash.sum(-1)
+        return a, log_prob
+
+
+def _polyak(target, source, tau):
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+class SAC:
+    """The learner: networks, optimisers, temperature, ``act`` and ``update``."""
+
+    def __init__(self, config: SACConfig, obs_dim, act_dim, generator: torch.Generator):
+        """Build every network from ``generator`` (seeded by the caller)."""
+        self.config = config
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.generator = generator
+        c = config
+        self.actor = Actor(obs_dim, act_dim, c.policy_hidden, c.policy_activation, generator)
+        n_q = 2 if c.variant == 'modern' else c.num_q
+        self.q = Critic(n_q, obs_dim + act_dim, c.q_hidden, c.q_activation, generator)
+        if c.variant == 'modern':
+            self.q_target = Critic(n_q, obs_dim + act_dim, c.q_hidden, c.q_activation)
+            self.q_target.load_state_dict(self.q.state_dict())
+            self.q_target.requires_grad_(False)
+            self.v = self.v_target = None
+        else:
+            self.q_target = None
+            self.v = Critic(1, obs_dim, c.q_hidden, c.q_activation, generator)
+            self.v_target = Critic(1, obs_dim, c.q_hidden, c.q_activation)
+            self.v_target.load_state_dict(self.v.state_dict())
+            self.v_target.requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.auto_alpha and
+                                      c.variant == 'modern')
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=c.lr)
+        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=c.lr) if self.v is not None \
+            else None
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.lr) \
+            if self.log_alpha.requires_grad else None
+        self.updates = 0
+        """Gradient steps taken."""
+        self._obs_t = torch.zeros(1, obs_dim)
+        self.last_info = {}
+        """Losses of the last update as 0-d tensors (no .item() sync on the hot path)."""
+
+    @property
+    def alpha(self):
+        """Current temperature (float)."""
+        return float(self.log_alpha.detach().exp())
+
+    def act(self, obs, deterministic=False, out=None):
+        """One action (act_dim,) float32 in [-1, 1] for obs (obs_dim,) float32."""
+        with torch.inference_mode():
+            self._obs_t[0].copy_(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
+            if deterministic:
+                a = self.actor(self._obs_t)
+            else:
+                a, _ = self.actor.sample(self._obs_t, self.generator)
+        a = a[0].numpy()
+        if out is not None:
+            out[:] = a
+            return out
+        return a.copy()
+
+    def _step(self, opt, loss, params):
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.config.grad_clip > 0:
+            nn.utils.clip_grad_norm_(params, self.config.grad_clip)
+        opt.step()
+
+    def update(self, batch):
+        """One gradient step on ``batch`` = (obs, act, rew, next_obs, terminated) tensors.
+
+        Shapes: obs/next_obs (B, obs_dim), act (B, act_dim), rew (B,), terminated (B,) float
+        (1 = terminal: no bootstrap; truncated transitions carry 0 and are bootstrapped).
+        Returns ``last_info`` (dict of 0-d tensors).
+        """
+        obs, act, rew, next_obs, term = batch
+        c = self.config
+        alpha = self.log_alpha.detach().exp()
+        not_done = 1.0 - term
+        if c.variant == 'modern':
+            with torch.no_grad():
+                a2, logp2 = self.actor.sample(next_obs, self.generator)
+                q_next = self.q_target(torch.cat([next_obs, a2], -1)).min(0).values
+                y = rew + c.gamma * not_done * (q_next - alpha * logp2)
+            q = self.q(torch.cat([obs, act], -1))
+            q_loss = 0.5 * (q - y.unsqueeze(0)).pow(2).mean(1).sum()
+            self._step(self.q_opt, q_loss, self.q.parameters())
+            # actor (critic frozen for this pass)
+            self.q.requires_grad_(False)
+            a_pi, logp = self.actor.sample(obs, self.generator)
+            q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
+            actor_loss = (alpha * logp - q_pi).mean()
+            self._step(self.actor_opt, actor_loss, self.actor.parameters())
+            self.q.requires_grad_(True)
+            if self.alpha_opt is not None:
+                alpha_loss = -(self.log_alpha * (logp.detach() + c.target_entropy)).mean()
+                self.alpha_opt.zero_grad(set_to_none=True)
+                alpha_loss.backward()
+                self.alpha_opt.step()
+            _polyak(self.q_target, self.q, c.tau)
+            self.last_info = {'loss/q': q_loss.detach(), 'loss/actor': actor_loss.detach(),
+                              'q/mean': q_pi.detach().mean(), 'entropy': -logp.detach().mean()}
+        else:
+            # Algorithm 2.1: J_V, J_Q (each Q), policy, Polyak on V
+            a_pi, logp = self.actor.sample(obs, self.generator)
+            q_pi_all = self.q(torch.cat([obs, a_pi], -1))
+            q_pi = q_pi_all.min(0).values
+            v = self.v(obs)[0]
+            v_loss = 0.5 * (v - (q_pi - alpha * logp).detach()).pow(2).mean()
+            self._step(self.v_opt, v_loss, self.v.parameters())
+            with torch.no_grad():
+                y = rew + c.gamma * not_done * self.v_target(next_obs)[0]
+            q = self.q(torch.cat([obs, act], -1))
+            q_loss = 0.5 * (q - y.unsqueeze(0)).pow(2).mean(1).sum()
+            self._step(self.q_opt, q_loss, self.q.parameters())
+            self.q.requires_grad_(False)
+            q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
+            actor_loss = (alpha * logp - q_pi).mean()
+            self._step(self.actor_opt, actor_loss, self.actor.parameters())
+            self.q.requires_grad_(True)
+            _polyak(self.v_target, self.v, c.tau)
+            self.last_info = {'loss/q': q_loss.detach(), 'loss/v': v_loss.detach(),
+                              'loss/actor': actor_loss.detach(), 'q/mean': q_pi.detach().mean(),
+                              'entropy': -logp.detach().mean()}
+        self.updates += 1
+        return self.last_info
+
+    # state for checkpoints ---------------------------------------------------------------
+    def modules(self):
+        """Name -> module/optimiser of everything with state."""
+        out = {'actor': self.actor, 'q': self.q, 'actor_opt': self.actor_opt,
+               'q_opt': self.q_opt}
+        if self.q_target is not None:
+            out['q_target'] = self.q_target
+        if self.v is not None:
+            out.update(v=self.v, v_target=self.v_target, v_opt=self.v_opt)
+        if self.alpha_opt is not None:
+            out['alpha_opt'] = self.alpha_opt
+        return out
+
+
+def default_generator(seed):
+    """Return a torch.Generator seeded with ``seed`` (None = nondeterministic)."""
+    g = torch.Generator()
+    if seed is not None:
+        g.manual_seed(int(seed))
+    else:
+        g.seed()
+    return g

@@ -1,0 +1,253 @@
+"""A whole training run around a stepper: budget, progress, TensorBoard, evaluation, checkpoints.
+
+Used by the in-process path (:func:`train_in_process`) and by the trainer node (which passes its
+graph stepper and a log function). Files of a run under ``<run_dir>/<run_name>/``:
+``trainer.pt`` (full state, resume), ``actor.pt`` (deployment), ``episodes.csv`` (one row per
+episode: env steps, wall s, return, steps, end reason, mean distance), ``evals.csv``,
+``tb/`` (TensorBoard scalars), ``config.json``. No rclpy.
+"""
+import csv
+from dataclasses import dataclass, replace
+import os
+from pathlib import Path
+import time
+
+import torch
+
+from uav_agent import checkpoint
+from uav_agent.config import AgentConfig, to_json
+from uav_agent.errors import ObservationTimeout
+from uav_agent.learner import Learner, make_task
+from uav_agent.loop import corner_starts, EpisodeRunner, evaluate, spread
+
+
+@dataclass
+class Summary:
+    """What a finished run reports."""
+
+    run_dir: str
+    trainer_checkpoint: str
+    actor_checkpoint: str
+    env_steps: int
+    episodes: int
+    updates: int
+    wall_s: float
+    stop_reason: str
+    final_eval: dict
+    tensorboard_dir: str
+
+
+class TrainingSession:
+    """Owns the learner, the episode runner and the run's files; :meth:`run` trains."""
+
+    def __init__(self, config: AgentConfig, stepper, eval_stepper=None, log=None,
+                 on_episode=None, resume=None, run_name=None):
+        """``resume``: a trainer checkpoint path to continue from (or None for a fresh start).
+
+        ``eval_stepper``: the stepper evaluations use (default: ``stepper``). ``log(text)``
+        receives progress lines; ``on_episode(stats)`` every finished episode.
+        """
+        torch.set_num_threads(max(1, config.trainer.torch_threads))
+        self.log = log or (lambda text: None)
+        if resume is not None:
+            self.learner, extra = checkpoint.load_trainer(resume, Learner)
+            # the budget of the resumed run comes from the caller's config
+            self.learner.config = replace(self.learner.config, trainer=config.trainer)
+            run_name = run_name or extra.get('run_name')
+            self.log(f'resumed from {resume}: {self.learner.env_steps} steps, '
+                     f'{self.learner.episodes} episodes, {len(self.learner.buffer)} transitions')
+        else:
+            self.learner = Learner(config)
+        self.config = self.learner.config
+        tc = self.config.trainer
+        if not run_name:
+            run_name = tc.run_name or (f'{config.scenario}-{config.preset}-s{config.seed}-'
+                                       f'{time.strftime("%Y%m%d-%H%M%S")}')
+        self.run_name = run_name
+        self.dir = Path(tc.run_dir).resolve() / run_name
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / 'config.json').write_text(to_json(self.config))
+        self.trainer_path = str(self.dir / 'trainer.pt')
+        self.actor_path = str(self.dir / 'actor.pt')
+        self.stepper = stepper
+        self.eval_stepper = eval_stepper or stepper
+        self.task = make_task(self.config, self.learner.pwm_map)
+        self.eval_task = make_task(self.config, self.learner.pwm_map)
+        self._user_on_episode = on_episode
+        self.runner = EpisodeRunner(self.learner, stepper, self.task, self._on_episode,
+                                    seed=self.config.seed if resume is None else None)
+        from torch.utils.tensorboard import SummaryWriter
+        self.tb_dir = str(self.dir / 'tb')
+        self.tb = SummaryWriter(self.tb_dir)
+        new = not (self.dir / 'episodes.csv').exists()
+        self._ep_file = open(self.dir / 'episodes.csv', 'a', newline='')
+        self._ep_csv = csv.writer(self._ep_file)
+        if new:
+            self._ep_csv.writerow(['env_steps', 'wall_s', 'episode', 'return', 'steps',
+                                   'end_reason', 'mean_distance', 'final_error'])
+        self._recent = []
+        self.timeouts = 0
+        self.last_eval = None
+
+    def _on_episode(self, stats):
+        lr = self.learner
+        self._ep_csv.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', lr.episodes,
+                               f'{stats.episode_return:.3f}', stats.steps, stats.end_reason.name,
+                               f'{stats.mean_distance:.4f}', f'{stats.final_error:.4f}'])
+        self._recent.append(stats.episode_return)
+        self.tb.add_scalar('episode/return', stats.episode_return, lr.env_steps)
+        self.tb.add_scalar('episode/mean_distance', stats.mean_distance, lr.env_steps)
+        self.tb.add_scalar('episode/steps', stats.steps, lr.env_steps)
+        if self._user_on_episode is not None:
+            self._user_on_episode(stats)
+
+    def evaluate(self, n_starts):
+        """Deterministic evaluation on ``n_starts`` corner starts (spread over the 216)."""
+        starts = spread(corner_starts(), n_starts)
+        res = evaluate(self.learner.act_deterministic, self.eval_stepper, self.eval_task,
+                       self.learner.pwm_map, starts)
+        # the training episode in flight was interrupted when both share one stepper
+        if self.eval_stepper is self.stepper:
+            self.runner._obs = None
+        lr = self.learner
+        self.tb.add_scalar('eval/survival_rate', res.survival_rate, lr.env_steps)
+        self.tb.add_scalar('eval/mean_distance', res.mean_distance, lr.env_steps)
+        self.tb.add_scalar('eval/mean_return', res.mean_return, lr.env_steps)
+        new = not (self.dir / 'evals.csv').exists()
+        with open(self.dir / 'evals.csv', 'a', newline='') as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(['env_steps', 'wall_s', 'episodes', 'survival_rate', 'mean_distance',
+                            'worst_mean_distance', 'mean_return'])
+            w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
+                        f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
+                        f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}'])
+        self.last_eval = res
+        self.log(f'eval at {lr.env_steps} steps on {res.episodes} corner starts: survived '
+                 f'{res.survived}/{res.episodes}, mean distance {res.mean_distance:.3f} m '
+                 f'(worst {res.worst_mean_distance:.3f}), return {res.mean_return:.1f}, '
+                 f'ends {res.end_reasons}')
+        return res
+
+    def save(self):
+        """Write the trainer and actor checkpoints (atomic)."""
+        lr = self.learner
+        self._ep_file.flush()
+        checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name})
+        checkpoint.save_actor(self.actor_path, lr.sac.actor, self.config, lr.pwm_map.params,
+                              meta={'env_steps': lr.env_steps, 'run_name': self.run_name})
+
+    def _budget_left(self, t_start):
+        tc = self.config.trainer
+        if tc.total_steps and self.learner.env_steps >= tc.total_steps:
+            return 'step budget'
+        if tc.time_budget_s and self.learner.elapsed_s() >= tc.time_budget_s:
+            return 'time budget'
+        return None
+
+    def run(self, should_stop=lambda: False):
+        """Train until a budget is spent or ``should_stop()`` is truthy; returns a Summary.
+
+        A string from ``should_stop`` becomes the stop reason (default ``interrupted``); an
+        interrupted run saves its checkpoints but skips the final evaluation.
+        """
+        tc = self.config.trainer
+        lr = self.learner
+        t_start = time.monotonic()
+        last_log = last_ckpt = t_start
+        steps_at_log = lr.env_steps
+        next_eval = (lr.env_steps // tc.eval_every_steps + 1) * tc.eval_every_steps \
+            if tc.eval_every_steps else None
+        stop = None
+        while stop is None:
+            why = should_stop()
+            if why:
+                stop = why if isinstance(why, str) else 'interrupted'
+                break
+            try:
+                self.runner.step()
+            except ObservationTimeout as exc:
+                self.timeouts += 1
+                self.log(f'observation timeout: {exc}; episode cut, resetting and going on')
+            now = time.monotonic()
+            if now - last_log >= tc.log_every_s:
+                rate = (lr.env_steps - steps_at_log) / (now - last_log)
+                self._progress(rate)
+                last_log, steps_at_log = now, lr.env_steps
+            if next_eval is not None and lr.env_steps >= next_eval:
+                self.evaluate(tc.eval_starts)
+                next_eval += tc.eval_every_steps
+            if now - last_ckpt >= tc.checkpoint_every_s:
+                self.save()
+                last_ckpt = time.monotonic()
+            stop = self._budget_left(t_start)
+        wall = lr.elapsed_s()
+        self.save()
+        final = None
+        if stop in ('step budget', 'time budget') and tc.final_eval_starts:
+            final = self.evaluate(tc.final_eval_starts)
+            self.save()
+        self.tb.flush()
+        self.tb.close()
+        self._ep_file.close()
+        return Summary(run_dir=str(self.dir), trainer_checkpoint=self.trainer_path,
+                       actor_checkpoint=self.actor_path, env_steps=lr.env_steps,
+                       episodes=lr.episodes, updates=lr.sac.updates, wall_s=wall,
+                       stop_reason=stop, tensorboard_dir=self.tb_dir,
+                       final_eval=final.__dict__ if final is not None else {})
+
+    def _progress(self, rate):
+        lr = self.learner
+        tc = self.config.trainer
+        recent = self._recent[-20:]
+        ret = sum(recent) / len(recent) if recent else float('nan')
+        left = []
+        if tc.total_steps:
+            left.append((tc.total_steps - lr.env_steps) / max(rate, 1e-9))
+        if tc.time_budget_s:
+            left.append(tc.time_budget_s - lr.elapsed_s())
+        eta = f'{min(left):.0f} s' if left and rate > 0 else 'n/a'
+        info = {k: float(v) for k, v in lr.sac.last_info.items()}
+        for k, v in info.items():
+            self.tb.add_scalar(k, v, lr.env_steps)
+        self.tb.add_scalar('train/steps_per_s', rate, lr.env_steps)
+        self.tb.add_scalar('train/alpha', lr.sac.alpha, lr.env_steps)
+        self._recent = self._recent[-20:]
+        self.log(f'steps {lr.env_steps} | {rate:.0f} steps/s | episodes {lr.episodes} | '
+                 f'return(last 20) {ret:.1f} | alpha {lr.sac.alpha:.3f} | updates '
+                 f'{lr.sac.updates} | wall {lr.elapsed_s():.0f} s | ETA {eta}')
+
+
+def summary_text(summary: Summary, bag=None):
+    """Human summary lines of a finished run."""
+    lines = [f'training finished ({summary.stop_reason}): {summary.env_steps} steps, '
+             f'{summary.episodes} episodes, {summary.updates} updates, {summary.wall_s:.0f} s',
+             f'  trainer checkpoint: {summary.trainer_checkpoint}',
+             f'  actor checkpoint:   {summary.actor_checkpoint}',
+             f'  tensorboard logs:   {summary.tensorboard_dir}',
+             f'  episode log:        {os.path.join(summary.run_dir, "episodes.csv")}']
+    if bag:
+        lines.append(f'  bag:                {bag}')
+    if summary.final_eval:
+        e = summary.final_eval
+        lines.append(f'  final eval: survived {e["survived"]}/{e["episodes"]} corner starts, '
+                     f'mean distance {e["mean_distance"]:.3f} m')
+    return lines
+
+
+def train_in_process(config: AgentConfig, world=None, log=None, resume=None):
+    """Train with an in-process World (created from ``config`` when None). Returns Summary."""
+    from uav_agent.loop import WorldStepper
+    if world is None:
+        world = make_world(config)
+    session = TrainingSession(config, WorldStepper(world), log=log, resume=resume)
+    return session.run()
+
+
+def make_world(config: AgentConfig, **overrides):
+    """Build the uav_sim World matching ``config`` (scenario, airframe, seed)."""
+    from uav_sim.world import World, WorldConfig
+    from uav_agent.observation import needs_images
+    wc = WorldConfig(scenario=config.scenario, airframe=config.airframe,
+                     cameras=needs_images(config.observation.stage), **overrides)
+    return World(wc, seed=config.seed)

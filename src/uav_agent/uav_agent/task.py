@@ -1,0 +1,155 @@
+"""Reward (thesis eq. 4.3), end of episode (thesis 4.6.5) and episode statistics. Pure numpy.
+
+Reward::
+
+    r = r_alive - k_distance ||target - position|| - k_roll |p| - k_pitch |q| - k_yaw |r|
+
+with the Euclidean distance (eq. 4.4 has sign typos inside the root) and the body rates
+p, q, r [rad/s, base_link] standing in for the Euler-angle rates of the text.
+
+End of episode, checked in this order: collision, distance > ``max_distance``, outside the arena
+(these are *terminated*: no bootstrap), then ``max_steps`` reached (*truncated*: a time limit,
+bootstrapped through). The reason codes are those of ``uav_msgs/EpisodeReport``.
+"""
+from dataclasses import dataclass
+import enum
+
+import numpy as np
+
+from uav_agent.errors import AgentConfigError
+from uav_agent.observation import ObservationBuilder
+
+
+class EndReason(enum.IntEnum):
+    """Why an episode ended (values = ``uav_msgs/EpisodeReport`` END_*)."""
+
+    NONE = 0
+    COLLISION = 1
+    TOO_FAR = 2
+    OUTSIDE_ARENA = 3
+    TIME_LIMIT = 4
+    OBSERVATION_TIMEOUT = 5
+
+
+TERMINAL_REASONS = frozenset({EndReason.COLLISION, EndReason.TOO_FAR, EndReason.OUTSIDE_ARENA})
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Reward weights and end-of-episode limits."""
+
+    r_alive: float = 1.5
+    """Constant reward per step [1] (thesis 1.5)."""
+    k_distance: float = 1.0
+    """Weight of the distance to target [1/m]."""
+    k_roll: float = 0.05
+    """Weight of |roll rate| [s/rad]."""
+    k_pitch: float = 0.05
+    """Weight of |pitch rate| [s/rad]."""
+    k_yaw: float = 0.1
+    """Weight of |yaw rate| [s/rad] (higher: yaw caused the ringing, thesis 4.6.4)."""
+    max_steps: int = 250
+    """Time limit [steps] (12.5 s at 20 Hz): truncation."""
+    max_distance: float = 19.5
+    """Distance to target beyond which the episode terminates [m] (thesis 19.5, original 6.5)."""
+    terminate_on_collision: bool = True
+    """A collision terminates the episode."""
+    terminate_outside_arena: bool = True
+    """Leaving the arena's flight limit terminates the episode."""
+
+    def __post_init__(self):
+        """Validate limits."""
+        if self.max_steps < 1:
+            raise AgentConfigError(f'task.max_steps must be >= 1, got {self.max_steps}')
+        if not self.max_distance > 0:
+            raise AgentConfigError(f'task.max_distance must be > 0, got {self.max_distance}')
+
+
+def reward(config: TaskConfig, state):
+    """Reward of eq. 4.3 for a :class:`uav_common.state.StepState` (float)."""
+    d = float(np.linalg.norm(state.target - state.position))
+    p, q, r = state.angular_velocity
+    return (config.r_alive - config.k_distance * d - config.k_roll * abs(p)
+            - config.k_pitch * abs(q) - config.k_yaw * abs(r))
+
+
+def end_reason(config: TaskConfig, state):
+    """:class:`EndReason` of ``state`` (NONE while the episode goes on)."""
+    if config.terminate_on_collision and state.collision:
+        return EndReason.COLLISION
+    if float(np.linalg.norm(state.target - state.position)) > config.max_distance:
+        return EndReason.TOO_FAR
+    if config.terminate_outside_arena and not state.inside_arena:
+        return EndReason.OUTSIDE_ARENA
+    if state.step >= config.max_steps:
+        return EndReason.TIME_LIMIT
+    return EndReason.NONE
+
+
+@dataclass
+class EpisodeStats:
+    """Summary of one episode (fields of ``uav_msgs/EpisodeReport``)."""
+
+    episode_id: int = 0
+    steps: int = 0
+    episode_return: float = 0.0
+    end_reason: EndReason = EndReason.NONE
+    terminated: bool = False
+    truncated: bool = False
+    travelled_path: float = 0.0
+    shortest_path: float = 0.0
+    final_error: float = 0.0
+    mean_distance: float = 0.0
+    scenario: str = 'SC0'
+    stamp_ns: int = 0
+
+
+class Task:
+    """Observation, reward and end of episode in one place, shared by both paths.
+
+    ``reset(state) -> obs``; ``step(state) -> (obs, reward, terminated, truncated, reason)``.
+    The returned observation array is owned by the caller (a fresh copy).
+    """
+
+    def __init__(self, config: TaskConfig, builder: ObservationBuilder):
+        """Use ``builder`` for observations."""
+        self.config = config
+        self.builder = builder
+        self.stats = EpisodeStats()
+        self._distance_sum = 0.0
+
+    def reset(self, state):
+        """Start an episode at ``state`` (step 0); returns the first observation (54,)."""
+        self.builder.reset(state)
+        d = float(np.linalg.norm(state.target - state.position))
+        self.stats = EpisodeStats(episode_id=state.episode_id, shortest_path=d, final_error=d,
+                                  mean_distance=d, scenario=state.scenario,
+                                  stamp_ns=state.stamp_ns)
+        self._distance_sum = 0.0
+        return self.builder.build(state)
+
+    def step(self, state):
+        """Consume the state after an action: (obs, reward, terminated, truncated, reason)."""
+        obs = self.builder.build(state)
+        r = reward(self.config, state)
+        reason = end_reason(self.config, state)
+        terminated = reason in TERMINAL_REASONS
+        truncated = reason == EndReason.TIME_LIMIT
+        d = float(np.linalg.norm(state.target - state.position))
+        s = self.stats
+        s.steps += 1
+        s.episode_return += r
+        self._distance_sum += d
+        s.final_error = d
+        s.mean_distance = self._distance_sum / s.steps
+        s.travelled_path = self.builder.travelled_path
+        s.stamp_ns = state.stamp_ns
+        if reason != EndReason.NONE:
+            s.end_reason, s.terminated, s.truncated = reason, terminated, truncated
+        return obs, r, terminated, truncated, reason
+
+    def cut(self, reason=EndReason.OBSERVATION_TIMEOUT):
+        """End the episode from outside (e.g. an observation timeout): truncated."""
+        self.stats.end_reason = reason
+        self.stats.truncated = True
+        return self.stats

@@ -1,0 +1,232 @@
+"""``ros2 run uav_agent trainer``: SAC that learns through the ROS graph, lock-step.
+
+Brings up the graph it needs through the uav_common launcher (``graph`` file: sim + recorder,
++ encoder when the stage needs images) unless ``attach:=true``; then drives episodes through
+``sim/reset`` and the contract topics, acts, learns while the sim steps, publishes
+``agent/episode``, logs progress, writes TensorBoard scalars and checkpoints, evaluates, and exits
+0 with a summary naming the checkpoint, bag and log paths. ``resume:=auto`` (default) continues
+``<run_dir>/<run_name>/trainer.pt`` when it exists (e.g. after a kill -9).
+"""
+from dataclasses import replace
+import os
+from pathlib import Path
+import signal
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from uav_agent.config import AgentConfig, agent_config_from_dict, load_agent_config
+from uav_agent.observation import needs_images
+from uav_common import qos, topics
+from uav_common.node_main import run_node
+
+
+def _share(*parts):
+    """Find a file under the workspace config/ (UAV_WS) or the package share directory."""
+    ws = os.environ.get('UAV_WS')
+    if ws and (Path(ws) / 'config' / parts[-1]).is_file():
+        return str(Path(ws) / 'config' / parts[-1])
+    from ament_index_python.packages import get_package_share_directory
+    return str(Path(get_package_share_directory('uav_agent')) / 'config' / parts[-1])
+
+
+def required_topics(stage):
+    """Return the step topics the agent waits for at every stamp of a stage.
+
+    ``pose`` repeats ``odom`` and is skipped; encoder codes when the stage needs images.
+    """
+    from uav_common.lockstep import required_topics as contract_topics
+    return contract_topics(images=False, codes=needs_images(stage), pose=False)
+
+
+def message_types():
+    """Topic name -> message class of the step topics the agent can subscribe to."""
+    from geometry_msgs.msg import PointStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu
+    from uav_msgs.msg import ImageCodes, RangeArray, VehicleStatus
+    return {topics.ODOM: Odometry, topics.IMU: Imu, topics.RANGE: RangeArray,
+            topics.STATUS: VehicleStatus, topics.TARGET: PointStamped,
+            topics.ENCODER_CODES: ImageCodes}
+
+
+class TrainerNode(Node):
+    """Parameters -> AgentConfig; owns the graph process and the training session."""
+
+    def __init__(self):
+        """Declare every parameter (read-only: a run's settings do not change while it runs)."""
+        super().__init__('trainer')
+
+        def p(name, default, description, **kw):
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True, **kw)).value
+        self.params = {
+            'config': p('config', '', 'trainer YAML (config/trainer_sc0.yaml layout); '
+                        "'' = the installed trainer_sc0.yaml"),
+            'preset': p('preset', '', "SAC preset overriding the file's: fast | thesis | ''"),
+            'seed': p('seed', -1, 'seed overriding the file (-1 = keep)',
+                      integer_range=[IntegerRange(from_value=-1, to_value=2 ** 31 - 1, step=1)]),
+            'total_steps': p('total_steps', -1, 'step budget overriding the file (-1 = keep, '
+                             '0 = none)', integer_range=[IntegerRange(
+                                 from_value=-1, to_value=2 ** 31 - 1, step=1)]),
+            'time_budget_s': p('time_budget_s', -1.0, 'wall-time budget [s] overriding the '
+                               'file (-1 = keep, 0 = none)', floating_point_range=[
+                                   FloatingPointRange(from_value=-1.0, to_value=1e7)]),
+            'run_dir': p('run_dir', '', "run root directory ('' = file's, default runs/)"),
+            'run_name': p('run_name', '', "run name ('' = generated)"),
+            'resume': p('resume', 'auto', "'auto' = continue <run>/trainer.pt if present, "
+                        "'' = never, or a checkpoint path"),
+            'attach': p('attach', False, 'use running sim/recorder nodes instead of launching'),
+            'graph': p('graph', '', "launch YAML of the graph ('' = config/graph_sc0.yaml)"),
+            'record': p('record', True, 'record every topic to an MCAP bag (recorder node)'),
+            'bag_dir': p('bag_dir', '', "bag root ('' = $UAV_WS/bags)"),
+            'eval_every_steps': p('eval_every_steps', -1, 'evaluation period [steps] '
+                                  '(-1 = keep)', integer_range=[IntegerRange(
+                                      from_value=-1, to_value=2 ** 31 - 1, step=1)]),
+            'final_eval_starts': p('final_eval_starts', -1, 'corner starts at the end '
+                                   '(-1 = keep, 0 = none)', integer_range=[IntegerRange(
+                                       from_value=-1, to_value=216, step=1)]),
+            'eval_in_process': p('eval_in_process', True, 'evaluate on an in-process World '
+                                 '(same core, faster) instead of through the graph'),
+            'log_every_s': p('log_every_s', -1.0, 'progress period [s] (-1 = keep)',
+                             floating_point_range=[FloatingPointRange(from_value=-1.0,
+                                                                      to_value=3600.0)]),
+            'observation_timeout_s': p('observation_timeout_s', -1.0, 'lock-step observation '
+                                       'timeout [s] (-1 = keep)', floating_point_range=[
+                                           FloatingPointRange(from_value=-1.0, to_value=600.0)]),
+            'background_spin': p('background_spin', True, 'take messages in a spin thread '
+                                 'while the gradient update runs (else between updates)'),
+            'startup_timeout_s': p('startup_timeout_s', 60.0, 'wait for sim/reset at start [s]',
+                                   floating_point_range=[FloatingPointRange(from_value=1.0,
+                                                                            to_value=600.0)]),
+        }
+        from uav_msgs.msg import EpisodeReport
+        self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
+                                                qos.report_qos())
+        self._report = EpisodeReport()
+        self.config = self._config()
+
+    def _config(self) -> AgentConfig:
+        pr = self.params
+        path = pr['config'] or _share('config', 'trainer_sc0.yaml')
+        cfg = load_agent_config(path)
+        if pr['preset']:
+            from uav_agent.config import to_dict
+            data = to_dict(cfg)
+            data.pop('sac')
+            data['preset'] = pr['preset']
+            cfg = agent_config_from_dict(data)
+        if pr['seed'] >= 0:
+            cfg = replace(cfg, seed=pr['seed'])
+        t = cfg.trainer
+        over = {}
+        for key in ('total_steps', 'eval_every_steps', 'final_eval_starts'):
+            if pr[key] >= 0:
+                over[key] = pr[key]
+        for key in ('time_budget_s', 'log_every_s', 'observation_timeout_s'):
+            if pr[key] >= 0:
+                over[key] = pr[key]
+        for key in ('run_dir', 'run_name'):
+            if pr[key]:
+                over[key] = pr[key]
+        return replace(cfg, trainer=replace(t, **over))
+
+    def publish_report(self, stats):
+        """Publish ``agent/episode`` for a finished episode."""
+        from uav_agent.rosconv import fill_episode_report
+        self.report_pub.publish(fill_episode_report(self._report, stats))
+
+
+def _train(node: TrainerNode):
+    from uav_agent import session as sess
+    from uav_agent.graph import GraphStepper, launch_graph, stop_graph
+    from uav_agent.loop import WorldStepper
+    cfg = node.config
+    log = node.get_logger().info
+    tc = cfg.trainer
+    run_name = tc.run_name or (f'{cfg.scenario}-{cfg.preset}-s{cfg.seed}-'
+                               f'{__import__("time").strftime("%Y%m%d-%H%M%S")}')
+    run_dir = Path(tc.run_dir) / run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    resume = node.params['resume']
+    if resume == 'auto':
+        resume = str(run_dir / 'trainer.pt') if (run_dir / 'trainer.pt').is_file() else None
+    elif resume == '':
+        resume = None
+    graph_proc, bag, stepper = None, None, None
+    stop = {'flag': False}
+    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__('flag', True))
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        if not node.params['attach']:
+            graph = node.params['graph'] or _share('config', 'graph_sc0.yaml')
+            bag_dir = node.params['bag_dir'] or os.path.join(
+                os.environ.get('UAV_WS', os.getcwd()), 'bags')
+            graph_proc, bag, graph_file = launch_graph(
+                graph, run_dir, run_name, node.params['record'], cfg.seed, cfg.scenario,
+                cfg.airframe, bag_dir)
+            log(f'launched the graph {graph_file} (launcher pid {graph_proc.pid})')
+        stepper = GraphStepper(node, executor, required_topics(cfg.observation.stage),
+                               timeout_s=tc.observation_timeout_s,
+                               background=node.params['background_spin'])
+        graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
+        if not stepper.wait_for_sim(node.params['startup_timeout_s'], give_up=graph_dead):
+            if graph_dead():
+                node.get_logger().error(f'the graph exited (launcher code '
+                                        f'{graph_proc.returncode}) before {topics.SRV_RESET} '
+                                        'was served: see the [launch] lines above')
+            else:
+                node.get_logger().error(f'no {topics.SRV_RESET} service within '
+                                        f'{node.params["startup_timeout_s"]:g} s: is the sim '
+                                        'up?')
+            return 1
+        eval_stepper = None
+        if node.params['eval_in_process']:
+            eval_stepper = WorldStepper(sess.make_world(cfg, rangers=cfg.observation.stage !=
+                                                        'SC0'))
+        session = sess.TrainingSession(cfg, stepper, eval_stepper=eval_stepper, log=log,
+                                       on_episode=node.publish_report, resume=resume,
+                                       run_name=run_name)
+        log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
+            f'{session.learner.pwm_map.describe()}; run {session.dir}')
+
+        def should_stop():
+            if graph_proc is not None and graph_proc.poll() is not None:
+                return f'the graph exited (launcher code {graph_proc.returncode})'
+            return stop['flag'] or not node.context.ok()
+        summary = session.run(should_stop=should_stop)
+        for line in sess.summary_text(summary, bag=bag):
+            log(line)
+        if summary.stop_reason.startswith('the graph exited'):
+            node.get_logger().error(f'{summary.stop_reason}: see the [launch] lines above')
+            return 1
+        return 0
+    finally:
+        if stepper is not None:
+            stepper.close()
+        executor.remove_node(node)
+        if graph_proc is not None:
+            stop_graph(graph_proc)
+
+
+def default_namespace_args(args):
+    """``args`` (default sys.argv) plus ``-r __ns:=/uav`` unless a namespace was given.
+
+    ``ros2 run uav_agent trainer`` then talks to the sim under the contract's default vehicle
+    namespace (topics.DEFAULT_NAMESPACE) without extra arguments.
+    """
+    import sys
+    args = list(sys.argv if args is None else args)
+    if not any(a.startswith('__ns:=') for a in args):
+        args += ['--ros-args', '-r', f'__ns:=/{topics.DEFAULT_NAMESPACE}']
+    return args
+
+
+def main(args=None):
+    """Entry point of ``ros2 run uav_agent trainer``."""
+    result = {}
+    code = run_node(TrainerNode, args=default_namespace_args(args),
+                    spin=lambda node: result.__setitem__('code', _train(node)))
+    return result.get('code', code)

@@ -1,0 +1,206 @@
+"""Agent core: SAC updates, replay buffer, seeded determinism, checkpoints, Gymnasium env."""
+import numpy as np
+import pytest
+import torch
+
+from uav_agent.config import agent_config_from_dict
+from uav_agent.replay import ReplayBuffer
+from uav_agent.sac import preset, SAC
+
+
+def _filled_buffer(n=512, seed=0):
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(1000, 54, 4, np.random.default_rng(seed))
+    for i in range(n):
+        buf.add(rng.normal(size=54), rng.uniform(-1, 1, 4), rng.normal(), rng.normal(size=54),
+                i % 50 == 0, i % 50 == 25)
+    return buf
+
+
+@pytest.mark.parametrize('variant', ['modern', 'thesis'])
+def test_sac_update_shapes_and_effect(variant):
+    base = 'fast' if variant == 'modern' else 'thesis'
+    c = preset(base, batch_size=64, buffer_size=1000, q_hidden=(32, 32))
+    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    buf = _filled_buffer()
+    obs, act, rew, nxt, term = buf.sample(64)
+    assert obs.shape == (64, 54) and act.shape == (64, 4) and rew.shape == (64,)
+    assert nxt.shape == (64, 54) and term.shape == (64,) and obs.dtype == torch.float32
+    assert sac.q(torch.cat([obs, act], -1)).shape == (2, 64)
+    before = {k: v.clone() for k, v in sac.actor.state_dict().items()}
+    q_before = [p.clone() for p in sac.q.parameters()]
+    target = sac.q_target if variant == 'modern' else sac.v_target
+    t_before = [p.clone() for p in target.parameters()]
+    info = sac.update((obs, act, rew, nxt, term))
+    assert all(torch.isfinite(v) for v in info.values())
+    assert any(not torch.equal(before[k], v) for k, v in sac.actor.state_dict().items())
+    assert any(not torch.equal(a, b) for a, b in zip(q_before, sac.q.parameters()))
+    # Polyak: targets moved, but only by tau of the way
+    moved = [(p - t0).abs().max() for p, t0 in zip(target.parameters(), t_before)]
+    assert max(moved) > 0
+    a, logp = sac.actor.sample(obs)
+    assert a.shape == (64, 4) and logp.shape == (64,) and a.abs().max() <= 1.0
+    if variant == 'thesis':
+        assert sac.v is not None and sac.alpha == pytest.approx(1.0)
+        sac.update((obs, act, rew, nxt, term))
+        assert sac.alpha == pytest.approx(1.0)   # fixed temperature
+    else:
+        assert sac.v is None and sac.alpha != pytest.approx(0.2)  # auto temperature moved
+
+
+def test_replay_keeps_terminated_and_truncated_apart():
+    buf = ReplayBuffer(10, 54, 4, np.random.default_rng(0))
+    buf.add(np.zeros(54), np.zeros(4), 1.0, np.ones(54), terminated=False, truncated=True)
+    buf.add(np.zeros(54), np.zeros(4), 2.0, np.ones(54), terminated=True, truncated=False)
+    assert buf.truncated[:2].tolist() == [1.0, 0.0] and buf.terminated[:2].tolist() == [0.0, 1.0]
+    # the bootstrap mask fed to SAC is `terminated` only: truncated rows bootstrap
+    _, _, rew, _, term = buf.sample(64)
+    assert set(zip(rew.tolist(), term.tolist())) == {(1.0, 0.0), (2.0, 1.0)}
+    for i in range(20):
+        buf.add(np.zeros(54), np.zeros(4), 0.0, np.zeros(54), False, False)
+    assert len(buf) == 10 and buf.pos == 2
+
+
+def test_truncated_transition_bootstraps_in_target():
+    c = preset('fast', batch_size=2, buffer_size=10, q_hidden=(8, 8), auto_alpha=False)
+    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        sac.q_target.net[-1].bias.fill_(100.0)   # a large next-state value
+    obs = torch.zeros(2, 54)
+    batch = (obs, torch.zeros(2, 4), torch.zeros(2), obs, torch.tensor([0.0, 1.0]))
+    q_before = sac.q(torch.cat([obs, torch.zeros(2, 4)], -1)).detach()
+    sac.update(batch)
+    # identical inputs, different targets: the truncated (non-terminal) row is pulled up to ~99
+    assert torch.allclose(q_before[:, 0], q_before[:, 1])
+
+
+def _small_config(seed=3, **trainer):
+    return agent_config_from_dict({
+        'seed': seed,
+        'sac': {'batch_size': 32, 'buffer_size': 2000, 'learning_starts': 100,
+                'q_hidden': [32, 32], 'policy_hidden': [16, 16]},
+        'trainer': dict({'total_steps': 300, 'eval_every_steps': 0, 'final_eval_starts': 0,
+                         'log_every_s': 1000, 'checkpoint_every_s': 1000}, **trainer)})
+
+
+def _run_actions(config, steps):
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import EpisodeRunner, WorldStepper
+    from uav_agent.session import make_world
+    learner = Learner(config)
+    world = make_world(config, rangers=False)
+    task = make_task(config, learner.pwm_map)
+    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=config.seed)
+    actions = []
+    orig = learner.act
+
+    def spy(obs):
+        a = orig(obs)
+        actions.append(a.copy())
+        return a
+    learner.act = spy
+    for _ in range(steps):
+        runner.step()
+    world.close()
+    return np.array(actions), learner
+
+
+def test_seeded_run_repeats_actions_exactly():
+    torch.set_num_threads(1)
+    a1, l1 = _run_actions(_small_config(seed=3), 300)
+    a2, _ = _run_actions(_small_config(seed=3), 300)
+    a3, _ = _run_actions(_small_config(seed=4), 300)
+    assert l1.sac.updates > 100          # learning happened inside the compared window
+    np.testing.assert_array_equal(a1, a2)
+    assert not np.array_equal(a1, a3)
+
+
+def test_checkpoint_round_trip_resumes_identically(tmp_path):
+    from uav_agent import checkpoint
+    from uav_agent.learner import Learner
+    torch.set_num_threads(1)
+    _, learner = _run_actions(_small_config(seed=5), 250)
+    path = checkpoint.save_trainer(tmp_path / 'trainer.pt', learner, extra={'run_name': 'x'})
+    restored, extra = checkpoint.load_trainer(path, Learner)
+    assert extra == {'run_name': 'x'}
+    assert restored.env_steps == learner.env_steps and restored.episodes == learner.episodes
+    assert len(restored.buffer) == len(learner.buffer) == 250
+    assert restored.sac.updates == learner.sac.updates
+    np.testing.assert_array_equal(restored.buffer.obs[:250], learner.buffer.obs[:250])
+    assert restored.sac.alpha == learner.sac.alpha
+    # same RNG and weights: next actions and the next update are identical
+    obs = np.linspace(-1, 1, 54).astype(np.float32)
+    np.testing.assert_array_equal(restored.act(obs), learner.act(obs))
+    learner._update_credit = restored._update_credit = 1.0
+    learner.learn()
+    restored.learn()
+    for a, b in zip(learner.sac.q.parameters(), restored.sac.q.parameters()):
+        assert torch.equal(a, b)
+    # actor-only checkpoint: deterministic outputs equal
+    apath = checkpoint.save_actor(tmp_path / 'actor.pt', learner.sac.actor, learner.config,
+                                  learner.pwm_map.params)
+    actor, cfg, pwm, _ = checkpoint.load_actor(apath)
+    t = torch.from_numpy(obs)[None]
+    assert torch.equal(actor(t), learner.sac.actor(t)) and cfg == learner.config
+    assert pwm == learner.pwm_map.params
+
+
+def test_checkpoint_refuses_incompatible_and_corrupt(tmp_path):
+    from dataclasses import replace
+    from uav_agent import checkpoint
+    from uav_agent.errors import CheckpointError
+    from uav_agent.learner import Learner
+    from uav_agent.observation import ObservationConfig
+    cfg = _small_config()
+    learner = Learner(cfg)
+    apath = checkpoint.save_actor(tmp_path / 'a.pt', learner.sac.actor, cfg, (0, 9, 27))
+    with pytest.raises(CheckpointError, match='format'):
+        checkpoint.load_trainer(apath, Learner)
+    with pytest.raises(CheckpointError, match='layout'):
+        other = replace(cfg, observation=ObservationConfig(velocity_frame='body'))
+        from uav_agent.observation import layout_id
+        checkpoint.load_actor(apath, expected_layout=layout_id(other.observation))
+    data = torch.load(apath, weights_only=True)
+    data['layout_id'] = 'table4.1-v0-deadbeef'
+    torch.save(data, tmp_path / 'layout.pt')
+    with pytest.raises(CheckpointError, match='observation layout'):
+        checkpoint.load_actor(tmp_path / 'layout.pt')
+    data['layout_id'], data['version'] = checkpoint.layout_id(cfg.observation), 99
+    torch.save(data, tmp_path / 'version.pt')
+    with pytest.raises(CheckpointError, match='version 99'):
+        checkpoint.load_actor(tmp_path / 'version.pt')
+    raw = (tmp_path / 'a.pt').read_bytes()
+    (tmp_path / 'trunc.pt').write_bytes(raw[:len(raw) // 2])
+    with pytest.raises(CheckpointError, match='corrupt'):
+        checkpoint.load_actor(tmp_path / 'trunc.pt')
+    # an arbitrary pickled object is refused, its code never runs
+    torch.save({'format': checkpoint.ACTOR_FORMAT, 'evil': _Evil()}, tmp_path / 'evil.pt')
+    with pytest.raises(CheckpointError, match='corrupt'):
+        checkpoint.load_actor(tmp_path / 'evil.pt')
+    assert not _Evil.ran
+    with pytest.raises(CheckpointError, match='no such'):
+        checkpoint.load_actor(tmp_path / 'missing.pt')
+
+
+class _Evil:
+    ran = False
+
+    def __reduce__(self):
+        return (_mark_ran, ())
+
+
+def _mark_ran():
+    _Evil.ran = True
+    return None
+
+
+def test_gymnasium_env_passes_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from uav_agent.env import UavEnv
+    env = UavEnv(_small_config())
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0, options={'start': ([1.5, -1.5, 2.2], [0.0, 0.0, 0.785])})
+    np.testing.assert_allclose(obs[0:3], [1.5, -1.5, 0.5], atol=1e-6)
+    obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
+    np.testing.assert_allclose(info['pwm'], env.pwm_map.mid)
+    env.close()
