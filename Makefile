@@ -22,14 +22,15 @@ lint: setup
 
 ## set up, then the main job: train SC0 through the graph, record the bag, write the report
 train: setup
-	@$(ENV) && bash scripts/train.sh $(ARGS)
+	@$(ENV) && RUN=$(RUN) bash scripts/train.sh $(ARGS)
 
 ## set up, then bring up the demo graph for a few seconds (talker + listener via the launcher)
 demo: setup
 	@$(ENV) && timeout -s INT 8 ros2 launch src/uav_common/launch/demo.yaml; test $$? -le 0 -o $$? -eq 124
 
+## every benchmark script, one after the other (figures of the README)
 bench: setup
-	@$(ENV) && bash scripts/bench.sh
+	@$(ENV) && for b in sim bag encoder agent; do python scripts/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf build install log

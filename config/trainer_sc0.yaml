@@ -11,9 +11,13 @@ observation:
   velocity_frame: world
 pwm_map:
   mode: hover                 # a = 0 hovers; 'original' = clip(100 a, 0, 100) of the thesis
-  hover_max_pwm: 0            # PWM at a = +1; 0 = 4.5 x hover (40.5 for the thesis airframe)
+  hover_max_pwm: 60           # PWM at a = +1 (thrust-to-weight ~4.7: room to right a 45 deg
+                              # tilt); 0 = 4.5 x hover (40.5 for the thesis airframe)
 task:
   max_distance: 19.5
+  # SC0 has no global limit (Table 5.1 enables UAV_Global_Limit from SC1 on; the original code
+  # ended SC0 episodes only by distance): leaving the flight limit does not end an SC0 episode.
+  terminate_outside_arena: false
   max_steps: 250
 trainer:
   total_steps: 150000

@@ -143,7 +143,7 @@ def ros_node():
 
 
 def spin_until(node, predicate, timeout):
-    """Spin ``node`` until ``predicate()`` is true or ``timeout`` [s] passes; returns the result."""
+    """Spin ``node`` until ``predicate()`` is true or ``timeout`` [s] passes; return the result."""
     from rclpy.executors import SingleThreadedExecutor
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)

@@ -18,7 +18,8 @@ setup(
     zip_safe=False,
     maintainer='uav_rl maintainers',
     maintainer_email='uav-rl@example.com',
-    description='Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, SAC, trainer and policy nodes, evaluation.',
+    description=('Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, '
+                 'SAC, trainer and policy nodes, evaluation.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -6,7 +6,6 @@ serves ``rt/reset`` (ResetEpisode) echoing the request into the response.
 """
 import sys
 
-import rclpy
 from rclpy.node import Node
 
 from uav_common.node_main import run_node
@@ -44,5 +43,4 @@ class Echo(Node):
 
 
 if __name__ == '__main__':
-    del rclpy
     sys.exit(run_node(Echo))

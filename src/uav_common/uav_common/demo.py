@@ -1,4 +1,4 @@
-"""A talker and a listener of ``uav_msgs/MotorCommand``: the smallest graph, for demos and tests."""
+"""A talker and a listener of ``uav_msgs/MotorCommand``: the smallest graph, for demos, tests."""
 import sys
 
 from uav_common import topics

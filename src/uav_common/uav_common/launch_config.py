@@ -22,7 +22,7 @@ Format (every key but ``nodes[*].package`` and ``nodes[*].executable`` optional)
 A malformed file raises :class:`LaunchConfigError` whose message is one line naming the file and
 the key.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import os
 from pathlib import Path
 import re

@@ -181,7 +181,7 @@ class Launcher:
 
 
 def main(argv=None):
-    """``launch FILE``: run a launch YAML. Exit 0 on a clean stop, 1 if a node died, 2 on bad input."""
+    """``launch FILE``: run a launch YAML; exit 0 clean stop, 1 a node died, 2 bad input."""
     parser = argparse.ArgumentParser(prog='launch', description=__doc__.splitlines()[0])
     parser.add_argument('file', help='launch YAML')
     args = parser.parse_args(argv)

@@ -7,7 +7,8 @@ def run_node(make_node, args=None, spin=None):
 
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
     rclpy's own signal handlers (SIGINT and SIGTERM in Jazzy) shut the context down, which wakes
-    a blocked ``spin`` (a Python-level handler would not run until the wait returned). Exceptions other than the shutdown ones
+    a blocked ``spin`` (a Python-level handler would not run until the wait returned).
+    Exceptions other than the shutdown ones
     propagate after cleanup so the process exits non-zero with a traceback.
     """
     import rclpy

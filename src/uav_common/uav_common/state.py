@@ -73,7 +73,7 @@ class StepState:
     """Mean reconstruction loss of the two images (float32 in the message)."""
 
     def copy(self):
-        """Deep copy (arrays copied)."""
+        """Return a deep copy: every array field copied."""
         out = StepState(**self.__dict__)
         for key, value in self.__dict__.items():
             if isinstance(value, np.ndarray):

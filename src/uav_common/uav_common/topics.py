@@ -37,7 +37,7 @@ CAMERA_TOPICS = (CAMERA_FRONT_IMAGE, CAMERA_FRONT_INFO, CAMERA_FLOOR_IMAGE, CAME
 
 
 def resolve(namespace: str, name: str) -> str:
-    """Return the absolute name of ``name`` under ``namespace`` (``'uav', 'odom'`` -> ``/uav/odom``).
+    """Return the absolute name of ``name`` under ``namespace`` ('uav', 'odom' -> /uav/odom).
 
     Absolute names (leading ``/``) are returned unchanged.
     """
