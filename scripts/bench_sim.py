@@ -10,7 +10,9 @@ Core: ``World.step`` at 240 Hz physics / 20 Hz control with hover PWM plus noise
 250 steps (episode horizon), for SC0..SC3 with sensors off / rangers / rangers + cameras.
 Sensors: direct timing of one ranger read (10 cones) and one camera render, per scenario.
 Node: ``sim_node`` in its own process and a minimal lock-step client here (subscribes to every
-step topic, rebuilds the StepState with ``uav_common.lockstep``, answers with a command).
+step topic, rebuilds the StepState with ``uav_common.lockstep``, answers with a command), once
+with message subscriptions (``StepCollector``, the baseline) and once raw (``RawStepCollector``
+on CDR bytes, command sent as bytes); ratios are to the message client of the same case.
 """
 import argparse
 import os
@@ -93,8 +95,8 @@ def _group_cpu(pgid):
     return total / os.sysconf('SC_CLK_TCK')
 
 
-def _node(scenario, cameras, seconds):
-    """Lock-step steps/s of sim_node with a minimal client in this process."""
+def _node(scenario, cameras, seconds, raw=False):
+    """Lock-step steps/s of sim_node with a minimal client in this process (``raw``: CDR)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from geometry_msgs.msg import PointStamped, PoseStamped
@@ -105,7 +107,8 @@ def _node(scenario, cameras, seconds):
 
     from uav_common import qos, topics
     from uav_common.convert import fill_command, fill_reset_request
-    from uav_common.lockstep import required_topics, StepCollector
+    from uav_common.cdr import command_bytes
+    from uav_common.lockstep import RawStepCollector, required_topics, StepCollector
 
     ns = 'bench'
     proc = subprocess.Popen(
@@ -120,7 +123,7 @@ def _node(scenario, cameras, seconds):
              topics.TARGET: PointStamped, topics.CAMERA_FRONT_IMAGE: Image,
              topics.CAMERA_FLOOR_IMAGE: Image}
     required = required_topics(images=cameras)
-    collector = StepCollector(required)
+    collector = (RawStepCollector if raw else StepCollector)(required)
     pub = node.create_publisher(MotorCommand, topics.resolve(ns, topics.MOTOR_COMMAND),
                                 qos.command_qos())
     cmd = MotorCommand()
@@ -131,13 +134,17 @@ def _node(scenario, cameras, seconds):
         state = collector.add(name, msg)
         if state is not None:
             count[0] += 1
-            pub.publish(fill_command(cmd, state.stamp_ns, pwm))
+            pub.publish(command_bytes(state.stamp_ns, pwm) if raw
+                        else fill_command(cmd, state.stamp_ns, pwm))
 
     for name in required:
         node.create_subscription(types[name], topics.resolve(ns, name),
-                                 lambda m, n=name: on_msg(n, m), qos.sensor_qos(qos.LOCKSTEP))
+                                 lambda m, n=name: on_msg(n, m), qos.sensor_qos(qos.LOCKSTEP),
+                                 raw=raw)
     client = node.create_client(ResetEpisode, topics.resolve(ns, topics.SRV_RESET))
-    try:     # ~1.5x the SingleThreadedExecutor's rate for a client with many subscriptions
+    # ~1.5x the SingleThreadedExecutor's rate for a client with many subscriptions; always spun
+    # with a finite timeout (rclpy 7.1.5: without one it busy-loops and serves nothing)
+    try:
         from rclpy.experimental.events_executor import EventsExecutor
         executor = EventsExecutor()
     except ImportError:
@@ -215,12 +222,16 @@ def main():
         print(f'{key:<26}' + ''.join(f'{costs[s][key]:>10.1f}' for s in costs))
     if not args.no_node:
         print('\nlock-step through sim_node (separate process) + minimal client')
-        print(f'{"case":<24}{"steps/s wall":>14}{"per CPU s":>11}{"sim us/step":>13}'
-              f'{"client us/step":>16}')
+        print(f'{"case":<24}{"client":<9}{"steps/s wall":>14}{"per CPU s":>11}'
+              f'{"sim us/step":>13}{"client us/step":>16}{"ratio (cpu)":>13}')
         for scenario, cameras in (('SC0', False), ('SC2', True)):
-            wall, cpu, sim_us, client_us = _node(scenario, cameras, args.node_seconds)
             label = f'{scenario} rangers' + (' + cameras' if cameras else '')
-            print(f'{label:<24}{wall:>14.0f}{cpu:>11.0f}{sim_us:>13.0f}{client_us:>16.0f}')
+            base = None
+            for raw in (False, True):
+                wall, cpu, sim_us, client_us = _node(scenario, cameras, args.node_seconds, raw)
+                base = base or cpu
+                print(f'{label:<24}{"raw" if raw else "messages":<9}{wall:>14.0f}{cpu:>11.0f}'
+                      f'{sim_us:>13.0f}{client_us:>16.0f}{cpu / base:>13.2f}')
     return 0
 
 

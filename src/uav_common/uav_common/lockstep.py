@@ -17,8 +17,14 @@ Example::
         act(state)                                   # publish the command stamped state.stamp_ns
     # in a timer:
     collector.check(time.monotonic(), timeout=5.0)  # raises StepTimeout naming missing topics
+
+Faster: :class:`RawStepCollector` takes the messages' serialized CDR bytes instead (subscribe with
+``create_subscription(..., raw=True)``) and parses only the fields a StepState needs
+(:func:`uav_common.cdr.state_from_wire`), which skips building Python message objects (about
+half of a minimal client's CPU per step; see the uav_sim README, "Lock-step throughput").
 """
 from uav_common import topics
+from uav_common.cdr import stamp_of, state_from_wire
 from uav_common.convert import stamp_to_ns, state_from_messages
 
 #: topic -> keyword of :func:`uav_common.convert.state_from_messages`
@@ -102,7 +108,7 @@ class StepCollector:
             self._created = now
         if topic not in self.required:
             return None
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp = self._stamp(msg)
         if self.last_stamp_ns is not None and stamp <= self.last_stamp_ns:
             return None
         group = self._pending.get(stamp)
@@ -126,11 +132,19 @@ class StepCollector:
             del self._first_seen[old]
             self.dropped += 1
         kwargs = {_KWARG[t]: m for t, m in group.items() if t in _KWARG}
-        state = state_from_messages(last_command=last_command, **kwargs)
+        state = self._build(last_command=last_command, **kwargs)
         self.completed += 1
         self.last_stamp_ns = stamp
         self._created = now
         return state
+
+    @staticmethod
+    def _stamp(msg):
+        return stamp_to_ns(msg.header.stamp)
+
+    @staticmethod
+    def _build(**kwargs):
+        return state_from_messages(**kwargs)
 
     def missing(self, stamp_ns=None):
         """Return the required topics not yet received for ``stamp_ns`` (default: oldest)."""
@@ -165,3 +179,18 @@ class StepCollector:
         self._first_seen.clear()
         self.last_stamp_ns = None
         self._created = now
+
+
+class RawStepCollector(StepCollector):
+    """:class:`StepCollector` for raw subscriptions: ``add(topic, data)`` takes CDR bytes.
+
+    Same API, counters and results (StepState equal to the message path's); the stamp is read
+    from the bytes (:func:`uav_common.cdr.stamp_of`) and the state built by
+    :func:`uav_common.cdr.state_from_wire`, which raises :class:`uav_common.cdr.CdrError` (a
+    ValueError) on malformed bytes. Use with ``node.create_subscription(msg_type, topic,
+    callback, qos, raw=True)``, whose callback receives ``bytes``; answer with
+    :func:`uav_common.cdr.command_bytes` (or a MotorCommand) to skip the conversion both ways.
+    """
+
+    _stamp = staticmethod(stamp_of)
+    _build = staticmethod(state_from_wire)

@@ -19,6 +19,16 @@ Clock: this node is the clock source. It publishes ``/clock`` from the world's s
 stamps every message with the world's time, not with its node clock, so it works with
 ``use_sim_time`` false (the default here) or true; its own timers use the steady (wall) clock
 because in lock-step sim time only advances when a command arrives.
+
+Hot path (see README "Lock-step throughput"): step messages are published as CDR bytes packed
+into preallocated templates (:class:`uav_common.cdr.WireStepMessages`; the same messages on the
+wire, without rclpy's Python -> C conversion), ``motors/command`` is taken raw, and in lock-step
+mode :meth:`SimNode.spin_lockstep` waits on a wait set holding only the command subscription and
+the ``sim/reset`` service; the other entities (parameter services, watchdog timer) are served by
+an executor every ``HOUSEKEEPING_PERIOD`` s. rclpy's EventsExecutor is not used: in rclpy 7.1.5
+its ``spin()`` / ``spin_once()`` without a timeout busy-loops and never answers services (found
+while profiling; ``spin_once(timeout_sec=x)`` works and costs about what this loop costs, but
+the loop does not depend on an experimental executor).
 """
 import sys
 import time
@@ -26,8 +36,12 @@ import time
 import numpy as np
 
 from uav_common import qos, topics
-from uav_common.convert import set_stamp, start_from_request, stamp_to_ns, StepMessages
+from uav_common.cdr import clock_bytes, command_from_wire, WireStepMessages
+from uav_common.convert import set_stamp, start_from_request
 from uav_common.node_main import run_node
+
+#: lock-step mode: period [s, wall] at which the executor serves everything but the hot path
+HOUSEKEEPING_PERIOD = 0.02
 
 
 def _descriptor(description, read_only=True, int_range=None, float_range=None,
@@ -112,6 +126,8 @@ def _make_node():
             if p['mode'] not in qos.MODES:
                 raise ValueError(f'parameter mode={p["mode"]!r} not one of {qos.MODES}')
             self._mode = p['mode']
+            self.lockstep = self._mode == qos.LOCKSTEP
+            """True in lock-step mode (``main`` then spins :meth:`spin_lockstep`)."""
             config = WorldConfig(
                 scenario=p['scenario'], airframe=p['airframe'], physics_hz=p['physics_hz'],
                 control_hz=p['control_hz'], camera_hz=p['camera_hz'], rangers=p['rangers'],
@@ -124,17 +140,19 @@ def _make_node():
             self._warn_after = float(p['lockstep_warn_after'])
             self.add_on_set_parameters_callback(self._on_set_parameters)
             front = self._world.cameras[0]
-            self._msgs = StepMessages(config.ranger_fov, config.ranger_max_range,
-                                      images=config.cameras, image_size=config.image_size,
-                                      focal_px=front.focal_px if front else None)
+            self._wire = WireStepMessages(config.ranger_fov, config.ranger_max_range,
+                                          images=config.cameras, image_size=config.image_size,
+                                          focal_px=front.focal_px if front else None)
             sensor_qos = qos.sensor_qos(self._mode)
-            self._pubs = [(self.create_publisher(type(m), name, sensor_qos), m)
-                          for name, m in self._msgs.items()]
+            self._pubs = [self.create_publisher(msg_type, name, sensor_qos)
+                          for name, msg_type in self._wire.topics()]
             self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.clock_qos())
-            self._clock_msg = ClockMsg()
-            self.create_subscription(MotorCommand, topics.MOTOR_COMMAND, self._on_command,
-                                     qos.command_qos())
-            self.create_service(ResetEpisode, topics.SRV_RESET, self._on_reset)
+            # raw: the callback gets the CDR bytes (parsed by uav_common.cdr.command_from_wire)
+            self._command_sub = self.create_subscription(
+                MotorCommand, topics.MOTOR_COMMAND, self._on_command, qos.command_qos(),
+                raw=True)
+            self._reset_srv = self.create_service(ResetEpisode, topics.SRV_RESET,
+                                                  self._on_reset)
             self._SceneError, self._InvalidCommand = SceneError, InvalidCommand
             self._StartState = StartState
             self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -169,21 +187,26 @@ def _make_node():
             return SetParametersResult(successful=True)
 
         def _publish_clock(self, stamp_ns):
-            set_stamp(self._clock_msg.clock, stamp_ns)
-            self._clock_pub.publish(self._clock_msg)
+            self._clock_pub.publish(clock_bytes(stamp_ns))
 
         def _publish(self, state):
             self._state = state
-            self._msgs.fill(state)
+            payloads = self._wire.fill(state)
             self._publish_clock(state.stamp_ns)
-            for pub, msg in self._pubs:
-                pub.publish(msg)
+            for pub, data in zip(self._pubs, payloads):
+                pub.publish(data)
             self._published_at = time.monotonic()
 
         # -------------------------------------------------------------- callbacks
-        def _on_command(self, msg):
+        def _on_command(self, data):
+            try:
+                stamp, pwm = command_from_wire(data)
+            except ValueError as exc:
+                self._rejected += 1
+                self.get_logger().error(f'rejected malformed motors/command: {exc} '
+                                        f'({self._rejected} so far)', throttle_duration_sec=2.0)
+                return
             if self._mode == qos.REALTIME:
-                pwm = np.asarray(msg.pwm, dtype=np.float64)
                 if not np.all(np.isfinite(pwm)):
                     self._rejected += 1
                     self.get_logger().error(
@@ -194,7 +217,6 @@ def _make_node():
                 self._pwm_at_ns = self._world.time_ns
                 self._cut = False
                 return
-            stamp = stamp_to_ns(msg.header.stamp)
             if self._state is None or stamp != self._state.stamp_ns:
                 self._ignored += 1
                 expected = 'none (call sim/reset first)' if self._state is None else \
@@ -204,7 +226,7 @@ def _make_node():
                     f'({self._ignored} ignored so far)', throttle_duration_sec=2.0)
                 return
             try:
-                state = self._world.step(msg.pwm)
+                state = self._world.step(pwm)
             except self._InvalidCommand as exc:
                 self._rejected += 1
                 self.get_logger().error(f'rejected command stamped {stamp}: {exc} '
@@ -265,6 +287,54 @@ def _make_node():
             response.target.x, response.target.y, response.target.z = state.target.tolist()
             return response
 
+        def spin_lockstep(self):
+            """Serve the lock-step hot path until shutdown (``run_node``'s ``spin``).
+
+            One wait set with the command subscription and the reset service, reused every
+            wait; the node's other entities go through a SingleThreadedExecutor every
+            ``HOUSEKEEPING_PERIOD`` s (at most that latency for parameter services and the
+            watchdog; the hot path itself is not delayed).
+            """
+            from rclpy.executors import SingleThreadedExecutor
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            context = self.context
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(self)
+            sub, srv = self._command_sub, self._reset_srv
+            sub_handle, srv_handle = sub.handle, srv.handle
+            request_type, response_type = srv.srv_type.Request, srv.srv_type.Response
+            msg_type = sub.msg_type
+            wait_set = _rclpy.WaitSet(1, 0, 0, 0, 1, 0, context.handle)
+            timeout_ns = int(HOUSEKEEPING_PERIOD * 1e9)
+            housekeeping_at = time.monotonic() + HOUSEKEEPING_PERIOD
+            try:
+                while context.ok():
+                    with sub_handle, srv_handle:
+                        wait_set.clear_entities()
+                        wait_set.add_subscription(sub_handle)
+                        wait_set.add_service(srv_handle)
+                        wait_set.wait(timeout_ns)
+                        if wait_set.is_ready('subscription', 0):
+                            taken = sub_handle.take_message(msg_type, True)
+                            if taken is not None:
+                                self._on_command(taken[0])
+                        if wait_set.is_ready('service', 0):
+                            taken = srv_handle.service_take_request(request_type)
+                            if taken is not None:
+                                request, header = taken
+                                srv.send_response(self._on_reset(request, response_type()),
+                                                  header)
+                    now = time.monotonic()
+                    if now >= housekeeping_at:
+                        housekeeping_at = now + HOUSEKEEPING_PERIOD
+                        executor.spin_once(timeout_sec=0.0)
+            except Exception:
+                if context.ok():
+                    raise           # a real error; a shutdown race just ends the loop
+            finally:
+                executor.remove_node(self)
+                executor.shutdown(timeout_sec=0.0)
+
         def destroy_node(self):
             """Close the world, then destroy the node."""
             self._world.close()
@@ -275,4 +345,13 @@ def _make_node():
 
 def main(args=None):
     """Entry point of ``sim_node``."""
-    sys.exit(run_node(_make_node, args))
+    sys.exit(run_node(_make_node, args, spin=_spin))
+
+
+def _spin(node):
+    """Lock-step: the hot loop; real-time: the plain executor."""
+    import rclpy
+    if node.lockstep:
+        node.spin_lockstep()
+    else:
+        rclpy.spin(node)
