@@ -37,7 +37,7 @@ class GraphStepper:
         deserialised while the caller runs its gradient update (torch releases the GIL in its
         kernels); the caller then only waits on a condition variable. Call :meth:`close`.
         """
-        from uav_common.lockstep import StepCollector
+        from uav_common.lockstep import RawStepCollector
         from uav_msgs.msg import MotorCommand
         from uav_msgs.srv import ResetEpisode
         from uav_agent.trainer_node import message_types
@@ -45,13 +45,15 @@ class GraphStepper:
         self.executor = executor
         self.timeout_s = float(timeout_s)
         self.reset_timeout_s = float(reset_timeout_s or max(10.0, timeout_s))
-        self.collector = StepCollector(required_topics)
+        # raw subscriptions: the step's CDR bytes go straight into a StepState (uav_common.cdr),
+        # no Python message objects on the hot path (about half the client's CPU per step)
+        self.collector = RawStepCollector(required_topics)
         self._complete = collections.deque(maxlen=8)
         self._last_cmd = np.zeros(4, dtype=np.float32)
         self._cv = threading.Condition()
         sensor_qos = qos.sensor_qos(qos.LOCKSTEP)
         self._subs = [node.create_subscription(message_types()[name], name,
-                                               self._callback(name), sensor_qos)
+                                               self._callback(name), sensor_qos, raw=True)
                       for name in required_topics]
         self._pub = node.create_publisher(MotorCommand, topics.MOTOR_COMMAND, qos.command_qos())
         self._client = node.create_client(ResetEpisode, topics.SRV_RESET)
