@@ -11,7 +11,7 @@ cd "$ROOT"
 RUN="${RUN:-sc0_$(date +%Y%m%d_%H%M%S)}"
 ros2 run uav_agent trainer --ros-args -p run_name:="$RUN" "$@"
 REPORT="runs/$RUN/report"
-evaluate --policy "runs/$RUN/actor.pt" --scenario SC0 --out "$REPORT"
+ros2 run uav_agent evaluate --policy "runs/$RUN/actor.pt" --scenario SC0 --out "$REPORT"
 python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png"
 cat <<DONE
 

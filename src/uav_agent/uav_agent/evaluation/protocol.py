@@ -226,12 +226,14 @@ class ActorPolicy(Policy):
         from uav_agent.observation import ObservationBuilder, OBS_DIM
         from uav_agent.task import Task
 
-        self.actor, self.config, (offset, scale), self.meta = load_actor(path)
+        from uav_agent.action import PwmMap
+        self.actor, self.config, pwm_params, self.meta = load_actor(path)
         obs_cfg = self.config.observation
         if stage is not None:
             obs_cfg = dataclasses.replace(obs_cfg, stage=stage)
-        self.task = Task(self.config.task, ObservationBuilder(obs_cfg, offset, scale))
-        self.offset, self.scale = float(offset), float(scale)
+        # the checkpoint's own PWM map: the policy acts as it was trained
+        self.pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
+        self.task = Task(self.config.task, ObservationBuilder(obs_cfg, self.pwm_map))
         self._torch = torch
         self._obs = torch.zeros(1, OBS_DIM)
         self._pwm = np.zeros(4, dtype=np.float32)
@@ -249,8 +251,7 @@ class ActorPolicy(Policy):
         self._fresh = False
         with self._torch.inference_mode():
             a = self.actor(self._obs)[0].numpy()
-        np.clip(self.offset + self.scale * a, 0.0, 100.0, out=self._pwm)
-        return self._pwm
+        return self.pwm_map.to_pwm(a, out=self._pwm)
 
 
 def _start_state(start):

@@ -1,0 +1,65 @@
+"""`evaluate` on a real SAC actor checkpoint: the report's figures equal the trainer's own eval."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from uav_agent.config import agent_config_from_dict
+
+
+def _actor_checkpoint(tmp_path, seed=5):
+    from uav_agent import checkpoint
+    from uav_agent.learner import Learner
+    cfg = agent_config_from_dict({
+        'seed': seed, 'sac': {'batch_size': 32, 'buffer_size': 2000, 'learning_starts': 100,
+                              'q_hidden': [32, 32], 'policy_hidden': [16, 16]},
+        'trainer': {'total_steps': 300, 'eval_every_steps': 0, 'final_eval_starts': 0}})
+    learner = Learner(cfg)
+    path = checkpoint.save_actor(tmp_path / 'actor.pt', learner.sac.actor, cfg,
+                                 learner.pwm_map.params)
+    return path, learner
+
+
+def test_protocol_actor_scores_equal_the_trainer_evaluation(tmp_path):
+    from uav_agent.evaluation import metrics, protocol
+    from uav_agent.loop import corner_starts, evaluate, WorldStepper
+    from uav_agent.learner import make_task
+    from uav_agent.session import make_world
+    path, learner = _actor_checkpoint(tmp_path)
+    starts = corner_starts()[::54]          # 4 of the 216 corners
+    world = make_world(learner.config)
+    task = make_task(learner.config, learner.pwm_map)
+    actor = learner.sac.actor
+
+    def act(obs):
+        with torch.inference_mode():
+            return actor(torch.from_numpy(obs)[None])[0].numpy()
+    ref = evaluate(act, WorldStepper(world), task, learner.pwm_map, starts)
+    policy = protocol.ActorPolicy(path)
+    specs = [protocol.EpisodeSpec(label=f'c{i}', seed=None, start=s)
+             for i, s in enumerate(starts)]
+    trajs = protocol.run_in_process(policy, specs, world, learner.config.task)
+    world.close()
+    per, summary = metrics.evaluate_episodes(trajs)
+    assert summary.episodes == ref.episodes == 4
+    assert summary.mean['mean_distance'] == pytest.approx(ref.mean_distance, rel=1e-9)
+    assert summary.mean['episode_return'] == pytest.approx(ref.mean_return, rel=1e-9)
+    assert np.isclose(summary.rates['survival_rate'], ref.survival_rate)
+
+
+def test_evaluate_cli_on_an_actor_checkpoint_and_a_corrupt_one(tmp_path):
+    path, _ = _actor_checkpoint(tmp_path)
+    res = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy',
+                          str(path), '--scenario', 'SC0', '--limit', '2', '--out',
+                          str(tmp_path / 'rep')], capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert 'SAC actor' in (tmp_path / 'rep' / 'report.md').read_text()
+    bad = tmp_path / 'bad.pt'
+    bad.write_bytes(path.read_bytes()[:100] if hasattr(path, 'read_bytes')
+                    else open(path, 'rb').read()[:100])
+    res = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy',
+                          str(bad), '--out', str(tmp_path / 'rep2')], capture_output=True,
+                         text=True, timeout=240)
+    assert res.returncode == 2 and 'bad.pt' in res.stderr, res.stderr
