@@ -25,8 +25,13 @@ def make_traj(position, target=(0.0, 0.0, 1.7), dt=0.05, rates=None, pwm=None, r
 
 
 def test_core_does_not_import_rclpy():
-    import uav_agent.evaluation.metrics  # noqa: F401
-    assert 'rclpy' not in sys.modules
+    # in a fresh interpreter: other tests of the session import rclpy themselves
+    import subprocess
+    code = ('import sys, uav_agent.evaluation.metrics, uav_agent.evaluation.plots, '
+            'uav_agent.evaluation.report; assert "rclpy" not in sys.modules, "rclpy imported"')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
 
 
 def test_straight_path_has_efficiency_one_and_spl_one():

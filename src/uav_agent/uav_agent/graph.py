@@ -122,6 +122,39 @@ class GraphStepper:
         self._spin_until(lambda: self._client.service_is_ready() or give_up(), timeout_s)
         return self._client.service_is_ready()
 
+    def wait_for_recorder(self, timeout_s, report_topic=None, recorder_name='recorder',
+                          settle_s=0.5):
+        """Wait until a recorder subscribes to every topic of a step (nothing lost at start).
+
+        The recorder discovers topics by polling, so the first messages of a run could be
+        published before it subscribed. True once the node ``recorder_name`` subscribes to every
+        step topic, ``pose``, ``/clock``, ``motors/command`` and ``report_topic`` (the
+        ``agent/episode`` publisher, optional); False on timeout.
+        """
+        from uav_common.topics import CLOCK, MOTOR_COMMAND, POSE
+        names = [self.node.resolve_topic_name(n) for n in
+                 (*self.collector.required, POSE, CLOCK, MOTOR_COMMAND)]
+        if report_topic is not None:
+            names.append(report_topic.topic_name)
+
+        def recorded(name):
+            return any(info.node_name == recorder_name
+                       for info in self.node.get_subscriptions_info_by_topic(name))
+        if not self._spin_until(lambda: all(recorded(n) for n in names), timeout_s):
+            return False
+        # the graph shows the recorder's readers before every writer (the sim's among them) has
+        # matched them; a volatile reliable writer drops what it publishes before the match
+        self._spin_until(lambda: False, settle_s)
+        return True
+
+    def drain(self, publishers, timeout_s=5.0):
+        """Before the graph stops: wait until ``publishers`` were acknowledged by every reliable
+        subscriber (the recorder among them), then give the recorder a moment to take them."""
+        from rclpy.duration import Duration
+        for pub in publishers:
+            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        time.sleep(0.3)  # > the recorder's take period and the sim's last publish
+
     def reset(self, seed=None, start=None, target=None):
         """Call ``sim/reset`` (seed, optional start, target); returns the first StepState.
 

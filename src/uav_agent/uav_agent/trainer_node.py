@@ -182,6 +182,11 @@ def _train(node: TrainerNode):
                                         f'{node.params["startup_timeout_s"]:g} s: is the sim '
                                         'up?')
             return 1
+        if bag is not None and not stepper.wait_for_recorder(node.params['startup_timeout_s'],
+                                                             node.report_pub):
+            node.get_logger().warn('the recorder did not subscribe to every step topic within '
+                                   f'{node.params["startup_timeout_s"]:g} s: the bag may miss '
+                                   'the first messages')
         eval_stepper = None
         if node.params['eval_in_process']:
             eval_stepper = WorldStepper(sess.make_world(cfg, rangers=cfg.observation.stage !=
@@ -197,6 +202,8 @@ def _train(node: TrainerNode):
                 return f'the graph exited (launcher code {graph_proc.returncode})'
             return stop['flag'] or not node.context.ok()
         summary = session.run(should_stop=should_stop)
+        if bag is not None:  # every command and report of the run lands in the bag
+            stepper.drain([stepper._pub, node.report_pub])
         for line in sess.summary_text(summary, bag=bag):
             log(line)
         if summary.stop_reason.startswith('the graph exited'):

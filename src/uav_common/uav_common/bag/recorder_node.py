@@ -22,6 +22,7 @@ import sys
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy.logging
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -90,13 +91,18 @@ class RecorderNode(Node):
         self._subs = {}
         self._takes = []        # (subscription, writer handle) for _take_all
         self._sub_node = None
+        # Wall-clock timers: with use_sim_time (the whole graph runs with it) a ROS-time timer
+        # would not fire while sim time stands still, e.g. before the first lock-step step, and
+        # topics would be discovered only once the run had started (their first messages lost).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         if cfg.take_period_s > 0:
             self._sub_node = Node(f'{self.get_name()}_subscriptions',
                                   namespace=self.get_namespace(), context=self.context)
-            self.create_timer(cfg.take_period_s, self._take_all)
+            self.create_timer(cfg.take_period_s, self._take_all, clock=steady)
         self._skipped = set()
-        self.create_timer(cfg.discovery_period_s, self._discover)
-        self.create_timer(min(0.25, cfg.writer.chunk_max_age_s / 2), self._writer.tick)
+        self.create_timer(cfg.discovery_period_s, self._discover, clock=steady)
+        self.create_timer(min(0.25, cfg.writer.chunk_max_age_s / 2), self._writer.tick,
+                          clock=steady)
         self.get_logger().info(f'recording to {self._writer.files[0]}')
         self._discover()
 
