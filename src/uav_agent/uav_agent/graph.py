@@ -148,8 +148,10 @@ class GraphStepper:
         return True
 
     def drain(self, publishers, timeout_s=5.0):
-        """Before the graph stops: wait until ``publishers`` were acknowledged by every reliable
-        subscriber (the recorder among them), then give the recorder a moment to take them."""
+        """Wait until every reliable subscriber acknowledged ``publishers``; then a moment more.
+
+        Called before the graph stops, so the recorder holds (and takes) the last messages.
+        """
         from rclpy.duration import Duration
         for pub in publishers:
             pub.wait_for_all_acked(Duration(seconds=timeout_s))
