@@ -123,7 +123,7 @@ def main():
           f'{graph[False]:8.1f} | ratio {graph[False] / inproc[False]:.2f}')
     print(f'training (fast), steps/s:    in-process {inproc[True]:8.1f} | graph '
           f'{graph[True]:8.1f} | ratio {graph[True] / inproc[True]:.2f} (target >= 0.9)')
-    print(f'graph, spin thread (trainer default): stepping {background[False]:8.1f} | '
+    print(f'graph, spin thread (background_spin:=true): stepping {background[False]:8.1f} | '
           f'training {background[True]:8.1f} | training ratio '
           f'{background[True] / inproc[True]:.2f}')
 

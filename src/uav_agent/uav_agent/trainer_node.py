@@ -95,7 +95,9 @@ class TrainerNode(Node):
             'observation_timeout_s': p('observation_timeout_s', -1.0, 'lock-step observation '
                                        'timeout [s] (-1 = keep)', floating_point_range=[
                                            FloatingPointRange(from_value=-1.0, to_value=600.0)]),
-            'background_spin': p('background_spin', True, 'take messages in a spin thread '
+            # default off: with raw subscriptions, taking the step between updates keeps the
+            # graph at the in-process rate (bench_agent: ratio 1.00 vs 0.74 with the thread)
+            'background_spin': p('background_spin', False, 'take messages in a spin thread '
                                  'while the gradient update runs (else between updates)'),
             'startup_timeout_s': p('startup_timeout_s', 60.0, 'wait for sim/reset at start [s]',
                                    floating_point_range=[FloatingPointRange(from_value=1.0,
