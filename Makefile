@@ -26,7 +26,7 @@ train: setup
 
 ## set up, then bring up the demo graph for a few seconds (talker + listener via the launcher)
 demo: setup
-	@$(ENV) && timeout -s INT 8 ros2 launch src/uav_common/launch/demo.yaml; test $$? -le 0 -o $$? -eq 124
+	@$(ENV) && { timeout -s INT 8 ros2 launch src/uav_common/launch/demo.yaml || [ $$? -eq 124 ]; }
 
 ## every benchmark script, one after the other (figures of the README)
 bench: setup

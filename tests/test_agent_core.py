@@ -1,4 +1,5 @@
 """Agent core: observation layout and masks, reward, end of episode, PWM map, config."""
+from pathlib import Path
 import subprocess
 import sys
 
@@ -206,3 +207,14 @@ def test_root_configs_load():
     root = Path(__file__).resolve().parents[1] / 'config'
     c = load_agent_config(root / 'trainer_sc0.yaml')
     assert c.scenario == 'SC0' and c.airframe == 'thesis'
+
+
+def test_a_config_file_with_a_duplicate_key_is_refused(tmp_path):
+    from uav_agent.config import load_agent_config
+    from uav_agent.errors import AgentConfigError
+    path = tmp_path / 'dup.yaml'
+    path.write_text('pwm_map:\n  mode: hover\n  hover_max_pwm: 60\n  hover_max_pwm: 0\n')
+    with pytest.raises(AgentConfigError, match=r"dup.yaml.*duplicate key 'hover_max_pwm'"):
+        load_agent_config(path)
+    for name in ('trainer_sc0.yaml', 'trainer_sc0_thesis.yaml'):  # the shipped ones load
+        load_agent_config(Path(__file__).resolve().parents[1] / 'config' / name)

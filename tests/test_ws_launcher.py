@@ -78,6 +78,8 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
     (GOOD.replace('shutdown_timeout: 5.0', 'shutdown_timeout: -1'), 'shutdown_timeout'),
     (GOOD.replace('namespace: uav\nshutdown', 'namespace: [uav\nshutdown'), 'line'),
     ('nodes: []\n', 'nodes'),
+    (GOOD.replace('shutdown_timeout: 5.0', 'shutdown_timeout: 5.0\nshutdown_timeout: 1.0'),
+     "duplicate key 'shutdown_timeout'"),
 ])
 def test_bad_launch_files_give_one_line_naming_file_and_key(tmp_path, text, key):
     import subprocess

@@ -17,6 +17,8 @@ import json
 
 import yaml
 
+from uav_common import yaml_strict
+
 from uav_agent.action import PwmMapConfig
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import ObservationConfig
@@ -140,7 +142,7 @@ def load_agent_config(path):
     """Read a YAML file into an :class:`AgentConfig` (errors name the file and key)."""
     try:
         with open(path) as f:
-            data = yaml.safe_load(f)
+            data = yaml_strict.safe_load(f)
     except OSError as exc:
         raise AgentConfigError(f'{path}: cannot read: {exc.strerror}') from None
     except yaml.YAMLError as exc:

@@ -29,6 +29,8 @@ import re
 
 import yaml
 
+from uav_common import yaml_strict
+
 _NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 _NS_RE = re.compile(r'^/?([A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*)?$')
 
@@ -200,7 +202,7 @@ def load_launch(path):
     except OSError as exc:
         raise LaunchConfigError(f'{path}: cannot read: {exc.strerror}') from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml_strict.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f'line {mark.line + 1}' if mark is not None else '<yaml>'
