@@ -17,7 +17,6 @@ agent's own functions, so the scores are those the agent trains on):
 Pure Python (numpy, torch only for an actor); no rclpy.
 """
 from dataclasses import dataclass
-import math
 from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -26,6 +25,7 @@ from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
 from uav_agent.loop import corner_starts
 from uav_agent.task import EndReason, end_reason, reward, TaskConfig
+from uav_common.convert import quat_to_rpy
 
 SCENARIOS = ('SC0', 'SC1', 'SC2', 'SC3')
 #: EndReason -> metrics end-reason name
@@ -93,15 +93,6 @@ def build_protocol(config: ProtocolConfig) -> List[EpisodeSpec]:
         idx = np.linspace(0, len(specs) - 1, config.limit).round().astype(int)
         specs = [specs[i] for i in idx]
     return specs
-
-
-def quat_to_rpy(q):
-    """Roll, pitch, yaw [rad] (ZYX) of quaternion (x, y, z, w), (3,) float64."""
-    x, y, z, w = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
 
 
 class TrajectoryRecorder:
