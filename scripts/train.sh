@@ -11,12 +11,16 @@ cd "$ROOT"
 RUN="${RUN:-sc0_$(date +%Y%m%d_%H%M%S)}"
 ros2 run uav_agent trainer --ros-args -p run_name:="$RUN" "$@"
 REPORT="runs/$RUN/report"
-ros2 run uav_agent evaluate --policy "runs/$RUN/actor.pt" --scenario SC0 --out "$REPORT"
+# the actor selected by the held-out periodic check (actor_best.pt), else the last one
+ACTOR="runs/$RUN/actor_best.pt"
+[ -f "$ACTOR" ] || ACTOR="runs/$RUN/actor.pt"
+ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --out "$REPORT"
 python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png"
 cat <<DONE
 
 [train] run $RUN finished
-  actor checkpoint:  runs/$RUN/actor.pt      (fly it: ros2 run uav_agent policy --ros-args -r __ns:=/uav -p checkpoint:=runs/$RUN/actor.pt)
+  actor checkpoint:  $ACTOR      (fly it: ros2 run uav_agent policy --ros-args -r __ns:=/uav -p checkpoint:=$ACTOR)
+  last actor:        runs/$RUN/actor.pt
   trainer state:     runs/$RUN/trainer.pt    (resume: make train RUN=$RUN)
   bag (all topics):  bags/$RUN/
   logs:              runs/$RUN/tb (TensorBoard), runs/$RUN/episodes.csv

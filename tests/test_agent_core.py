@@ -172,6 +172,35 @@ def test_pwm_map_modes():
         PwmMap(PwmMapConfig('hover'), hover_pwm=0.0)
 
 
+def test_pwm_map_smooth_is_one_cubic_with_the_hover_points():
+    from uav_agent.action import PwmMap, PwmMapConfig
+    from uav_agent.errors import AgentConfigError
+    m = PwmMap(PwmMapConfig('smooth', 60.0), hover_pwm=9.0)
+    a = np.array([-1.0, 0.0, 1.0, 0.5], np.float32)
+    # c1 = 9 (hover slope default = h), c2 = (60 - 18) / 2 = 21, c3 = 30 - 9 = 21
+    np.testing.assert_allclose(m.to_pwm(a), [0, 9, 60, 9 + 4.5 + 5.25 + 2.625], rtol=1e-6)
+    grid = np.linspace(-1, 1, 401, dtype=np.float32)
+    pwm = np.concatenate([m.to_pwm(grid[i:i + 4]) for i in range(0, 400, 4)])
+    assert np.all(np.diff(pwm) > 0)                       # increasing, no kink to cross
+    eps = 1e-3                                            # one slope through hover
+    up = (m.to_pwm(np.full(4, eps, np.float32)) - 9.0) / eps
+    down = (9.0 - m.to_pwm(np.full(4, -eps, np.float32))) / eps
+    np.testing.assert_allclose(up, down, rtol=0.01)
+    np.testing.assert_allclose(m.to_action(pwm), grid[:400], atol=1e-5)
+    again = PwmMap.from_params(m.config, m.params)
+    np.testing.assert_array_equal(again.to_pwm(a), m.to_pwm(a))
+    # the mean PWM of a noisy action centred on hover stays near hover (the hover map's
+    # kink puts it 1.3 PWM above at sigma 0.08)
+    noise = np.tanh(np.random.default_rng(0).normal(0, 0.08, (4000, 4))).astype(np.float32)
+    kinked = PwmMap(PwmMapConfig('hover', 60.0), hover_pwm=9.0)
+    bias = [np.mean([mm.to_pwm(x) for x in noise]) - 9.0 for mm in (m, kinked)]
+    assert abs(bias[0]) < 0.3 < 1.0 < bias[1]
+    with pytest.raises(AgentConfigError, match='not increasing'):
+        PwmMap(PwmMapConfig('smooth', 60.0, hover_slope=1.0), hover_pwm=9.0)
+    with pytest.raises(AgentConfigError, match='not increasing'):
+        PwmMap(PwmMapConfig('smooth', 60.0, hover_slope=80.0), hover_pwm=9.0)
+
+
 def test_thesis_preset_is_table_4_2():
     from uav_agent.sac import preset
     t = preset('thesis')

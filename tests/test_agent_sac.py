@@ -1,4 +1,6 @@
 """Agent core: SAC updates, replay buffer, seeded determinism, checkpoints, Gymnasium env."""
+import csv
+
 import numpy as np
 import pytest
 import torch
@@ -204,3 +206,40 @@ def test_gymnasium_env_passes_check_env():
     obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
     np.testing.assert_allclose(info['pwm'], env.pwm_map.mid)
     env.close()
+
+
+def test_session_keeps_best_actor_selected_on_held_out_starts(tmp_path):
+    """Periodic checks on sampled (not corner) starts pick actor_best.pt; the final test runs
+    the 216-corner protocol on it and on the last actor, and resume keeps the selection."""
+    import json
+    from uav_agent import checkpoint
+    from uav_agent.loop import corner_starts
+    from uav_agent.session import TrainingSession, make_world
+    from uav_agent.loop import WorldStepper
+    torch.set_num_threads(1)
+    cfg = _small_config(seed=6, total_steps=400, eval_every_steps=100, eval_starts=3,
+                        final_eval_starts=2, run_dir=str(tmp_path), run_name='best')
+    world = make_world(cfg, rangers=False)
+    session = TrainingSession(cfg, WorldStepper(world))
+    corners = {tuple(np.r_[p, r]) for p, r in corner_starts()}
+    held_out = [tuple(np.r_[p, r]) for p, r in session._eval_starts]
+    assert len(held_out) == 3 and not corners & set(held_out)
+    summary = session.run()
+    run = tmp_path / 'best'
+    evals = list(csv.DictReader(open(run / 'evals.csv')))
+    assert [int(e['env_steps']) for e in evals] == [100, 200, 300, 400]
+    assert {e['starts'] for e in evals} == {'sampled'}
+    # the best row by (survived, -mean distance) is the one whose actor was kept
+    best_row = max(evals, key=lambda e: (round(float(e['survival_rate']) * 3),
+                                         -float(e['mean_distance'])))
+    _, _, _, meta = checkpoint.load_actor(run / 'actor_best.pt')
+    assert meta['env_steps'] == int(best_row['env_steps']) == session.best['env_steps']
+    assert summary.best_actor_checkpoint == str(run / 'actor_best.pt')
+    final = json.loads((run / 'final_eval.json').read_text())
+    assert final['best']['episodes'] == final['last']['episodes'] == 2
+    assert summary.final_eval['mean_distance'] == final['best']['mean_distance']
+    if session.best['env_steps'] != 400:     # a different actor: its own score
+        assert summary.final_eval_last['mean_distance'] == final['last']['mean_distance']
+    resumed = TrainingSession(cfg, WorldStepper(world), resume=str(run / 'trainer.pt'))
+    assert resumed.best == session.best
+    world.close()

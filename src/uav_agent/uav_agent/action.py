@@ -17,6 +17,19 @@ Modes (``PwmMapConfig.mode``):
   the vehicle. The top matters: with 3 h (PWM 27, thrust-to-weight 2.2) SAC rarely recovered
   from the double 45 deg corner-start tilts; 4.5 h (PWM 40, thrust-to-weight 3.4) did (81 %
   vs 33 % of those starts after ~40 k steps, seed 1).
+- ``smooth``: the same three points as ``hover`` (a = -1, 0, +1 -> 0, h, ``hover_max_pwm``)
+  joined by one cubic with slope ``hover_slope`` [PWM per unit a] at a = 0 (0 = h)::
+
+      pwm = h + c1 a + c2 a^2 + c3 a^3,   c1 = hover_slope,
+      c2 = (high + low - 2 h) / 2,        c3 = (high - low) / 2 - c1
+
+  The ``hover`` map has a kink at the operating point: its slope is (high - h) above hover and
+  h below (51 vs 9 PWM per unit for the thesis airframe), so a Gaussian action centred on 0
+  flies on average c2 sigma^2-like more thrust than its mean (about +1.3 PWM, +10 % thrust at
+  sigma 0.08) and the deterministic policy (the mean, as evaluated) is biased low. The cubic
+  has one slope at hover (the fine control) and little curvature there (bias 0.1 PWM at the
+  same sigma), and keeps the range of ``hover``. The config is refused if the cubic is not
+  increasing on [-1, 1].
 
 Output is always clipped to [0, 100]. :meth:`PwmMap.to_action` inverts the map (used to put the
 last command back into action units for the observation).
@@ -29,7 +42,8 @@ from uav_agent.errors import AgentConfigError
 
 PWM_MIN = 0.0
 PWM_MAX = 100.0
-MODES = ('original', 'affine', 'hover')
+MODES = ('original', 'affine', 'hover', 'smooth')
+_INVERSE_GRID = 8193
 
 
 @dataclass(frozen=True)
@@ -39,7 +53,9 @@ class PwmMapConfig:
     mode: str = 'hover'
     """One of ``original``, ``affine``, ``hover`` (module doc)."""
     hover_max_pwm: float = 0.0
-    """Hover mode only: PWM at a = +1 [%]; 0 = min(4.5 x hover PWM, 100)."""
+    """Hover and smooth modes: PWM at a = +1 [%]; 0 = min(4.5 x hover PWM, 100)."""
+    hover_slope: float = 0.0
+    """Smooth mode only: d PWM / d a at a = 0 [PWM per unit action]; 0 = the hover PWM."""
 
 
 class PwmMap:
@@ -51,10 +67,10 @@ class PwmMap:
             low, mid, high = -100.0, 0.0, 100.0
         elif config.mode == 'affine':
             low, mid, high = 0.0, 50.0, 100.0
-        elif config.mode == 'hover':
+        elif config.mode in ('hover', 'smooth'):
             if not (0.0 < hover_pwm < PWM_MAX):
-                raise AgentConfigError(f'pwm_map.mode hover needs a hover PWM in (0, 100), '
-                                       f'got {hover_pwm!r}')
+                raise AgentConfigError(f'pwm_map.mode {config.mode} needs a hover PWM in '
+                                       f'(0, 100), got {hover_pwm!r}')
             high = config.hover_max_pwm if config.hover_max_pwm > 0 else min(4.5 * hover_pwm,
                                                                              PWM_MAX)
             if not (hover_pwm < high <= PWM_MAX):
@@ -64,10 +80,29 @@ class PwmMap:
         else:
             raise AgentConfigError(f'pwm_map.mode: unknown mode {config.mode!r}; '
                                    f'expected one of {MODES}')
+        self._set(config, low, mid, high)
+
+    def _set(self, config, low, mid, high):
         self.config = config
         self.low, self.mid, self.high = float(low), float(mid), float(high)
         self._neg = self.mid - self.low
         self._pos = self.high - self.mid
+        self._cubic = None
+        if config.mode == 'smooth':
+            c1 = config.hover_slope if config.hover_slope > 0 else self.mid - self.low
+            c2 = (self.high + self.low - 2.0 * self.mid) / 2.0
+            c3 = (self.high - self.low) / 2.0 - c1
+            grid = np.linspace(-1.0, 1.0, _INVERSE_GRID)
+            slope = c1 + 2.0 * c2 * grid + 3.0 * c3 * grid * grid
+            if config.hover_slope < 0 or slope.min() <= 0.0:
+                raise AgentConfigError(
+                    f'pwm_map.hover_slope={config.hover_slope!r}: the smooth map through PWM '
+                    f'{self.low:.4g}, {self.mid:.4g}, {self.high:.4g} is not increasing on '
+                    f'[-1, 1] with that slope (it must lie in (0, {self.high - self.low:.4g}) '
+                    'and fit the curvature)')
+            self._cubic = (np.float32(c1), np.float32(c2), np.float32(c3))
+            self._grid_a = grid
+            self._grid_pwm = self.mid + grid * (c1 + grid * (c2 + grid * c3))
 
     @property
     def params(self):
@@ -78,9 +113,7 @@ class PwmMap:
     def from_params(cls, config, params):
         """Rebuild from :attr:`params` (as stored in an actor checkpoint)."""
         m = cls(PwmMapConfig('affine'))
-        m.config = config
-        m.low, m.mid, m.high = (float(v) for v in params)
-        m._neg, m._pos = m.mid - m.low, m.high - m.mid
+        m._set(config, *(float(v) for v in params))
         return m
 
     def to_pwm(self, action, out=None):
@@ -88,17 +121,30 @@ class PwmMap:
         if out is None:
             out = np.empty(4, dtype=np.float32)
         a = np.asarray(action, dtype=np.float32)
-        np.multiply(a, np.where(a < 0.0, self._neg, self._pos), out=out, casting='unsafe')
+        if self._cubic is not None:
+            c1, c2, c3 = self._cubic
+            np.multiply(a, c1 + a * (c2 + a * c3), out=out, casting='unsafe')
+        else:
+            np.multiply(a, np.where(a < 0.0, self._neg, self._pos), out=out, casting='unsafe')
         out += self.mid
         np.clip(out, PWM_MIN, PWM_MAX, out=out)
         return out
 
     def to_action(self, pwm):
-        """PWM [%] -> action units (inverse of the map; float32, same shape)."""
+        """PWM [%] -> action units (inverse of the map; float32, same shape).
+
+        Smooth mode: interpolated on a dense table of the cubic (error < 1e-6 in a).
+        """
+        if self._cubic is not None:
+            return np.interp(np.asarray(pwm, dtype=np.float64), self._grid_pwm,
+                             self._grid_a).astype(np.float32)
         d = np.asarray(pwm, dtype=np.float32) - self.mid
         return (d / np.where(d < 0.0, self._neg, self._pos)).astype(np.float32)
 
     def describe(self):
         """Short text for logs."""
-        return (f'{self.config.mode}: a = -1, 0, +1 -> PWM {self.low:.4g}, {self.mid:.4g}, '
-                f'{self.high:.4g} (clipped to [0, 100])')
+        text = (f'{self.config.mode}: a = -1, 0, +1 -> PWM {self.low:.4g}, {self.mid:.4g}, '
+                f'{self.high:.4g}')
+        if self._cubic is not None:
+            text += f' (cubic, slope {float(self._cubic[0]):.4g} at a = 0)'
+        return text + ' (clipped to [0, 100])'

@@ -39,7 +39,16 @@ class TrainerConfig:
     eval_every_steps: int = 25_000
     """Deterministic evaluation every this many steps (0 = only at the end)."""
     eval_starts: int = 24
-    """Corner starts used by periodic evaluations (a fixed spread of the 216); 216 = all."""
+    """Starts of each periodic evaluation."""
+    eval_set: str = 'sampled'
+    """Starts of periodic evaluations: ``sampled`` = held out, drawn once from the scenario's
+    training start grid with ``eval_seed`` (the selection check); ``corners`` = a fixed
+    spread of the 216 corner starts (then the final test is not independent of selection)."""
+    eval_seed: int = 1000
+    """Seed of the held-out evaluation starts."""
+    keep_best: bool = True
+    """Save the actor of the best periodic evaluation (most survived, then least mean
+    distance) as ``actor_best.pt``; the final evaluation tests it beside the last actor."""
     final_eval_starts: int = 216
     """Corner starts of the evaluation at the end of training (0 = none)."""
     checkpoint_every_s: float = 120.0
@@ -52,6 +61,12 @@ class TrainerConfig:
     """Wall time to wait for a lock-step observation before the episode is cut [s]."""
     torch_threads: int = 1
     """torch intra-op threads (1: the sim needs the other core)."""
+
+    def __post_init__(self):
+        """Validate choices."""
+        if self.eval_set not in ('sampled', 'corners'):
+            raise AgentConfigError(f"trainer.eval_set: {self.eval_set!r} is not 'sampled' or "
+                                   "'corners'")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
 """Learning-curve figure of a run: episode return vs environment steps and vs wall time.
 
 ``python -m uav_agent.curve runs/<run> docs/figures/sc0_learning_curve.png`` reads the run's
-``episodes.csv`` (and ``evals.csv`` when present) and writes a PNG with two panels. No rclpy.
+``episodes.csv`` (and ``evals.csv`` when present) and writes a PNG: return vs steps and vs wall
+time, and, with evaluations, their mean distance to target below (the target of 0.36 m
+marked). No rclpy.
 """
 import argparse
 import csv
@@ -30,21 +32,34 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
     k = min(window, len(ret))
     smooth = np.convolve(ret, np.ones(k) / k, mode='valid')
     evals = _read(run_dir / 'evals.csv') if (run_dir / 'evals.csv').is_file() else []
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for ax, x, label in ((axes[0], steps, 'environment steps'),
-                         (axes[1], wall, 'wall time [min]')):
+    which = evals[0].get('starts', 'corner') if evals else ''
+    rows_n = 2 if evals else 1
+    fig, axes = plt.subplots(rows_n, 2, figsize=(11, 4 * rows_n), sharex='col', squeeze=False)
+    for col, (x, label) in enumerate(((steps, 'environment steps'), (wall, 'wall time [min]'))):
+        ax = axes[0][col]
         ax.plot(x, ret, '.', ms=2, alpha=0.3, color='tab:blue', label='episode return')
         ax.plot(x[k - 1:], smooth, color='tab:blue', label=f'mean of {k} episodes')
         if evals:
-            ex = np.array([float(e['env_steps']) if x is steps else float(e['wall_s']) / 60.0
+            ex = np.array([float(e['env_steps']) if col == 0 else float(e['wall_s']) / 60.0
                            for e in evals])
             ax.plot(ex, [float(e['mean_return']) for e in evals], 'o-', color='tab:red',
-                    label='deterministic eval (corner starts)')
+                    label=f'deterministic eval ({which} starts)')
+            dx = axes[1][col]
+            dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', color='tab:red',
+                    label='eval: mean distance to target')
+            dx.axhline(0.36, color='gray', lw=0.8, ls='--', label='0.36 m (original policy)')
+            dx.set_yscale('log')
+            dx.set_xlabel(label)
+            dx.grid(alpha=0.3, which='both')
+        else:
+            ax.set_xlabel(label)
         ax.axhline(375.0, color='gray', lw=0.8, ls='--', label='maximum 375')
-        ax.set_xlabel(label)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel('episode return (eq. 4.3)')
-    axes[0].legend(loc='lower right', fontsize=8)
+    axes[0][0].set_ylabel('episode return (eq. 4.3)')
+    axes[0][0].legend(loc='lower right', fontsize=8)
+    if evals:
+        axes[1][0].set_ylabel('mean distance over the episode [m]')
+        axes[1][0].legend(loc='upper right', fontsize=8)
     fig.suptitle(title or f'SC0 learning curve: {run_dir.name}')
     fig.tight_layout()
     out_png = Path(out_png)

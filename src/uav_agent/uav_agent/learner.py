@@ -26,7 +26,7 @@ def hover_pwm_of(airframe_name):
 
 def make_pwm_map(config: AgentConfig):
     """Build the :class:`PwmMap` of a config (reads the airframe's hover PWM when needed)."""
-    hover = hover_pwm_of(config.airframe) if config.pwm_map.mode == 'hover' else 0.0
+    hover = hover_pwm_of(config.airframe) if config.pwm_map.mode in ('hover', 'smooth') else 0.0
     return PwmMap(config.pwm_map, hover)
 
 

@@ -2,16 +2,20 @@
 
 Used by the in-process path (:func:`train_in_process`) and by the trainer node (which passes its
 graph stepper and a log function). Files of a run under ``<run_dir>/<run_name>/``:
-``trainer.pt`` (full state, resume), ``actor.pt`` (deployment), ``episodes.csv`` (one row per
-episode: env steps, wall s, return, steps, end reason, mean distance), ``evals.csv``,
-``tb/`` (TensorBoard scalars), ``config.json``. No rclpy.
+``trainer.pt`` (full state, resume), ``actor.pt`` (the latest actor), ``actor_best.pt`` (the
+actor of the best periodic evaluation on held-out starts: the one to deploy), ``episodes.csv``
+(one row per episode: env steps, wall s, return, steps, end reason, mean distance),
+``evals.csv``, ``final_eval.json`` (the 216 corner starts, best and last actor), ``tb/``
+(TensorBoard scalars), ``config.json``. No rclpy.
 """
 import csv
 from dataclasses import dataclass, replace
+import json
 import os
 from pathlib import Path
 import time
 
+import numpy as np
 import torch
 
 from uav_agent import checkpoint
@@ -35,6 +39,10 @@ class Summary:
     stop_reason: str
     final_eval: dict
     tensorboard_dir: str
+    best_actor_checkpoint: str = ''
+    """``actor_best.pt`` when a periodic evaluation selected one, else empty."""
+    final_eval_last: dict = None
+    """Final evaluation of the last actor when the best one is a different actor."""
 
 
 class TrainingSession:
@@ -49,8 +57,10 @@ class TrainingSession:
         """
         torch.set_num_threads(max(1, config.trainer.torch_threads))
         self.log = log or (lambda text: None)
+        resume_extra = None
         if resume is not None:
             self.learner, extra = checkpoint.load_trainer(resume, Learner)
+            resume_extra = extra
             # the budget of the resumed run comes from the caller's config
             self.learner.config = replace(self.learner.config, trainer=config.trainer)
             run_name = run_name or extra.get('run_name')
@@ -88,6 +98,11 @@ class TrainingSession:
         self._recent = []
         self.timeouts = 0
         self.last_eval = None
+        self.best_path = str(self.dir / 'actor_best.pt')
+        self.best = (resume_extra or {}).get('best')
+        """Score and step of the actor in ``actor_best.pt`` (None until an evaluation)."""
+        self._eval_starts = self._periodic_starts()
+        self._periodic_at = None
 
     def _on_episode(self, stats):
         lr = self.learner
@@ -101,39 +116,103 @@ class TrainingSession:
         if self._user_on_episode is not None:
             self._user_on_episode(stats)
 
-    def evaluate(self, n_starts):
-        """Deterministic evaluation on ``n_starts`` corner starts (spread over the 216)."""
-        starts = spread(corner_starts(), n_starts)
-        res = evaluate(self.learner.act_deterministic, self.eval_stepper, self.eval_task,
-                       self.learner.pwm_map, starts)
+    def _periodic_starts(self):
+        tc = self.config.trainer
+        if tc.eval_set == 'corners':
+            return spread(corner_starts(), tc.eval_starts)
+        from uav_sim.sampler import sample_pose
+        from uav_sim.scene import load_scene
+        scene = load_scene(self.config.scenario)
+        rng = np.random.default_rng(tc.eval_seed)
+        return [sample_pose(scene, 'discretized_uniform', rng) for _ in range(tc.eval_starts)]
+
+    def _run_eval(self, act_fn, starts):
+        res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts)
         # the training episode in flight was interrupted when both share one stepper
         if self.eval_stepper is self.stepper:
             self.runner._obs = None
+        return res
+
+    def periodic_eval(self):
+        """Evaluate on the held-out starts; keep the actor if it is the best so far."""
+        what = self.config.trainer.eval_set
+        res = self._evaluate_logged(self.learner.act_deterministic, self._eval_starts, what)
+        self._periodic_at = self.learner.env_steps
+        score = [res.survived, -res.mean_distance]
+        if self.config.trainer.keep_best and (self.best is None or score > self.best['score']):
+            lr = self.learner
+            checkpoint.save_actor(self.best_path, lr.sac.actor, self.config, lr.pwm_map.params,
+                                  meta={'env_steps': lr.env_steps, 'run_name': self.run_name,
+                                        'selected_by': f'{res.episodes} {what} starts'})
+            self.best = {'score': score, 'env_steps': lr.env_steps,
+                         'mean_distance': res.mean_distance, 'survived': res.survived,
+                         'episodes': res.episodes}
+            self.log(f'new best actor at {lr.env_steps} steps -> {self.best_path}')
+        return res
+
+    def evaluate(self, n_starts):
+        """Deterministic evaluation of the current actor on ``n_starts`` corner starts."""
+        return self._evaluate_logged(self.learner.act_deterministic,
+                                     spread(corner_starts(), n_starts), 'corner')
+
+    def _evaluate_logged(self, act_fn, starts, what, tag='eval', row=True):
+        res = self._run_eval(act_fn, starts)
         lr = self.learner
-        self.tb.add_scalar('eval/survival_rate', res.survival_rate, lr.env_steps)
-        self.tb.add_scalar('eval/mean_distance', res.mean_distance, lr.env_steps)
-        self.tb.add_scalar('eval/mean_return', res.mean_return, lr.env_steps)
-        new = not (self.dir / 'evals.csv').exists()
-        with open(self.dir / 'evals.csv', 'a', newline='') as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(['env_steps', 'wall_s', 'episodes', 'survival_rate', 'mean_distance',
-                            'worst_mean_distance', 'mean_return'])
-            w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
-                        f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
-                        f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}'])
+        self.tb.add_scalar(f'{tag}/survival_rate', res.survival_rate, lr.env_steps)
+        self.tb.add_scalar(f'{tag}/mean_distance', res.mean_distance, lr.env_steps)
+        self.tb.add_scalar(f'{tag}/mean_return', res.mean_return, lr.env_steps)
+        if row:
+            new = not (self.dir / 'evals.csv').exists()
+            with open(self.dir / 'evals.csv', 'a', newline='') as f:
+                w = csv.writer(f)
+                if new:
+                    w.writerow(['env_steps', 'wall_s', 'episodes', 'survival_rate',
+                                'mean_distance', 'worst_mean_distance', 'mean_return', 'starts'])
+                w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
+                            f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
+                            f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}', what])
         self.last_eval = res
-        self.log(f'eval at {lr.env_steps} steps on {res.episodes} corner starts: survived '
+        self.log(f'{tag} at {lr.env_steps} steps on {res.episodes} {what} starts: survived '
                  f'{res.survived}/{res.episodes}, mean distance {res.mean_distance:.3f} m '
                  f'(worst {res.worst_mean_distance:.3f}), return {res.mean_return:.1f}, '
                  f'ends {res.end_reasons}')
         return res
 
+    def final_evaluation(self, n_starts):
+        """Test on ``n_starts`` corner starts: the best actor (if selected) and the last one.
+
+        Returns (result of the actor to deploy, result of the last actor or None when the
+        best is the last); writes ``final_eval.json``.
+        """
+        starts = spread(corner_starts(), n_starts)
+        last = self._evaluate_logged(self.learner.act_deterministic, starts, 'corner',
+                                     tag='final/last', row=False)
+        out = {'last': dict(last.__dict__, env_steps=self.learner.env_steps,
+                            actor=self.actor_path)}
+        chosen, other = last, None
+        if self.best is not None and self.best['env_steps'] != self.learner.env_steps:
+            actor, _, _, _ = checkpoint.load_actor(self.best_path)
+            obs_t = torch.zeros(1, self.learner.sac.obs_dim)
+
+            def act(obs):
+                with torch.inference_mode():
+                    obs_t[0].copy_(torch.from_numpy(obs))
+                    return actor(obs_t)[0].numpy().copy()
+            best = self._evaluate_logged(act, starts, 'corner', tag='final/best', row=False)
+            out['best'] = dict(best.__dict__, env_steps=self.best['env_steps'],
+                               actor=self.best_path, selection=self.best)
+            chosen, other = best, last
+        elif self.best is not None:
+            out['best'] = dict(out['last'], actor=self.best_path, selection=self.best)
+        (self.dir / 'final_eval.json').write_text(json.dumps(out, indent=1))
+        return chosen, other
+
     def save(self):
         """Write the trainer and actor checkpoints (atomic)."""
         lr = self.learner
         self._ep_file.flush()
-        checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name})
+        checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name,
+                                                              'best': self.best})
         checkpoint.save_actor(self.actor_path, lr.sac.actor, self.config, lr.pwm_map.params,
                               meta={'env_steps': lr.env_steps, 'run_name': self.run_name})
 
@@ -175,17 +254,20 @@ class TrainingSession:
                 self._progress(rate)
                 last_log, steps_at_log = now, lr.env_steps
             if next_eval is not None and lr.env_steps >= next_eval:
-                self.evaluate(tc.eval_starts)
+                self.periodic_eval()
                 next_eval += tc.eval_every_steps
             if now - last_ckpt >= tc.checkpoint_every_s:
                 self.save()
                 last_ckpt = time.monotonic()
             stop = self._budget_left(t_start)
         wall = lr.elapsed_s()
+        if stop in ('step budget', 'time budget') and tc.eval_every_steps and tc.keep_best \
+                and self._periodic_at != lr.env_steps:
+            self.periodic_eval()       # the last actor competes for best too
         self.save()
-        final = None
+        final = final_last = None
         if stop in ('step budget', 'time budget') and tc.final_eval_starts:
-            final = self.evaluate(tc.final_eval_starts)
+            final, final_last = self.final_evaluation(tc.final_eval_starts)
             self.save()
         self.tb.flush()
         self.tb.close()
@@ -194,7 +276,9 @@ class TrainingSession:
                        actor_checkpoint=self.actor_path, env_steps=lr.env_steps,
                        episodes=lr.episodes, updates=lr.sac.updates, wall_s=wall,
                        stop_reason=stop, tensorboard_dir=self.tb_dir,
-                       final_eval=final.__dict__ if final is not None else {})
+                       final_eval=final.__dict__ if final is not None else {},
+                       best_actor_checkpoint=self.best_path if self.best else '',
+                       final_eval_last=final_last.__dict__ if final_last is not None else None)
 
     def _progress(self, rate):
         lr = self.learner
@@ -223,14 +307,21 @@ def summary_text(summary: Summary, bag=None):
     lines = [f'training finished ({summary.stop_reason}): {summary.env_steps} steps, '
              f'{summary.episodes} episodes, {summary.updates} updates, {summary.wall_s:.0f} s',
              f'  trainer checkpoint: {summary.trainer_checkpoint}',
-             f'  actor checkpoint:   {summary.actor_checkpoint}',
+             f'  actor checkpoint:   {summary.actor_checkpoint} (last)',
              f'  tensorboard logs:   {summary.tensorboard_dir}',
              f'  episode log:        {os.path.join(summary.run_dir, "episodes.csv")}']
+    if summary.best_actor_checkpoint:
+        lines.append(f'  best actor:         {summary.best_actor_checkpoint} (deploy this)')
     if bag:
         lines.append(f'  bag:                {bag}')
     if summary.final_eval:
         e = summary.final_eval
-        lines.append(f'  final eval: survived {e["survived"]}/{e["episodes"]} corner starts, '
+        who = 'best actor' if summary.best_actor_checkpoint else 'actor'
+        lines.append(f'  final eval ({who}): survived {e["survived"]}/{e["episodes"]} corner '
+                     f'starts, mean distance {e["mean_distance"]:.3f} m')
+    if summary.final_eval_last:
+        e = summary.final_eval_last
+        lines.append(f'  final eval (last actor): survived {e["survived"]}/{e["episodes"]}, '
                      f'mean distance {e["mean_distance"]:.3f} m')
     return lines
 
