@@ -243,3 +243,43 @@ def test_session_keeps_best_actor_selected_on_held_out_starts(tmp_path):
     resumed = TrainingSession(cfg, WorldStepper(world), resume=str(run / 'trainer.pt'))
     assert resumed.best == session.best
     world.close()
+
+
+def test_target_entropy_anneals_linearly_after_learning_starts():
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.sac import target_entropy_at
+    c = preset('fast', learning_starts=1000, target_entropy=-4.0, target_entropy_end=-12.0,
+               entropy_anneal_steps=10_000)
+    assert [target_entropy_at(c, n) for n in (0, 1000, 6000, 11_000, 50_000)] == \
+        [-4.0, -4.0, -8.0, -12.0, -12.0]
+    assert target_entropy_at(preset('fast'), 10 ** 6) == preset('fast').target_entropy
+    with pytest.raises(AgentConfigError, match='entropy_anneal_steps'):
+        preset('fast', entropy_anneal_steps=-1)
+
+
+def test_failed_starts_are_retried_with_the_configured_probability():
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import EpisodeRunner, WorldStepper
+    from uav_agent.session import make_world
+    cfg = _small_config(seed=8)
+    learner = Learner(cfg)
+    world = make_world(cfg, rangers=False)
+    task = make_task(cfg, learner.pwm_map)
+    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=cfg.seed, retry_failed=0.5)
+    episodes = []                   # (first position, first rpy, terminated) per episode
+    orig = task.reset
+
+    def spy(state):
+        from uav_common.convert import quat_to_rpy
+        episodes.append([state.position.copy(), quat_to_rpy(state.orientation), None])
+        return orig(state)
+    task.reset = spy
+    runner.on_episode = lambda stats: episodes[-1].__setitem__(2, stats.terminated)
+    while learner.episodes < 40:     # random actions: nearly every episode crashes
+        runner.step()
+    world.close()
+    pairs = list(zip(episodes[:-1], episodes[1:]))
+    same = [np.allclose(a[0], b[0]) and np.allclose(a[1], b[1], atol=1e-6) for a, b in pairs]
+    after_fail = [s for (a, _), s in zip(pairs, same) if a[2]]
+    assert runner.retries == sum(after_fail) and 8 <= runner.retries <= 32   # ~half of ~39
+    assert not any(s for (a, _), s in zip(pairs, same) if not a[2])      # only failures

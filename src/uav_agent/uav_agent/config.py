@@ -57,6 +57,9 @@ class TrainerConfig:
     """Directory under which each run gets ``<run_dir>/<run_name>/`` (checkpoints, logs)."""
     run_name: str = ''
     """Run name; empty = ``<scenario>-<preset>-s<seed>-<time>``."""
+    retry_failed: float = 0.0
+    """Probability that a training episode ended by a terminal state is followed by one from
+    the same start and target (uav_agent.loop.EpisodeRunner); 0 = off."""
     observation_timeout_s: float = 5.0
     """Wall time to wait for a lock-step observation before the episode is cut [s]."""
     torch_threads: int = 1
@@ -64,6 +67,9 @@ class TrainerConfig:
 
     def __post_init__(self):
         """Validate choices."""
+        if not 0.0 <= self.retry_failed < 1.0:
+            raise AgentConfigError(f'trainer.retry_failed must be in [0, 1), got '
+                                   f'{self.retry_failed}')
         if self.eval_set not in ('sampled', 'corners'):
             raise AgentConfigError(f"trainer.eval_set: {self.eval_set!r} is not 'sampled' or "
                                    "'corners'")

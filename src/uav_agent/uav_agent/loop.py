@@ -115,20 +115,41 @@ class EpisodeRunner:
     ``on_episode(stats)`` is called at every episode end (including cut episodes).
     """
 
-    def __init__(self, learner, stepper, task, on_episode=None, seed=None):
-        """``seed`` is passed to the first reset only (the world's stream continues after)."""
+    def __init__(self, learner, stepper, task, on_episode=None, seed=None, retry_failed=0.0):
+        """``seed`` is passed to the first reset only (the world's stream continues after).
+
+        ``retry_failed``: probability that an episode ended by a terminal state (collision,
+        too far, outside the arena) is followed by one from the same start and target, drawn
+        from the learner's RNG (so a seeded run stays reproducible). The starts the policy
+        fails on are rare in the start grid (a 45 deg double tilt low over the floor is 0.3 %
+        of the draws); retrying them is a minimal form of prioritised start replay.
+        """
         self.learner = learner
         self.stepper = stepper
         self.task = task
         self.on_episode = on_episode
+        self.retry_failed = float(retry_failed)
         self._seed = seed
         self._obs = None
         self._pwm = np.zeros(4, dtype=np.float32)
         self.last_stats = None
+        self.retries = 0
+        """Episodes started again from a failed start."""
+        self._start = None
+        self._retry = None
 
     def _reset(self):
-        state = self.stepper.reset(seed=self._seed)
+        retry, self._retry = self._retry, None
+        if retry is not None:
+            self.retries += 1
+            state = self.stepper.reset(start=retry[0], target=retry[1])
+        else:
+            state = self.stepper.reset(seed=self._seed)
         self._seed = None
+        if self.retry_failed > 0:
+            from uav_common.convert import quat_to_rpy
+            self._start = ((np.array(state.position, float), quat_to_rpy(state.orientation)),
+                           np.array(state.target, float))
         self._obs = self.task.reset(state)
 
     def step(self):
@@ -158,5 +179,8 @@ class EpisodeRunner:
         self.learner.episodes += 1
         self.last_stats = stats
         self._obs = None
+        if self.retry_failed > 0 and stats.terminated and self._start is not None and \
+                self.learner.np_rng.random() < self.retry_failed:
+            self._retry = self._start
         if self.on_episode is not None:
             self.on_episode(stats)

@@ -61,8 +61,19 @@ class SACConfig:
     """Tune the temperature towards ``target_entropy`` (modern only)."""
     target_entropy: float = -4.0
     """Target policy entropy [nats] (-|A|)."""
+    target_entropy_end: float = -4.0
+    """Target entropy reached after ``entropy_anneal_steps`` of learning [nats]."""
+    entropy_anneal_steps: int = 0
+    """Environment steps after ``learning_starts`` over which the target entropy moves
+    linearly from ``target_entropy`` to ``target_entropy_end`` (0 = constant). A noisy policy
+    settles elsewhere than its mean: annealing lets the deterministic policy (as evaluated)
+    hover where the stochastic one learnt to."""
     grad_clip: float = 0.0
     """Global-norm gradient clip of every network, 0 = off."""
+    actor_ema: float = 0.0
+    """Polyak factor of an averaged copy of the actor, updated after every actor step (0 =
+    off). When on, the averaged actor is the deterministic policy: evaluation, the best-actor
+    selection and the deployment checkpoint use it; exploration keeps the online actor."""
 
     def __post_init__(self):
         """Validate values."""
@@ -85,6 +96,11 @@ class SACConfig:
             if getattr(self, key) not in ACTIVATIONS:
                 raise AgentConfigError(f'sac.{key}: {getattr(self, key)!r} not in '
                                        f'{sorted(ACTIVATIONS)}')
+        if self.entropy_anneal_steps < 0:
+            raise AgentConfigError(f'sac.entropy_anneal_steps must be >= 0, got '
+                                   f'{self.entropy_anneal_steps}')
+        if not 0.0 <= self.actor_ema < 1.0:
+            raise AgentConfigError(f'sac.actor_ema must be in [0, 1), got {self.actor_ema}')
         if self.num_q < 1:
             raise AgentConfigError(f'sac.num_q must be >= 1, got {self.num_q}')
         object.__setattr__(self, 'policy_hidden', tuple(int(h) for h in self.policy_hidden))
@@ -223,6 +239,11 @@ class SAC:
         self.generator = generator
         c = config
         self.actor = Actor(obs_dim, act_dim, c.policy_hidden, c.policy_activation, generator)
+        self.actor_avg = None
+        if c.actor_ema > 0:
+            self.actor_avg = Actor(obs_dim, act_dim, c.policy_hidden, c.policy_activation)
+            self.actor_avg.load_state_dict(self.actor.state_dict())
+            self.actor_avg.requires_grad_(False)
         n_q = 2 if c.variant == 'modern' else c.num_q
         self.q = Critic(n_q, obs_dim + act_dim, c.q_hidden, c.q_activation, generator)
         if c.variant == 'modern':
@@ -246,6 +267,8 @@ class SAC:
         self.alpha_opt = adam([self.log_alpha]) if self.log_alpha.requires_grad else None
         self.updates = 0
         """Gradient steps taken."""
+        self.target_entropy = c.target_entropy
+        """Target entropy in use (the learner anneals it, see ``entropy_anneal_steps``)."""
         self._obs_t = torch.zeros(1, obs_dim)
         self.last_info = {}
         """Losses of the last update as 0-d tensors (no .item() sync on the hot path)."""
@@ -255,12 +278,17 @@ class SAC:
         """Current temperature (float)."""
         return float(self.log_alpha.detach().exp())
 
+    @property
+    def policy(self):
+        """The deterministic policy's actor: the averaged one when ``actor_ema`` is on."""
+        return self.actor_avg if self.actor_avg is not None else self.actor
+
     def act(self, obs, deterministic=False, out=None):
         """One action (act_dim,) float32 in [-1, 1] for obs (obs_dim,) float32."""
         with torch.inference_mode():
             self._obs_t[0].copy_(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
             if deterministic:
-                a = self.actor(self._obs_t)
+                a = self.policy(self._obs_t)
             else:
                 a, _ = self.actor.sample(self._obs_t, self.generator)
         a = a[0].numpy()
@@ -303,7 +331,7 @@ class SAC:
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
             if self.alpha_opt is not None:
-                alpha_loss = -(self.log_alpha * (logp.detach() + c.target_entropy)).mean()
+                alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
                 self.alpha_opt.zero_grad(set_to_none=True)
                 alpha_loss.backward()
                 self.alpha_opt.step()
@@ -332,6 +360,8 @@ class SAC:
             self.last_info = {'loss/q': q_loss.detach(), 'loss/v': v_loss.detach(),
                               'loss/actor': actor_loss.detach(), 'q/mean': q_pi.detach().mean(),
                               'entropy': -logp.detach().mean()}
+        if self.actor_avg is not None:
+            _polyak(self.actor_avg, self.actor, c.actor_ema)
         self.updates += 1
         return self.last_info
 
@@ -342,11 +372,21 @@ class SAC:
                'q_opt': self.q_opt}
         if self.q_target is not None:
             out['q_target'] = self.q_target
+        if self.actor_avg is not None:
+            out['actor_avg'] = self.actor_avg
         if self.v is not None:
             out.update(v=self.v, v_target=self.v_target, v_opt=self.v_opt)
         if self.alpha_opt is not None:
             out['alpha_opt'] = self.alpha_opt
         return out
+
+
+def target_entropy_at(config: SACConfig, env_steps):
+    """Target entropy of the schedule after ``env_steps`` environment steps [nats]."""
+    if config.entropy_anneal_steps <= 0:
+        return config.target_entropy
+    f = min(1.0, max(0.0, (env_steps - config.learning_starts) / config.entropy_anneal_steps))
+    return config.target_entropy + f * (config.target_entropy_end - config.target_entropy)
 
 
 def default_generator(seed):

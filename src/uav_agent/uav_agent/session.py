@@ -85,7 +85,8 @@ class TrainingSession:
         self.eval_task = make_task(self.config, self.learner.pwm_map)
         self._user_on_episode = on_episode
         self.runner = EpisodeRunner(self.learner, stepper, self.task, self._on_episode,
-                                    seed=self.config.seed if resume is None else None)
+                                    seed=self.config.seed if resume is None else None,
+                                    retry_failed=tc.retry_failed)
         from torch.utils.tensorboard import SummaryWriter
         self.tb_dir = str(self.dir / 'tb')
         self.tb = SummaryWriter(self.tb_dir)
@@ -141,7 +142,7 @@ class TrainingSession:
         score = [res.survived, -res.mean_distance]
         if self.config.trainer.keep_best and (self.best is None or score > self.best['score']):
             lr = self.learner
-            checkpoint.save_actor(self.best_path, lr.sac.actor, self.config, lr.pwm_map.params,
+            checkpoint.save_actor(self.best_path, lr.sac.policy, self.config, lr.pwm_map.params,
                                   meta={'env_steps': lr.env_steps, 'run_name': self.run_name,
                                         'selected_by': f'{res.episodes} {what} starts'})
             self.best = {'score': score, 'env_steps': lr.env_steps,
@@ -213,7 +214,7 @@ class TrainingSession:
         self._ep_file.flush()
         checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name,
                                                               'best': self.best})
-        checkpoint.save_actor(self.actor_path, lr.sac.actor, self.config, lr.pwm_map.params,
+        checkpoint.save_actor(self.actor_path, lr.sac.policy, self.config, lr.pwm_map.params,
                               meta={'env_steps': lr.env_steps, 'run_name': self.run_name})
 
     def _budget_left(self, t_start):
@@ -296,6 +297,8 @@ class TrainingSession:
             self.tb.add_scalar(k, v, lr.env_steps)
         self.tb.add_scalar('train/steps_per_s', rate, lr.env_steps)
         self.tb.add_scalar('train/alpha', lr.sac.alpha, lr.env_steps)
+        self.tb.add_scalar('train/target_entropy', lr.sac.target_entropy, lr.env_steps)
+        self.tb.add_scalar('train/retried_starts', self.runner.retries, lr.env_steps)
         self._recent = self._recent[-20:]
         self.log(f'steps {lr.env_steps} | {rate:.0f} steps/s | episodes {lr.episodes} | '
                  f'return(last 20) {ret:.1f} | alpha {lr.sac.alpha:.3f} | updates '
