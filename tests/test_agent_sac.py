@@ -257,6 +257,20 @@ def test_target_entropy_anneals_linearly_after_learning_starts():
         preset('fast', entropy_anneal_steps=-1)
 
 
+def test_learning_rate_decays_linearly_and_reaches_every_optimiser():
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.sac import lr_at
+    c = preset('fast', learning_starts=0, lr=1e-3, lr_end=1e-4, lr_decay_steps=900)
+    assert [round(lr_at(c, n), 9) for n in (0, 450, 900, 5000)] == [1e-3, 5.5e-4, 1e-4, 1e-4]
+    assert lr_at(preset('fast'), 10 ** 6) == preset('fast').lr
+    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    sac.set_lr(2e-4)
+    groups = [g for o in (sac.actor_opt, sac.q_opt, sac.alpha_opt) for g in o.param_groups]
+    assert {g['lr'] for g in groups} == {2e-4}
+    with pytest.raises(AgentConfigError, match='lr_end'):
+        preset('fast', lr_end=0.0)
+
+
 def test_failed_starts_are_retried_with_the_configured_probability():
     from uav_agent.learner import Learner, make_task
     from uav_agent.loop import EpisodeRunner, WorldStepper
@@ -283,3 +297,19 @@ def test_failed_starts_are_retried_with_the_configured_probability():
     after_fail = [s for (a, _), s in zip(pairs, same) if a[2]]
     assert runner.retries == sum(after_fail) and 8 <= runner.retries <= 32   # ~half of ~39
     assert not any(s for (a, _), s in zip(pairs, same) if not a[2])      # only failures
+
+
+def test_tilted_selection_starts_have_corner_attitudes_off_the_corner_positions():
+    import types
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.loop import CORNER_ANGLES, CORNER_XY, CORNER_Z
+    from uav_agent.session import TrainingSession
+    cfg = agent_config_from_dict({'trainer': {'eval_set': 'tilted', 'eval_starts': 200}})
+    starts = TrainingSession._periodic_starts(types.SimpleNamespace(config=cfg))
+    assert len(starts) == 200
+    for pos, rpy in starts:
+        assert set(rpy) <= set(CORNER_ANGLES)
+        assert not (pos[0] in CORNER_XY and pos[1] in CORNER_XY and pos[2] in CORNER_Z)
+    assert len({tuple(p) for p, _ in starts}) > 100            # spread over the grid
+    with pytest.raises(AgentConfigError, match='eval_set'):
+        agent_config_from_dict({'trainer': {'eval_set': 'hard'}})

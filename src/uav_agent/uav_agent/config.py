@@ -41,9 +41,11 @@ class TrainerConfig:
     eval_starts: int = 24
     """Starts of each periodic evaluation."""
     eval_set: str = 'sampled'
-    """Starts of periodic evaluations: ``sampled`` = held out, drawn once from the scenario's
-    training start grid with ``eval_seed`` (the selection check); ``corners`` = a fixed
-    spread of the 216 corner starts (then the final test is not independent of selection)."""
+    """Starts of periodic evaluations (the selection check), drawn once with ``eval_seed``:
+    ``sampled`` = from the scenario's training start grid; ``tilted`` = grid positions other
+    than the corner positions with the corner attitudes (each angle -0.785, 0 or 0.785 rad):
+    as hard as the corner test and disjoint from it; ``corners`` = a fixed spread of the 216
+    corner starts (then the final test is not independent of the selection)."""
     eval_seed: int = 1000
     """Seed of the held-out evaluation starts."""
     keep_best: bool = True
@@ -70,9 +72,9 @@ class TrainerConfig:
         if not 0.0 <= self.retry_failed < 1.0:
             raise AgentConfigError(f'trainer.retry_failed must be in [0, 1), got '
                                    f'{self.retry_failed}')
-        if self.eval_set not in ('sampled', 'corners'):
-            raise AgentConfigError(f"trainer.eval_set: {self.eval_set!r} is not 'sampled' or "
-                                   "'corners'")
+        if self.eval_set not in ('sampled', 'tilted', 'corners'):
+            raise AgentConfigError(f"trainer.eval_set: {self.eval_set!r} is not 'sampled', "
+                                   "'tilted' or 'corners'")
 
 
 @dataclass(frozen=True)

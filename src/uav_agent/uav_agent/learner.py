@@ -12,7 +12,7 @@ from uav_agent.action import PwmMap
 from uav_agent.config import AgentConfig
 from uav_agent.observation import ObservationBuilder, OBS_DIM
 from uav_agent.replay import ReplayBuffer
-from uav_agent.sac import SAC, target_entropy_at
+from uav_agent.sac import lr_at, SAC, target_entropy_at
 from uav_agent.task import Task
 
 ACT_DIM = 4
@@ -88,6 +88,8 @@ class Learner:
         if len(self.buffer) < c.batch_size:
             return 0
         self.sac.target_entropy = target_entropy_at(c, self.env_steps)
+        if c.lr_decay_steps:
+            self.sac.set_lr(lr_at(c, self.env_steps))
         while self._update_credit >= 1.0:
             self.sac.update(self.buffer.sample(c.batch_size))
             self._update_credit -= 1.0

@@ -39,6 +39,11 @@ class SACConfig:
     """Discount."""
     lr: float = 1e-3
     """Adam learning rate of every network and the temperature."""
+    lr_end: float = 1e-3
+    """Learning rate reached after ``lr_decay_steps`` of learning (every network)."""
+    lr_decay_steps: int = 0
+    """Environment steps after ``learning_starts`` over which the learning rate moves
+    linearly from ``lr`` to ``lr_end`` (0 = constant ``lr``)."""
     tau: float = 0.005
     """Polyak factor of the target networks."""
     updates_per_step: float = 1.0
@@ -96,6 +101,9 @@ class SACConfig:
             if getattr(self, key) not in ACTIVATIONS:
                 raise AgentConfigError(f'sac.{key}: {getattr(self, key)!r} not in '
                                        f'{sorted(ACTIVATIONS)}')
+        if self.lr_decay_steps < 0 or not self.lr_end > 0:
+            raise AgentConfigError(f'sac.lr_decay_steps must be >= 0 and sac.lr_end > 0, got '
+                                   f'{self.lr_decay_steps} and {self.lr_end}')
         if self.entropy_anneal_steps < 0:
             raise AgentConfigError(f'sac.entropy_anneal_steps must be >= 0, got '
                                    f'{self.entropy_anneal_steps}')
@@ -297,6 +305,13 @@ class SAC:
             return out
         return a.copy()
 
+    def set_lr(self, lr):
+        """Set the learning rate of every optimiser."""
+        for opt in (self.actor_opt, self.q_opt, self.v_opt, self.alpha_opt):
+            if opt is not None:
+                for group in opt.param_groups:
+                    group['lr'] = lr
+
     def _step(self, opt, loss, params):
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -381,12 +396,22 @@ class SAC:
         return out
 
 
+def _schedule(start, end, steps, config, env_steps):
+    if steps <= 0:
+        return start
+    f = min(1.0, max(0.0, (env_steps - config.learning_starts) / steps))
+    return start + f * (end - start)
+
+
+def lr_at(config: SACConfig, env_steps):
+    """Learning rate of the schedule after ``env_steps`` environment steps."""
+    return _schedule(config.lr, config.lr_end, config.lr_decay_steps, config, env_steps)
+
+
 def target_entropy_at(config: SACConfig, env_steps):
     """Target entropy of the schedule after ``env_steps`` environment steps [nats]."""
-    if config.entropy_anneal_steps <= 0:
-        return config.target_entropy
-    f = min(1.0, max(0.0, (env_steps - config.learning_starts) / config.entropy_anneal_steps))
-    return config.target_entropy + f * (config.target_entropy_end - config.target_entropy)
+    return _schedule(config.target_entropy, config.target_entropy_end,
+                     config.entropy_anneal_steps, config, env_steps)
 
 
 def default_generator(seed):

@@ -22,7 +22,8 @@ from uav_agent import checkpoint
 from uav_agent.config import AgentConfig, to_json
 from uav_agent.errors import ObservationTimeout
 from uav_agent.learner import Learner, make_task
-from uav_agent.loop import corner_starts, EpisodeRunner, evaluate, spread
+from uav_agent.loop import (CORNER_ANGLES, CORNER_XY, CORNER_Z, corner_starts, EpisodeRunner,
+                            evaluate, spread)
 
 
 @dataclass
@@ -125,7 +126,18 @@ class TrainingSession:
         from uav_sim.scene import load_scene
         scene = load_scene(self.config.scenario)
         rng = np.random.default_rng(tc.eval_seed)
-        return [sample_pose(scene, 'discretized_uniform', rng) for _ in range(tc.eval_starts)]
+        if tc.eval_set == 'sampled':
+            return [sample_pose(scene, 'discretized_uniform', rng)
+                    for _ in range(tc.eval_starts)]
+        # 'tilted': grid positions that are not corner positions, corner attitudes
+        corner_pos = {(x, y, z) for x in CORNER_XY for y in CORNER_XY for z in CORNER_Z}
+        starts = []
+        while len(starts) < tc.eval_starts:
+            pos, _ = sample_pose(scene, 'discretized_uniform', rng)
+            if tuple(np.round(pos, 6)) in corner_pos:
+                continue
+            starts.append((pos, rng.choice(CORNER_ANGLES, 3)))
+        return starts
 
     def _run_eval(self, act_fn, starts):
         res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts)
