@@ -5,7 +5,12 @@ preset: fast
 seed: 1
 airframe: thesis
 scenario: SC0
-sac: {}                       # overrides of the preset, e.g. {batch_size: 512}
+sac:                          # overrides of the `fast` preset (uav_agent/sac.py)
+  target_entropy: -8.0        # -|A| = -4 leaves the noisy policy hovering elsewhere than its
+                              # mean (the deterministic policy evaluated): 0.42-0.43 m vs
+                              # 0.52-0.54 m on the corners after 120k steps (in-process runs)
+  lr_end: 1.0e-4              # learning rate 1e-3 -> 1e-4 linearly over the run: the policy's
+  lr_decay_steps: 198000      # hover point wanders less from one evaluation to the next
 observation:
   stage: SC0                  # Table 5.1: 22 values enabled
   velocity_frame: world
@@ -20,12 +25,14 @@ task:
   terminate_outside_arena: false
   max_steps: 250
 trainer:
-  total_steps: 150000
-  time_budget_s: 1200         # 20 min wall-time budget
+  total_steps: 200000
+  time_budget_s: 1140         # 19 min of training: with the final test inside 20 min
   log_every_s: 10
-  eval_every_steps: 25000
+  eval_every_steps: 10000     # selection check: keeps actor_best.pt
   eval_starts: 24
-  final_eval_starts: 216
+  eval_set: tilted            # held out: corner attitudes at non-corner grid positions
+  keep_best: true
+  final_eval_starts: 216      # the test: all corner starts, best and last actor
   checkpoint_every_s: 120
   run_dir: runs
   observation_timeout_s: 5.0

@@ -53,6 +53,11 @@ class Learner:
         self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
                                    np.random.default_rng(self.np_rng.integers(2 ** 63)))
         self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)
+        self.augment = None
+        if config.sac.augment_mirror:
+            from uav_agent.symmetry import check_stage, MirrorAugmenter
+            check_stage(config.observation.stage)
+            self.augment = MirrorAugmenter(self.torch_gen)
         self.env_steps = 0
         """Environment steps recorded."""
         self.episodes = 0
@@ -91,7 +96,8 @@ class Learner:
         if c.lr_decay_steps:
             self.sac.set_lr(lr_at(c, self.env_steps))
         while self._update_credit >= 1.0:
-            self.sac.update(self.buffer.sample(c.batch_size))
+            batch = self.buffer.sample(c.batch_size)
+            self.sac.update(self.augment(batch) if self.augment is not None else batch)
             self._update_credit -= 1.0
             n += 1
         return n

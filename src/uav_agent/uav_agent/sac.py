@@ -75,6 +75,10 @@ class SACConfig:
     hover where the stochastic one learnt to."""
     grad_clip: float = 0.0
     """Global-norm gradient clip of every network, 0 = off."""
+    augment_mirror: bool = False
+    """Replace each sampled transition by a random one of its four mirror images
+    (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
+    only): four transitions for each one flown, the same policy on mirrored starts."""
     actor_ema: float = 0.0
     """Polyak factor of an averaged copy of the actor, updated after every actor step (0 =
     off). When on, the averaged actor is the deterministic policy: evaluation, the best-actor
