@@ -11,6 +11,8 @@ sac:                          # overrides of the `fast` preset (uav_agent/sac.py
                               # 0.52-0.54 m on the corners after 120k steps (in-process runs)
   lr_end: 1.0e-4              # learning rate 1e-3 -> 1e-4 linearly over the run: the policy's
   lr_decay_steps: 198000      # hover point wanders less from one evaluation to the next
+  augment_mirror: true        # each sampled transition -> one of its 4 mirror images
+                              # (uav_agent/symmetry.py): the biggest single gain measured
 observation:
   stage: SC0                  # Table 5.1: 22 values enabled
   velocity_frame: world
@@ -28,7 +30,7 @@ trainer:
   total_steps: 200000
   time_budget_s: 1140         # 19 min of training: with the final test inside 20 min
   log_every_s: 10
-  eval_every_steps: 10000     # selection check: keeps actor_best.pt
+  eval_every_steps: 5000      # selection check (~3 s each): keeps actor_best.pt
   eval_starts: 24
   eval_set: tilted            # held out: corner attitudes at non-corner grid positions
   keep_best: true

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The main job (`make train`): train SC0 through the ROS graph (trainer + sim + recorder as
-# separate processes, lock-step, 20 min / 150k-step budget of config/trainer_sc0.yaml), then
+# separate processes, lock-step, 19 min / 200k-step budget of config/trainer_sc0.yaml), then
 # score the trained actor on the evaluation protocol (216 corner starts) and write the report.
 # Extra arguments are ROS arguments of the trainer, e.g. `-p time_budget_s:=300 -p seed:=2`.
 # Expects env.sh to be sourced (the Makefile does it).

@@ -26,28 +26,38 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
     rows = _read(run_dir / 'episodes.csv')
     if not rows:
         raise ValueError(f'{run_dir / "episodes.csv"} has no episodes')
-    steps = np.array([float(r['env_steps']) for r in rows])
+    steps = np.array([float(r['env_steps']) for r in rows]) / 1000.0
     wall = np.array([float(r['wall_s']) for r in rows]) / 60.0
     ret = np.array([float(r['return']) for r in rows])
     k = min(window, len(ret))
     smooth = np.convolve(ret, np.ones(k) / k, mode='valid')
     evals = _read(run_dir / 'evals.csv') if (run_dir / 'evals.csv').is_file() else []
     which = evals[0].get('starts', 'corner') if evals else ''
+    best_step = None
+    if (run_dir / 'final_eval.json').is_file():
+        import json
+        sel = json.loads((run_dir / 'final_eval.json').read_text()).get('best', {})
+        best_step = str(sel.get('selection', {}).get('env_steps'))
     rows_n = 2 if evals else 1
     fig, axes = plt.subplots(rows_n, 2, figsize=(11, 4 * rows_n), sharex='col', squeeze=False)
-    for col, (x, label) in enumerate(((steps, 'environment steps'), (wall, 'wall time [min]'))):
+    panels = ((steps, 'environment steps [thousands]'), (wall, 'wall time [min]'))
+    for col, (x, label) in enumerate(panels):
         ax = axes[0][col]
         ax.plot(x, ret, '.', ms=2, alpha=0.3, color='tab:blue', label='episode return')
         ax.plot(x[k - 1:], smooth, color='tab:blue', label=f'mean of {k} episodes')
         if evals:
-            ex = np.array([float(e['env_steps']) if col == 0 else float(e['wall_s']) / 60.0
-                           for e in evals])
+            ex = np.array([float(e['env_steps']) / 1000.0 if col == 0 else
+                           float(e['wall_s']) / 60.0 for e in evals])
             ax.plot(ex, [float(e['mean_return']) for e in evals], 'o-', color='tab:red',
                     label=f'deterministic eval ({which} starts)')
             dx = axes[1][col]
             dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', color='tab:red',
                     label='eval: mean distance to target')
             dx.axhline(0.36, color='gray', lw=0.8, ls='--', label='0.36 m (original policy)')
+            best = [i for i, e in enumerate(evals) if e['env_steps'] == best_step]
+            if best:
+                dx.plot(ex[best], [float(evals[i]['mean_distance']) for i in best], '*',
+                        ms=14, color='gold', mec='k', label='kept as actor_best.pt')
             dx.set_yscale('log')
             dx.set_xlabel(label)
             dx.grid(alpha=0.3, which='both')

@@ -64,7 +64,7 @@ class MirrorAugmenter:
     """Replace each row of a replay batch by a uniformly drawn mirror image of itself."""
 
     def __init__(self, generator: torch.Generator):
-        """``generator`` draws the element per row (seeded by the learner)."""
+        """Draw the element of each row from ``generator`` (seeded by the learner)."""
         maps = [observation_map(e) for e in ELEMENTS]
         self.obs_index = torch.from_numpy(np.stack([i for i, _ in maps]))      # (4, 54)
         self.obs_sign = torch.from_numpy(np.stack([s for _, s in maps]))       # (4, 54)
