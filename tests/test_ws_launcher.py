@@ -148,3 +148,36 @@ def test_nodes_do_not_outlive_a_killed_launcher(spawn, tmp_path):
                 pass
         time.sleep(0.1)
     assert not alive, f'nodes {alive} outlived their launcher'
+
+
+@pytest.mark.ros
+def test_run_node_counts_a_publish_after_shutdown_as_a_clean_stop():
+    """A node driving its own loop that publishes just after SIGINT shut the context down
+    (the race that made the player exit 1) exits 0; other errors still fail."""
+    import subprocess
+    code = '''if True:
+        import sys, rclpy
+        from std_msgs.msg import String
+        from uav_common.node_main import run_node
+
+        def make():
+            node = rclpy.create_node('late_publisher')
+            node.pub = node.create_publisher(String, 'late', 1)
+            return node
+
+        def late(node):
+            rclpy.shutdown()                  # what the SIGINT handler does
+            node.pub.publish(String())        # raises RCLError: context is invalid
+
+        def broken(node):
+            raise RuntimeError('a real failure')
+        print(run_node(make, [], spin=late))
+        try:
+            run_node(make, [], spin=broken)
+        except RuntimeError:
+            print('raised')
+        '''
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ['0', 'raised'], out.stdout + out.stderr[-2000:]

@@ -8,10 +8,12 @@ def run_node(make_node, args=None, spin=None):
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
     rclpy's own signal handlers (SIGINT and SIGTERM in Jazzy) shut the context down, which wakes
     a blocked ``spin`` (a Python-level handler would not run until the wait returned).
-    Exceptions other than the shutdown ones
-    propagate after cleanup so the process exits non-zero with a traceback.
+    An rcl error raised after the context was shut down counts as a shutdown too. Exceptions
+    other than the shutdown ones propagate after cleanup so the process exits non-zero with a
+    traceback.
     """
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args if args is not None else sys.argv)
@@ -24,6 +26,11 @@ def run_node(make_node, args=None, spin=None):
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # a node driving its own loop can publish just after SIGINT/SIGTERM shut the context
+        # down ("publisher's context is invalid"): that is a clean stop, not a failure
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
