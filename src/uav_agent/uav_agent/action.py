@@ -25,8 +25,8 @@ Modes (``PwmMapConfig.mode``):
 
   The ``hover`` map has a kink at the operating point: its slope is (high - h) above hover and
   h below (51 vs 9 PWM per unit for the thesis airframe), so a Gaussian action centred on 0
-  flies on average c2 sigma^2-like more thrust than its mean (about +1.3 PWM, +10 % thrust at
-  sigma 0.08) and the deterministic policy (the mean, as evaluated) is biased low. The cubic
+  flies on average more thrust than its mean (about +1.3 PWM, +7.6 % thrust, at sigma 0.08,
+  pre-tanh) and the deterministic policy (the mean, as evaluated) is biased low. The cubic
   has one slope at hover (the fine control) and little curvature there (bias 0.1 PWM at the
   same sigma), and keeps the range of ``hover``. The config is refused if the cubic is not
   increasing on [-1, 1].
