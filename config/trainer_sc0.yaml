@@ -10,7 +10,9 @@ sac:                          # overrides of the `fast` preset (uav_agent/sac.py
                               # mean (the deterministic policy evaluated): 0.42-0.43 m vs
                               # 0.52-0.54 m on the corners after 120k steps (in-process runs)
   lr_end: 1.0e-4              # learning rate 1e-3 -> 1e-4 linearly over the run: the policy's
-  lr_decay_steps: 198000      # hover point wanders less from one evaluation to the next
+  lr_decay_steps: 148000      # hover point wanders less from one evaluation to the next
+  critic_layer_norm: true     # LayerNorm in the critics: ends the late collapses and the
+                              # swings of the deterministic policy (README, learner sweep)
   augment_mirror: true        # each sampled transition -> one of its 4 mirror images
                               # (uav_agent/symmetry.py): the biggest single gain measured
 observation:
@@ -27,8 +29,9 @@ task:
   terminate_outside_arena: false
   max_steps: 250
 trainer:
-  total_steps: 200000
-  time_budget_s: 1140         # 19 min of training: with the final test inside 20 min
+  total_steps: 150000        # ~18 min through the graph on the 2-core machine (LayerNorm
+                              # critics cost ~25 % of the update rate)
+  time_budget_s: 1140         # 19 min cap: with the final test inside 20 min
   log_every_s: 10
   eval_every_steps: 5000      # selection check (~3 s each): keeps actor_best.pt
   eval_starts: 24

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job (`make train`): train SC0 through the ROS graph (trainer + sim + recorder as
-# separate processes, lock-step, 19 min / 200k-step budget of config/trainer_sc0.yaml), then
-# score the trained actor on the evaluation protocol (216 corner starts) and write the report.
+# separate processes, lock-step, the budget of config/trainer_sc0.yaml), then score the last
+# actor on the evaluation protocol (216 corner starts; 100 fresh continuous starts) and write
+# the reports.
 # Extra arguments are ROS arguments of the trainer, e.g. `-p time_budget_s:=300 -p seed:=2`.
 # Expects env.sh to be sourced (the Makefile does it).
 set -euo pipefail
@@ -11,19 +12,21 @@ cd "$ROOT"
 RUN="${RUN:-sc0_$(date +%Y%m%d_%H%M%S)}"
 ros2 run uav_agent trainer --ros-args -p run_name:="$RUN" "$@"
 REPORT="runs/$RUN/report"
-# the actor selected by the held-out periodic check (actor_best.pt), else the last one
-ACTOR="runs/$RUN/actor_best.pt"
-[ -f "$ACTOR" ] || ACTOR="runs/$RUN/actor.pt"
+# the last actor: the learner converges, no snapshot selection is needed (actor_best.pt, kept
+# by the periodic check, stays beside it and is tested in final_eval.json)
+ACTOR="runs/$RUN/actor.pt"
 ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --out "$REPORT"
+ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --no-corners --continuous 100 \
+    --out "$REPORT/continuous"
 python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png"
 cat <<DONE
 
 [train] run $RUN finished
   actor checkpoint:  $ACTOR      (fly it: ros2 run uav_agent policy --ros-args -r __ns:=/uav -p checkpoint:=$ACTOR)
-  last actor:        runs/$RUN/actor.pt
+  best actor:        runs/$RUN/actor_best.pt (kept by the periodic check; final_eval.json)
   trainer state:     runs/$RUN/trainer.pt    (resume: make train RUN=$RUN)
   bag (all topics):  bags/$RUN/
   logs:              runs/$RUN/tb (TensorBoard), runs/$RUN/episodes.csv
-  report:            $REPORT/report.md (metrics table and PNG plots)
+  report:            $REPORT/report.md (216 corners), $REPORT/continuous/report.md (100 fresh starts)
   learning curve:    runs/$RUN/learning_curve.png
 DONE

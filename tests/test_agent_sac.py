@@ -218,7 +218,8 @@ def test_session_keeps_best_actor_selected_on_held_out_starts(tmp_path):
     from uav_agent.loop import WorldStepper
     torch.set_num_threads(1)
     cfg = _small_config(seed=6, total_steps=400, eval_every_steps=100, eval_starts=3,
-                        final_eval_starts=2, run_dir=str(tmp_path), run_name='best')
+                        final_eval_starts=2, final_continuous_starts=3,
+                        run_dir=str(tmp_path), run_name='best')
     world = make_world(cfg, rangers=False)
     session = TrainingSession(cfg, WorldStepper(world))
     corners = {tuple(np.r_[p, r]) for p, r in corner_starts()}
@@ -237,9 +238,15 @@ def test_session_keeps_best_actor_selected_on_held_out_starts(tmp_path):
     assert summary.best_actor_checkpoint == str(run / 'actor_best.pt')
     final = json.loads((run / 'final_eval.json').read_text())
     assert final['best']['episodes'] == final['last']['episodes'] == 2
-    assert summary.final_eval['mean_distance'] == final['best']['mean_distance']
+    # the last actor is reported first; both are also tested on the fresh continuous starts
+    assert summary.final_eval['mean_distance'] == final['last']['mean_distance']
+    assert final['last']['continuous']['episodes'] == final['best']['continuous']['episodes'] \
+        == 3
+    assert 0 <= final['last']['ss_error'] and 0 <= final['last']['continuous']['ss_error']
     if session.best['env_steps'] != 400:     # a different actor: its own score
-        assert summary.final_eval_last['mean_distance'] == final['last']['mean_distance']
+        assert summary.final_eval_best['mean_distance'] == final['best']['mean_distance']
+    else:
+        assert summary.final_eval_best is None
     resumed = TrainingSession(cfg, WorldStepper(world), resume=str(run / 'trainer.pt'))
     assert resumed.best == session.best
     world.close()

@@ -21,6 +21,7 @@ def _trainer_config(tmp_path, **trainer):
            'sac': {'learning_starts': 100, 'batch_size': 64, 'q_hidden': [32, 32]},
            'trainer': dict({'total_steps': 300, 'time_budget_s': 0, 'log_every_s': 0.1,
                             'eval_every_steps': 0, 'final_eval_starts': 2,
+                            'final_continuous_starts': 2,
                             'checkpoint_every_s': 1.0, 'run_dir': str(tmp_path / 'runs')},
                            **trainer)}
     path = tmp_path / 'trainer.yaml'

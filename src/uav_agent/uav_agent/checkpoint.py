@@ -19,6 +19,8 @@ from uav_agent.observation import layout_id, OBS_DIM
 from uav_agent.sac import Actor
 
 ACTOR_FORMAT = 'uav_agent.actor'
+POLICY_DIR = Path(__file__).resolve().parent / 'data' / 'policies'
+"""Packaged actor checkpoints (installed with the package), one ``<name>.pt`` each."""
 TRAINER_FORMAT = 'uav_agent.trainer'
 VERSION = 1
 
@@ -35,15 +37,37 @@ def _atomic_save(obj, path):
     return str(path)
 
 
+def packaged_policies():
+    """Names of the packaged actor checkpoints (``sc0``, ...), sorted."""
+    return sorted(p.stem for p in POLICY_DIR.glob('*.pt'))
+
+
+def resolve(name_or_path):
+    """Path of a checkpoint given as a file path or as a packaged policy name (``sc0``).
+
+    An existing file wins; a bare name (no directory, no ``.pt``) is looked up among the
+    packaged policies; anything else is returned as a Path (the loader names it if missing).
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if path.is_file() or '/' in text or text.endswith('.pt'):
+        return path
+    packaged = POLICY_DIR / f'{text}.pt'
+    if packaged.is_file():
+        return packaged
+    raise CheckpointError(f'{text}: no such checkpoint file, and no packaged policy of that '
+                          f'name (packaged: {", ".join(packaged_policies()) or "none"})')
+
+
 def _load(path, expected_format):
-    path = Path(path)
+    path = resolve(path)
     if not path.is_file():
         raise CheckpointError(f'{path}: no such checkpoint file')
     try:
         data = torch.load(path, map_location='cpu', weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means unusable
         raise CheckpointError(f'{path}: corrupt or not a uav_agent checkpoint '
-                              f'({type(exc).__name__}: {str(exc).splitlines()[0][:200]})') \
+                              f'({type(exc).__name__}: {(str(exc).splitlines() or [""])[0][:200]})') \
             from None
     if not isinstance(data, dict) or 'format' not in data:
         raise CheckpointError(f'{path}: not a uav_agent checkpoint (no format field)')

@@ -53,6 +53,12 @@ class TrainerConfig:
     distance) as ``actor_best.pt``; the final evaluation tests it beside the last actor."""
     final_eval_starts: int = 216
     """Corner starts of the evaluation at the end of training (0 = none)."""
+    final_continuous_starts: int = 100
+    """Fresh continuous starts of the final test, beside the corners (0 = none): x, y in
+    [-1.5, 1.5], z in [1.2, 2.2] m, roll, pitch, yaw in [-0.785, 0.785] rad, uniform, drawn
+    with ``continuous_seed``; never used for selection (uav_agent.loop.continuous_starts)."""
+    continuous_seed: int = 2024
+    """Seed of the continuous starts of the final test."""
     checkpoint_every_s: float = 120.0
     """Full trainer checkpoint every this many wall seconds (and at the end)."""
     run_dir: str = 'runs'

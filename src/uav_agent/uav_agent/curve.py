@@ -1,9 +1,11 @@
-"""Learning-curve figure of a run: episode return vs environment steps and vs wall time.
+"""Learning-curve figures: one run (return vs steps and wall time), or several seeds side by side.
 
 ``python -m uav_agent.curve runs/<run> docs/figures/sc0_learning_curve.png`` reads the run's
 ``episodes.csv`` (and ``evals.csv`` when present) and writes a PNG: return vs steps and vs wall
 time, and, with evaluations, their mean distance to target below (the target of 0.36 m
-marked). No rclpy.
+marked). With several run folders (``python -m uav_agent.curve RUN1 RUN2 RUN3 OUT.png``) it
+draws one column per run (seed): return above, periodic checks below with the 0.40 m bound of
+the last half of training. No rclpy.
 """
 import argparse
 import csv
@@ -79,14 +81,65 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
     return str(out_png)
 
 
+def plot_seeds(run_dirs, out_png, title=None, window=20):
+    """One column per run: smoothed return vs steps, periodic-check distance vs steps."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, len(run_dirs), figsize=(4.2 * len(run_dirs), 7), sharey='row',
+                             squeeze=False)
+    for col, run_dir in enumerate(map(Path, run_dirs)):
+        rows = _read(run_dir / 'episodes.csv')
+        if not rows:
+            raise ValueError(f'{run_dir / "episodes.csv"} has no episodes')
+        steps = np.array([float(r['env_steps']) for r in rows]) / 1000.0
+        ret = np.array([float(r['return']) for r in rows])
+        k = min(window, len(ret))
+        ax = axes[0][col]
+        ax.plot(steps, ret, '.', ms=1.5, alpha=0.25, color='tab:blue')
+        ax.plot(steps[k - 1:], np.convolve(ret, np.ones(k) / k, mode='valid'),
+                color='tab:blue', label=f'episode return, mean of {k}')
+        ax.axhline(375.0, color='gray', lw=0.8, ls='--')
+        ax.set_title(run_dir.name, fontsize=9)
+        ax.grid(alpha=0.3)
+        dx = axes[1][col]
+        if (run_dir / 'evals.csv').is_file():
+            evals = _read(run_dir / 'evals.csv')
+            ex = np.array([float(e['env_steps']) for e in evals]) / 1000.0
+            dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', ms=3,
+                    color='tab:red', label=f'check: mean distance ({evals[0]["starts"]})')
+            dx.axvspan(ex.max() / 2, ex.max(), color='tab:green', alpha=0.08,
+                       label='last half')
+        dx.axhline(0.40, color='tab:green', lw=0.8, ls='--', label='0.40 m')
+        dx.set_yscale('log')
+        dx.set_xlabel('environment steps [thousands]')
+        dx.grid(alpha=0.3, which='both')
+    axes[0][0].set_ylabel('episode return (eq. 4.3)')
+    axes[0][0].legend(loc='lower right', fontsize=8)
+    axes[1][0].set_ylabel('mean distance over the episode [m]')
+    axes[1][0].legend(loc='upper right', fontsize=8)
+    fig.suptitle(title or 'SC0 learning curves, one per seed')
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+    return str(out_png)
+
+
 def main(argv=None):
-    """CLI: ``python -m uav_agent.curve RUN_DIR OUT_PNG [--title T]``."""
+    """CLI: ``python -m uav_agent.curve RUN_DIR [RUN_DIR ...] OUT_PNG [--title T]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('run_dir')
-    parser.add_argument('out_png')
+    parser.add_argument('paths', nargs='+', help='run folder(s), then the output PNG')
     parser.add_argument('--title', default=None)
     args = parser.parse_args(argv)
-    plot_learning_curve(args.run_dir, args.out_png, args.title)
+    if len(args.paths) < 2:
+        parser.error('give at least one run folder and the output PNG')
+    *runs, out = args.paths
+    if len(runs) == 1:
+        plot_learning_curve(runs[0], out, args.title)
+    else:
+        plot_seeds(runs, out, args.title)
     return 0
 
 

@@ -31,6 +31,27 @@ def corner_starts():
     return out
 
 
+#: fresh continuous starts (held out, never used for selection): x, y in [-1.5, 1.5],
+#: z in [1.2, 2.2], roll, pitch, yaw in [-0.785, 0.785], uniform
+CONTINUOUS_SEED = 2024
+STEADY_WINDOW_STEPS = 50
+"""Steps of the steady-state window at the end of an episode (2.5 s at 20 Hz)."""
+
+
+def continuous_starts(n=100, seed=CONTINUOUS_SEED):
+    """Return ``n`` seeded starts drawn uniformly from the corners' box (position and angles).
+
+    The same ``seed`` gives the same starts on every machine (numpy PCG64).
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        pos = np.array([rng.uniform(*CORNER_XY), rng.uniform(*CORNER_XY), rng.uniform(*CORNER_Z)])
+        rpy = rng.uniform(CORNER_ANGLES[0], CORNER_ANGLES[-1], 3)
+        out.append((pos, rpy))
+    return out
+
+
 def spread(items, n):
     """``n`` items evenly spread over ``items`` (all when n >= len)."""
     if n >= len(items):
@@ -77,6 +98,9 @@ class EvalResult:
     worst_mean_distance: float
     mean_return: float
     end_reasons: dict
+    ss_error: float = float('nan')
+    """Mean over episodes of the mean distance over the last ``STEADY_WINDOW_STEPS`` steps
+    flown (the steady-state error of the evaluation metrics) [m]."""
 
 
 def evaluate(act_fn, stepper, task, pwm_map, starts):
@@ -86,16 +110,22 @@ def evaluate(act_fn, stepper, task, pwm_map, starts):
     """
     pwm = np.zeros(4, dtype=np.float32)
     stats = []
+    steady = []
+    window = np.zeros(STEADY_WINDOW_STEPS)
     for start in starts:
         state = stepper.reset(start=start)
         obs = task.reset(state)
+        n = 0
         while True:
             pwm_map.to_pwm(act_fn(obs), out=pwm)
             stepper.send(pwm)
             state = stepper.receive()
             obs, _, terminated, truncated, _ = task.step(state)
+            window[n % STEADY_WINDOW_STEPS] = np.linalg.norm(state.target - state.position)
+            n += 1
             if terminated or truncated:
                 break
+        steady.append(float(window[:min(n, STEADY_WINDOW_STEPS)].mean()))
         stats.append(task.stats)
     survived = sum(1 for s in stats if s.end_reason == EndReason.TIME_LIMIT)
     reasons = {}
@@ -106,7 +136,7 @@ def evaluate(act_fn, stepper, task, pwm_map, starts):
                       survival_rate=survived / max(1, len(stats)),
                       mean_distance=float(np.mean(md)), worst_mean_distance=float(np.max(md)),
                       mean_return=float(np.mean([s.episode_return for s in stats])),
-                      end_reasons=reasons)
+                      end_reasons=reasons, ss_error=float(np.mean(steady)))
 
 
 class EpisodeRunner:

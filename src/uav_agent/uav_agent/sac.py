@@ -79,6 +79,19 @@ class SACConfig:
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
     only): four transitions for each one flown, the same policy on mirrored starts."""
+    critic_layer_norm: bool = False
+    """Layer normalisation after every hidden layer of the critics (and their targets), before
+    the activation (Ball et al. 2023, RLPD; Nauman et al. 2024): bounds the critics'
+    features, so Q cannot extrapolate without limit and late-training collapses stop."""
+    caps_temporal: float = 0.0
+    """CAPS temporal smoothness weight (Mysore et al. 2021): adds
+    ``caps_temporal * mean ||tanh(mu(s')) - tanh(mu(s))||`` to the actor loss (0 = off)."""
+    caps_spatial: float = 0.0
+    """CAPS spatial smoothness weight: adds ``caps_spatial * mean ||tanh(mu(s + e)) -
+    tanh(mu(s))||``, e ~ N(0, ``caps_sigma``^2) on the enabled observation values (0 = off):
+    bounds the deterministic policy's gain, the cause of its lateral limit cycles."""
+    caps_sigma: float = 0.05
+    """Std of the spatial-smoothness perturbation [observation units]."""
     actor_ema: float = 0.0
     """Polyak factor of an averaged copy of the actor, updated after every actor step (0 =
     off). When on, the averaged actor is the deterministic policy: evaluation, the best-actor
@@ -111,6 +124,11 @@ class SACConfig:
         if self.entropy_anneal_steps < 0:
             raise AgentConfigError(f'sac.entropy_anneal_steps must be >= 0, got '
                                    f'{self.entropy_anneal_steps}')
+        for key in ('caps_temporal', 'caps_spatial'):
+            if getattr(self, key) < 0:
+                raise AgentConfigError(f'sac.{key} must be >= 0, got {getattr(self, key)}')
+        if not self.caps_sigma > 0:
+            raise AgentConfigError(f'sac.caps_sigma must be > 0, got {self.caps_sigma}')
         if not 0.0 <= self.actor_ema < 1.0:
             raise AgentConfigError(f'sac.actor_ema must be in [0, 1), got {self.actor_ema}')
         if self.num_q < 1:
@@ -171,16 +189,35 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+class EnsembleLayerNorm(nn.Module):
+    """Layer normalisation over the features of each member, with a per-member affine."""
+
+    def __init__(self, ensemble, features):
+        """Gain 1, shift 0 (as nn.LayerNorm starts)."""
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(ensemble, 1, features))
+        self.bias = nn.Parameter(torch.zeros(ensemble, 1, features))
+        self.features = features
+
+    def forward(self, x):
+        """(E, B, F) -> (E, B, F)."""
+        return torch.addcmul(self.bias, nn.functional.layer_norm(x, (self.features,)),
+                             self.weight)
+
+
 class Critic(nn.Module):
     """E soft-Q (input obs+action) or value (input obs) networks as one ensemble."""
 
-    def __init__(self, ensemble, in_dim, hidden, activation, generator=None):
-        """MLP ``in_dim -> hidden... -> 1`` per member."""
+    def __init__(self, ensemble, in_dim, hidden, activation, generator=None, layer_norm=False):
+        """MLP ``in_dim -> hidden... -> 1`` per member (LayerNorm before each activation)."""
         super().__init__()
         dims = (in_dim,) + tuple(hidden)
         layers = []
         for a, b in zip(dims[:-1], dims[1:]):
-            layers += [EnsembleLinear(ensemble, a, b, generator), ACTIVATIONS[activation]()]
+            layers.append(EnsembleLinear(ensemble, a, b, generator))
+            if layer_norm:
+                layers.append(EnsembleLayerNorm(ensemble, b))
+            layers.append(ACTIVATIONS[activation]())
         layers.append(EnsembleLinear(ensemble, dims[-1], 1, generator))
         self.net = nn.Sequential(*layers)
         self.ensemble = ensemble
@@ -257,16 +294,18 @@ class SAC:
             self.actor_avg.load_state_dict(self.actor.state_dict())
             self.actor_avg.requires_grad_(False)
         n_q = 2 if c.variant == 'modern' else c.num_q
-        self.q = Critic(n_q, obs_dim + act_dim, c.q_hidden, c.q_activation, generator)
+        critic = functools.partial(Critic, hidden=c.q_hidden, activation=c.q_activation,
+                                   layer_norm=c.critic_layer_norm)
+        self.q = critic(n_q, obs_dim + act_dim, generator=generator)
         if c.variant == 'modern':
-            self.q_target = Critic(n_q, obs_dim + act_dim, c.q_hidden, c.q_activation)
+            self.q_target = critic(n_q, obs_dim + act_dim)
             self.q_target.load_state_dict(self.q.state_dict())
             self.q_target.requires_grad_(False)
             self.v = self.v_target = None
         else:
             self.q_target = None
-            self.v = Critic(1, obs_dim, c.q_hidden, c.q_activation, generator)
-            self.v_target = Critic(1, obs_dim, c.q_hidden, c.q_activation)
+            self.v = critic(1, obs_dim, generator=generator)
+            self.v_target = critic(1, obs_dim)
             self.v_target.load_state_dict(self.v.state_dict())
             self.v_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(c.alpha), requires_grad=c.auto_alpha and
@@ -323,6 +362,22 @@ class SAC:
             nn.utils.clip_grad_norm_(params, self.config.grad_clip)
         opt.step()
 
+    def _caps_loss(self, obs, next_obs):
+        """CAPS temporal + spatial smoothness of the deterministic action (None when off)."""
+        c = self.config
+        if c.caps_temporal <= 0 and c.caps_spatial <= 0:
+            return None
+        mean = self.actor(obs)
+        loss = mean.new_zeros(())
+        if c.caps_temporal > 0:
+            loss = loss + c.caps_temporal * (self.actor(next_obs) - mean).norm(dim=-1).mean()
+        if c.caps_spatial > 0:
+            # perturb only the values the stage enables (disabled groups read exactly 0)
+            live = (obs != 0).any(0).to(obs.dtype)
+            noise = torch.randn(obs.shape, generator=self.generator) * (c.caps_sigma * live)
+            loss = loss + c.caps_spatial * (self.actor(obs + noise) - mean).norm(dim=-1).mean()
+        return loss
+
     def update(self, batch):
         """One gradient step on ``batch`` = (obs, act, rew, next_obs, terminated) tensors.
 
@@ -347,6 +402,9 @@ class SAC:
             a_pi, logp = self.actor.sample(obs, self.generator)
             q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
             actor_loss = (alpha * logp - q_pi).mean()
+            smooth = self._caps_loss(obs, next_obs)
+            if smooth is not None:
+                actor_loss = actor_loss + smooth
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
             if self.alpha_opt is not None:
@@ -357,6 +415,8 @@ class SAC:
             _polyak(self.q_target, self.q, c.tau)
             self.last_info = {'loss/q': q_loss.detach(), 'loss/actor': actor_loss.detach(),
                               'q/mean': q_pi.detach().mean(), 'entropy': -logp.detach().mean()}
+            if smooth is not None:
+                self.last_info['loss/caps'] = smooth.detach()
         else:
             # Algorithm 2.1: J_V, J_Q (each Q), policy, Polyak on V
             a_pi, logp = self.actor.sample(obs, self.generator)
@@ -373,6 +433,9 @@ class SAC:
             self.q.requires_grad_(False)
             q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
             actor_loss = (alpha * logp - q_pi).mean()
+            smooth = self._caps_loss(obs, next_obs)
+            if smooth is not None:
+                actor_loss = actor_loss + smooth
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
             _polyak(self.v_target, self.v, c.tau)

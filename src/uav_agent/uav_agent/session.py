@@ -5,7 +5,8 @@ graph stepper and a log function). Files of a run under ``<run_dir>/<run_name>/`
 ``trainer.pt`` (full state, resume), ``actor.pt`` (the latest actor), ``actor_best.pt`` (the
 actor of the best periodic evaluation on held-out starts: the one to deploy), ``episodes.csv``
 (one row per episode: env steps, wall s, return, steps, end reason, mean distance),
-``evals.csv``, ``final_eval.json`` (the 216 corner starts, best and last actor), ``tb/``
+``evals.csv``, ``final_eval.json`` (the 216 corner starts and the fresh continuous starts, last
+and best actor), ``tb/``
 (TensorBoard scalars), ``config.json``. No rclpy.
 """
 import csv
@@ -22,8 +23,8 @@ from uav_agent import checkpoint
 from uav_agent.config import AgentConfig, to_json
 from uav_agent.errors import ObservationTimeout
 from uav_agent.learner import Learner, make_task
-from uav_agent.loop import (CORNER_ANGLES, CORNER_XY, CORNER_Z, corner_starts, EpisodeRunner,
-                            evaluate, spread)
+from uav_agent.loop import (continuous_starts, CORNER_ANGLES, CORNER_XY, CORNER_Z,
+                            corner_starts, EpisodeRunner, evaluate, spread)
 
 
 @dataclass
@@ -39,11 +40,12 @@ class Summary:
     wall_s: float
     stop_reason: str
     final_eval: dict
+    """Final test of the last actor (corners; ``continuous`` holds the fresh starts)."""
     tensorboard_dir: str
     best_actor_checkpoint: str = ''
     """``actor_best.pt`` when a periodic evaluation selected one, else empty."""
-    final_eval_last: dict = None
-    """Final evaluation of the last actor when the best one is a different actor."""
+    final_eval_best: dict = None
+    """Final test of the kept best actor when it is a different actor than the last."""
 
 
 class TrainingSession:
@@ -194,15 +196,27 @@ class TrainingSession:
     def final_evaluation(self, n_starts):
         """Test on ``n_starts`` corner starts: the best actor (if selected) and the last one.
 
-        Returns (result of the actor to deploy, result of the last actor or None when the
-        best is the last); writes ``final_eval.json``.
+        Both are also tested on ``final_continuous_starts`` fresh continuous starts (stored
+        under ``continuous`` in each entry). Returns (result of the last actor, result of the
+        best actor or None when the best is the last); writes ``final_eval.json``.
         """
+        tc = self.config.trainer
         starts = spread(corner_starts(), n_starts)
-        last = self._evaluate_logged(self.learner.act_deterministic, starts, 'corner',
-                                     tag='final/last', row=False)
-        out = {'last': dict(last.__dict__, env_steps=self.learner.env_steps,
-                            actor=self.actor_path)}
-        chosen, other = last, None
+        fresh = continuous_starts(tc.final_continuous_starts, tc.continuous_seed) \
+            if tc.final_continuous_starts else []
+
+        def test(act, tag):
+            res = self._evaluate_logged(act, starts, 'corner', tag=f'final/{tag}', row=False)
+            entry = dict(res.__dict__)
+            if fresh:
+                cont = self._evaluate_logged(act, fresh, 'continuous',
+                                             tag=f'final/{tag}_continuous', row=False)
+                entry['continuous'] = dict(cont.__dict__)
+            return res, entry
+
+        last, entry = test(self.learner.act_deterministic, 'last')
+        out = {'last': dict(entry, env_steps=self.learner.env_steps, actor=self.actor_path)}
+        best = None
         if self.best is not None and self.best['env_steps'] != self.learner.env_steps:
             actor, _, _, _ = checkpoint.load_actor(self.best_path)
             obs_t = torch.zeros(1, self.learner.sac.obs_dim)
@@ -211,14 +225,14 @@ class TrainingSession:
                 with torch.inference_mode():
                     obs_t[0].copy_(torch.from_numpy(obs))
                     return actor(obs_t)[0].numpy().copy()
-            best = self._evaluate_logged(act, starts, 'corner', tag='final/best', row=False)
-            out['best'] = dict(best.__dict__, env_steps=self.best['env_steps'],
-                               actor=self.best_path, selection=self.best)
-            chosen, other = best, last
+            best, entry = test(act, 'best')
+            out['best'] = dict(entry, env_steps=self.best['env_steps'], actor=self.best_path,
+                               selection=self.best)
         elif self.best is not None:
             out['best'] = dict(out['last'], actor=self.best_path, selection=self.best)
         (self.dir / 'final_eval.json').write_text(json.dumps(out, indent=1))
-        return chosen, other
+        self.final = out
+        return last, best
 
     def save(self):
         """Write the trainer and actor checkpoints (atomic)."""
@@ -278,9 +292,9 @@ class TrainingSession:
                 and self._periodic_at != lr.env_steps:
             self.periodic_eval()       # the last actor competes for best too
         self.save()
-        final = final_last = None
+        final = final_best = None
         if stop in ('step budget', 'time budget') and tc.final_eval_starts:
-            final, final_last = self.final_evaluation(tc.final_eval_starts)
+            final, final_best = self.final_evaluation(tc.final_eval_starts)
             self.save()
         self.tb.flush()
         self.tb.close()
@@ -289,9 +303,9 @@ class TrainingSession:
                        actor_checkpoint=self.actor_path, env_steps=lr.env_steps,
                        episodes=lr.episodes, updates=lr.sac.updates, wall_s=wall,
                        stop_reason=stop, tensorboard_dir=self.tb_dir,
-                       final_eval=final.__dict__ if final is not None else {},
+                       final_eval=self.final['last'] if final is not None else {},
                        best_actor_checkpoint=self.best_path if self.best else '',
-                       final_eval_last=final_last.__dict__ if final_last is not None else None)
+                       final_eval_best=self.final['best'] if final_best is not None else None)
 
     def _progress(self, rate):
         lr = self.learner
@@ -326,18 +340,21 @@ def summary_text(summary: Summary, bag=None):
              f'  tensorboard logs:   {summary.tensorboard_dir}',
              f'  episode log:        {os.path.join(summary.run_dir, "episodes.csv")}']
     if summary.best_actor_checkpoint:
-        lines.append(f'  best actor:         {summary.best_actor_checkpoint} (deploy this)')
+        lines.append(f'  best actor:         {summary.best_actor_checkpoint} (kept by the '
+                     'periodic check)')
     if bag:
         lines.append(f'  bag:                {bag}')
-    if summary.final_eval:
-        e = summary.final_eval
-        who = 'best actor' if summary.best_actor_checkpoint else 'actor'
-        lines.append(f'  final eval ({who}): survived {e["survived"]}/{e["episodes"]} corner '
-                     f'starts, mean distance {e["mean_distance"]:.3f} m')
-    if summary.final_eval_last:
-        e = summary.final_eval_last
-        lines.append(f'  final eval (last actor): survived {e["survived"]}/{e["episodes"]}, '
-                     f'mean distance {e["mean_distance"]:.3f} m')
+    for who, e in (('last actor', summary.final_eval), ('best actor', summary.final_eval_best)):
+        if not e:
+            continue
+        lines.append(f'  final test ({who}): survived {e["survived"]}/{e["episodes"]} corner '
+                     f'starts, mean distance {e["mean_distance"]:.3f} m, steady error '
+                     f'{e["ss_error"]:.3f} m')
+        c = e.get('continuous')
+        if c:
+            lines.append(f'    continuous starts: survived {c["survived"]}/{c["episodes"]}, mean '
+                         f'distance {c["mean_distance"]:.3f} m, steady error '
+                         f'{c["ss_error"]:.3f} m')
     return lines
 
 

@@ -1,7 +1,7 @@
 """``evaluate``: score a policy (PID baseline or SAC actor checkpoint) on the fixed protocol.
 
-    evaluate --policy pid|<actor.pt> --scenario SC0 --out DIR [--bag FILE] [--episodes N]
-             [--no-corners] [--limit N] [--seed S] [--airframe thesis] [--pid-config YAML]
+    evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE] [--episodes N]
+             [--continuous N] [--no-corners] [--limit N] [--seed S] [--airframe thesis] [--pid-config YAML]
              [--arena-limit auto|on|off]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
@@ -20,7 +20,7 @@ from uav_agent.task import TaskConfig
 
 def _parser():
     p = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n\n')[0])
-    p.add_argument('--policy', default='pid', help="'pid' or the path of an actor checkpoint")
+    p.add_argument('--policy', default='pid', help="'pid', a packaged policy name (sc0) or the path of an actor checkpoint")
     p.add_argument('--scenario', default='SC0', choices=('SC0', 'SC1', 'SC2', 'SC3'))
     p.add_argument('--out', required=True, help='output folder of the report')
     p.add_argument('--bag', default=None, help='score the episodes of this bag (.mcap or dir)')
@@ -28,6 +28,10 @@ def _parser():
     p.add_argument('--episodes', type=int, default=None,
                    help='sampled episodes (default: SC0 0 besides the 216 corners, else 20)')
     p.add_argument('--no-corners', action='store_true', help='SC0: leave out the 216 corners')
+    p.add_argument('--continuous', type=int, default=0,
+                   help='SC0: N fresh continuous starts (uniform in the corners\' box)')
+    p.add_argument('--continuous-seed', type=int, default=None,
+                   help='seed of the continuous starts (default: the trainer\'s final test)')
     p.add_argument('--limit', type=int, default=0, help='keep N episodes spread over the set')
     p.add_argument('--seed', type=int, default=7, help='seed of sampled episode 0')
     p.add_argument('--airframe', default='thesis', help='airframe profile (thesis, ardrone2)')
@@ -76,9 +80,12 @@ def main(argv=None):
         sampled = args.episodes if args.episodes is not None else (
             0 if args.scenario == 'SC0' and not args.no_corners else 20)
         try:
+            extra = {} if args.continuous_seed is None else {
+                'continuous_seed': args.continuous_seed}
             pconf = protocol.ProtocolConfig(scenario=args.scenario,
                                             corners=not args.no_corners, sampled=sampled,
-                                            seed=args.seed, limit=args.limit)
+                                            continuous=args.continuous, seed=args.seed,
+                                            limit=args.limit, **extra)
         except protocol.ProtocolError as exc:
             sys.stderr.write(f'evaluate: {exc}\n')
             return 2
@@ -119,7 +126,8 @@ def main(argv=None):
             world.close()
             where = 'in-process World'
         corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''
-        source = (f'{where}, {len(specs)} episodes ({corners}{sampled} sampled, '
+        cont = f'{args.continuous} continuous + ' if args.continuous else ''
+        source = (f'{where}, {len(specs)} episodes ({corners}{cont}{sampled} sampled, '
                   f'seed {args.seed}, limit {args.limit or "none"})')
     per, summary = metrics.evaluate_episodes(trajs)
     figures, rep = report.make_figures(trajs, per, out, prefix=args.prefix, scene=scene,
@@ -135,7 +143,8 @@ def main(argv=None):
     path = report.write_report(out, summary, per, trajs, meta, figures, rep)
     sys.stdout.write(f'evaluate: {summary.episodes} episodes, survival '
                      f'{100 * summary.rates["survival_rate"]:.1f} %, mean distance '
-                     f'{summary.mean["mean_distance"]:.3f} m, return '
+                     f'{summary.mean["mean_distance"]:.3f} m, steady error '
+                     f'{summary.mean["ss_error"]:.3f} m, return '
                      f'{summary.mean["episode_return"]:.1f}; report {path}\n')
     return 0
 

@@ -1,7 +1,8 @@
 """The fixed, seeded evaluation protocol and the runs that produce episode trajectories.
 
 Protocol per scenario (:func:`build_protocol`): SC0 = the 216 corner starts of the thesis'
-robustness test (constants.md) plus ``sampled`` starts drawn by the world's start sampler;
+robustness test, ``continuous`` fresh starts uniform in the same box (never used for selection),
+plus ``sampled`` starts drawn by the world's start sampler;
 SC1-SC3 = ``sampled`` starts and targets. Sampled episode ``i`` resets the world with seed
 ``seed + i``, so a protocol is the same on every run and every machine.
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
-from uav_agent.loop import corner_starts
+from uav_agent.loop import CONTINUOUS_SEED, continuous_starts, corner_starts
 from uav_agent.task import EndReason, end_reason, reward, TaskConfig
 from uav_common.convert import quat_to_rpy
 
@@ -46,6 +47,11 @@ class ProtocolConfig:
     """SC0 only: include the 216 corner starts (x, y +-1.5, z 1.2/2.2, angles 0/+-0.785)."""
     sampled: int = 0
     """Number of starts (and, SC1-SC3, targets) drawn by the world's sampler."""
+    continuous: int = 0
+    """SC0 only: fresh continuous starts, uniform in the corners' box (x, y in [-1.5, 1.5],
+    z in [1.2, 2.2] m, roll, pitch, yaw in [-0.785, 0.785] rad; uav_agent.loop)."""
+    continuous_seed: int = CONTINUOUS_SEED
+    """Seed of the continuous starts (the trainer's final test uses the same default)."""
     seed: int = 7
     """Seed of sampled episode 0; episode i uses ``seed + i``."""
     max_steps: int = 250
@@ -57,13 +63,18 @@ class ProtocolConfig:
         """Check values."""
         if self.scenario not in SCENARIOS:
             raise ProtocolError(f'scenario {self.scenario!r} is not one of {SCENARIOS}')
-        if self.sampled < 0 or self.limit < 0 or self.max_steps < 1:
-            raise ProtocolError(f'sampled={self.sampled}, limit={self.limit} must be >= 0 and '
-                                f'max_steps={self.max_steps} >= 1')
+        if self.sampled < 0 or self.continuous < 0 or self.limit < 0 or self.max_steps < 1:
+            raise ProtocolError(f'sampled={self.sampled}, continuous={self.continuous}, '
+                                f'limit={self.limit} must be >= 0 and max_steps='
+                                f'{self.max_steps} >= 1')
+        if self.continuous and self.scenario != 'SC0':
+            raise ProtocolError(f'continuous starts are defined for SC0 only, not '
+                                f'{self.scenario}')
         if self.scenario != 'SC0' and self.sampled == 0:
             raise ProtocolError(f'{self.scenario} has no corner set: set sampled > 0')
-        if self.scenario == 'SC0' and not self.corners and self.sampled == 0:
-            raise ProtocolError('SC0 with corners off needs sampled > 0')
+        if self.scenario == 'SC0' and not self.corners and self.sampled == 0 and \
+                self.continuous == 0:
+            raise ProtocolError('SC0 with corners off needs sampled > 0 or continuous > 0')
 
 
 @dataclass(frozen=True)
@@ -87,6 +98,9 @@ def build_protocol(config: ProtocolConfig) -> List[EpisodeSpec]:
         for i, (pos, rpy) in enumerate(corner_starts()):
             specs.append(EpisodeSpec(label=f'corner {i}', seed=config.seed + 100000 + i,
                                      start=(pos, rpy)))
+    for i, start in enumerate(continuous_starts(config.continuous, config.continuous_seed)):
+        specs.append(EpisodeSpec(label=f'continuous {i}', seed=config.seed + 200000 + i,
+                                 start=start))
     for i in range(config.sampled):
         specs.append(EpisodeSpec(label=f'sampled {i}', seed=config.seed + i, start=None))
     if config.limit and config.limit < len(specs):
@@ -218,6 +232,8 @@ class ActorPolicy(Policy):
         from uav_agent.task import Task
 
         from uav_agent.action import PwmMap
+        from uav_agent.checkpoint import resolve
+        path = resolve(path)
         self.actor, self.config, pwm_params, self.meta = load_actor(path)
         obs_cfg = self.config.observation
         if stage is not None:

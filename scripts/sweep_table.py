@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Score training runs for the README's learner sweep: one Markdown row per run.
+
+    python scripts/sweep_table.py runs/exp/r1-ln runs/exp/r2-ln-s2 ... [--json out.json]
+
+For each run directory: its **last** actor (``actor.pt``) on the 216 corner starts and on the
+100 fresh continuous starts (the evaluation protocol, in-process: survived, mean distance,
+steady-state error = mean distance over the last 2.5 s), and the worst periodic check of the
+second half of training (``evals.csv``: the highest mean distance among the checks at or after
+half the run's steps). Prints a table; ``--json`` also writes the numbers.
+"""
+import argparse
+import csv
+import json
+from pathlib import Path
+
+
+def score_run(run_dir, continuous=100):
+    """Dict of the row's numbers for one run directory."""
+    from uav_agent.evaluation import metrics, protocol
+    from uav_sim.world import World, WorldConfig
+    run_dir = Path(run_dir)
+    policy = protocol.ActorPolicy(run_dir / 'actor.pt')
+    cfg = policy.config
+    out = {'run': run_dir.name, 'seed': cfg.seed, 'steps': None}
+    world = World(WorldConfig(scenario='SC0', airframe=cfg.airframe, rangers=False))
+    try:
+        for name, pc in (('corners', protocol.ProtocolConfig()),
+                         ('continuous', protocol.ProtocolConfig(corners=False,
+                                                                continuous=continuous))):
+            trajs = protocol.run_in_process(policy, protocol.build_protocol(pc), world,
+                                            cfg.task)
+            _, summary = metrics.evaluate_episodes(trajs)
+            out[name] = {'episodes': summary.episodes,
+                         'survived': round(summary.rates['survival_rate'] * summary.episodes),
+                         'success_rate': summary.rates['success_rate'],
+                         'mean_distance': summary.mean['mean_distance'],
+                         'ss_error': summary.mean['ss_error']}
+    finally:
+        world.close()
+    evals_path = run_dir / 'evals.csv'
+    if evals_path.is_file():
+        with open(evals_path, newline='') as f:
+            rows = list(csv.DictReader(f))
+        last = max(int(r['env_steps']) for r in rows)
+        out['steps'] = last
+        half = [r for r in rows if int(r['env_steps']) >= last / 2]
+        out['worst_check_last_half'] = max(float(r['mean_distance']) for r in half)
+        out['checks_last_half'] = len(half)
+    return out
+
+
+def row(r):
+    """Markdown row of one scored run."""
+    c, k = r['corners'], r['continuous']
+    worst = r.get('worst_check_last_half')
+    return (f"| {r['run']} | {r['seed']} | {r['steps'] or '-'} | {c['survived']}/{c['episodes']} "
+            f"| {c['mean_distance']:.3f} | {c['ss_error']:.3f} | "
+            f"{worst:.3f} ({r['checks_last_half']})" if worst is not None else '| -'
+            ) + (f" | {k['survived']}/{k['episodes']} | {k['mean_distance']:.3f} | "
+                 f"{k['ss_error']:.3f} |")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('runs', nargs='+')
+    parser.add_argument('--json', default=None)
+    args = parser.parse_args()
+    print('| run | seed | steps | corners survived | mean dist [m] | steady err [m] | '
+          'worst check, last half [m] (checks) | continuous survived | mean dist [m] | '
+          'steady err [m] |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    scored = []
+    for run in args.runs:
+        r = score_run(run)
+        scored.append(r)
+        print(row(r), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(scored, indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

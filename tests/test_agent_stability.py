@@ -1,0 +1,176 @@
+"""Learner stability options (layer-normalised critics, CAPS), the continuous test starts,
+the steady-state error of the evaluation loop, and packaged policy names."""
+import numpy as np
+import pytest
+import torch
+
+from uav_agent import checkpoint
+from uav_agent.errors import AgentConfigError, CheckpointError
+from uav_agent.loop import continuous_starts, CORNER_ANGLES, corner_starts, evaluate
+from uav_agent.sac import EnsembleLayerNorm, preset, SAC
+
+
+def _batch(n=256, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, 54, generator=g)
+    obs[:, 30:] = 0.0                  # disabled groups read exactly zero
+    act = torch.rand(n, 4, generator=g) * 2 - 1
+    rew = torch.randn(n, generator=g)
+    nxt = obs + 0.05 * torch.randn(n, 54, generator=g)
+    nxt[:, 30:] = 0.0
+    return obs, act, rew, nxt, torch.zeros(n)
+
+
+def test_layer_norm_critics_normalise_hidden_features_and_learn():
+    c = preset('fast', critic_layer_norm=True, q_hidden=(32, 32))
+    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    norms = [m for m in sac.q.modules() if isinstance(m, EnsembleLayerNorm)]
+    assert len(norms) == 2 and len([m for m in sac.q_target.modules()
+                                    if isinstance(m, EnsembleLayerNorm)]) == 2
+    # the first hidden pre-activation of each member has zero mean and unit variance per row,
+    # however large the input: Q cannot grow without bound with the input scale
+    x = 1000.0 * torch.randn(8, 58)
+    h = sac.q.net[1](sac.q.net[0](x.unsqueeze(0).expand(2, -1, -1)))
+    assert torch.allclose(h.mean(-1), torch.zeros(2, 8), atol=1e-4)
+    assert torch.allclose(h.std(-1, unbiased=False), torch.ones(2, 8), atol=1e-3)
+    batch = _batch()
+    first = None
+    for _ in range(60):
+        loss = float(sac.update(batch)['loss/q'])
+        first = first if first is not None else loss
+    assert loss < 0.5 * first
+    assert not any(isinstance(m, EnsembleLayerNorm)
+                   for m in SAC(preset('fast'), 54, 4, torch.Generator()).q.modules())
+
+
+def _sensitivity(sac, obs, sigma=0.05):
+    g = torch.Generator().manual_seed(9)
+    noise = torch.randn(obs.shape, generator=g) * sigma
+    noise[:, 30:] = 0.0
+    with torch.no_grad():
+        return float((sac.actor(obs + noise) - sac.actor(obs)).norm(dim=-1).mean())
+
+
+@pytest.mark.parametrize('term', ['caps_spatial', 'caps_temporal'])
+def test_caps_smoothness_lowers_the_policy_gain(term):
+    batch = _batch()
+    out = {}
+    for weight in (0.0, 20.0):
+        c = preset('fast', q_hidden=(32, 32), **{term: weight})
+        sac = SAC(c, 54, 4, torch.Generator().manual_seed(1))
+        for _ in range(150):
+            info = sac.update(batch)
+        assert ('loss/caps' in info) == (weight > 0)
+        if term == 'caps_spatial':
+            out[weight] = _sensitivity(sac, batch[0])
+        else:
+            with torch.no_grad():
+                out[weight] = float((sac.actor(batch[3]) - sac.actor(batch[0]))
+                                    .norm(dim=-1).mean())
+    assert out[20.0] < 0.5 * out[0.0]
+
+
+def test_caps_and_sigma_values_are_checked():
+    with pytest.raises(AgentConfigError, match='caps_spatial'):
+        preset('fast', caps_spatial=-1.0)
+    with pytest.raises(AgentConfigError, match='caps_sigma'):
+        preset('fast', caps_sigma=0.0)
+
+
+def test_continuous_starts_are_seeded_uniform_in_the_corner_box():
+    a = continuous_starts(100)
+    b = continuous_starts(100)
+    c = continuous_starts(100, seed=1)
+    assert len(a) == 100
+    for (p1, r1), (p2, r2) in zip(a, b):
+        np.testing.assert_array_equal(p1, p2)
+        np.testing.assert_array_equal(r1, r2)
+    assert not np.array_equal(a[0][0], c[0][0])
+    pos = np.array([p for p, _ in a])
+    rpy = np.array([r for _, r in a])
+    assert pos[:, :2].min() >= -1.5 and pos[:, :2].max() <= 1.5
+    assert pos[:, 2].min() >= 1.2 and pos[:, 2].max() <= 2.2
+    assert rpy.min() >= CORNER_ANGLES[0] and rpy.max() <= CORNER_ANGLES[-1]
+    # continuous, not the corner grid
+    corners = {tuple(p) for p, _ in corner_starts()}
+    assert not any(tuple(p) in corners for p in pos)
+    assert np.unique(np.round(rpy, 3)).size > 250
+
+
+def test_evaluate_reports_the_steady_state_error_of_the_last_2_5_s():
+    from uav_agent.config import AgentConfig
+    from uav_agent.learner import make_pwm_map, make_task
+    from uav_agent.evaluation.pid import PidConfig, PidController
+    from uav_agent.evaluation import metrics, protocol
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import make_world
+    from uav_sim.airframe import load_airframe
+    cfg = AgentConfig()
+    pwm_map = make_pwm_map(cfg)
+    task = make_task(cfg, pwm_map)
+    world = make_world(cfg, rangers=False)
+    starts = continuous_starts(3)
+    pid = protocol.PidPolicy(load_airframe('thesis'), 0.05, PidConfig())
+    state_box = {}
+
+    class Stepper(WorldStepper):
+        def reset(self, **kw):
+            s = super().reset(**kw)
+            state_box['s'] = s
+            pid.reset(s)
+            return s
+
+        def receive(self):
+            s = super().receive()
+            state_box['s'] = s
+            return s
+
+    res = evaluate(lambda obs: pwm_map.to_action(pid.act(state_box['s'])), Stepper(world),
+                   task, pwm_map, starts)
+    # the same episodes through the evaluation protocol's recorder and metrics
+    specs = [protocol.EpisodeSpec(label=str(i), seed=None, start=s) for i, s in enumerate(starts)]
+    trajs = protocol.run_in_process(pid, specs, world, cfg.task)
+    ss = [metrics.episode_metrics(t)['ss_error'] for t in trajs]
+    world.close()
+    assert res.survived == 3 and 0 < res.ss_error < 0.2
+    assert res.ss_error == pytest.approx(float(np.mean(ss)), rel=0.05, abs=2e-3)
+    del PidController
+
+
+def test_packaged_names_resolve_and_unknown_names_are_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(checkpoint, 'POLICY_DIR', tmp_path)
+    (tmp_path / 'hover.pt').write_bytes(b'')
+    assert checkpoint.packaged_policies() == ['hover']
+    assert checkpoint.resolve('hover') == tmp_path / 'hover.pt'
+    assert str(checkpoint.resolve('runs/x/actor.pt')) == 'runs/x/actor.pt'
+    with pytest.raises(CheckpointError, match=r'no packaged policy.*packaged: hover'):
+        checkpoint.resolve('sc9')
+    with pytest.raises(CheckpointError, match='corrupt'):
+        checkpoint.load_actor('hover')
+
+
+def test_learning_curve_cli_draws_one_column_per_seed(tmp_path):
+    import matplotlib.image as mpimg
+    from uav_agent import curve
+    runs = []
+    for seed in (1, 2, 3):
+        run = tmp_path / f'sc0-s{seed}'
+        run.mkdir()
+        with open(run / 'episodes.csv', 'w') as f:
+            f.write('env_steps,wall_s,episode,return,steps,end_reason,mean_distance,'
+                    'final_error\n')
+            for i in range(1, 60):
+                f.write(f'{i * 250},{i},{i},{100 + 3 * i + seed},250,TIME_LIMIT,0.5,0.1\n')
+        with open(run / 'evals.csv', 'w') as f:
+            f.write('env_steps,wall_s,episodes,survival_rate,mean_distance,'
+                    'worst_mean_distance,mean_return,starts\n')
+            for i in range(1, 6):
+                f.write(f'{i * 3000},{i},24,1.0,{0.6 / i},{0.8 / i},250,tilted\n')
+        runs.append(str(run))
+    one, three = tmp_path / 'one.png', tmp_path / 'three.png'
+    assert curve.main([runs[0], str(one)]) == 0
+    assert curve.main(runs + [str(three)]) == 0
+    w1, w3 = mpimg.imread(one).shape[1], mpimg.imread(three).shape[1]
+    assert w3 > w1                       # three columns are wider than the single-run figure
+    with pytest.raises(SystemExit):
+        curve.main([str(three)])
