@@ -2,9 +2,11 @@
 """Agent benchmark: SAC updates/s, training steps/s in-process and through the ROS graph.
 
 Prints, from one run on this machine (torch on 1 thread, as the trainer runs):
-  - SAC updates/s at batch 256 (``fast`` preset networks) and 4000 (``thesis`` preset: Table 4.2
-    networks and batch);
-  - in-process training steps/s (World + Task + SAC, one update per step, ``fast`` preset);
+  - SAC updates/s at batch 256 (``fast`` preset networks), of the main job's learner
+    (``config/trainer_sc0.yaml``'s ``sac`` section: layer-normalised critics, mirror
+    augmentation) and at batch 4000 (``thesis`` preset: Table 4.2 networks and batch);
+  - in-process training steps/s (World + Task + SAC, one update per step, the main job's
+    learner);
   - graph training steps/s (sim_node process, lock-step over DDS, the trainer's GraphStepper,
     learning overlapped with the sim's step) and the ratio graph / in-process (target >= 0.9);
   - the same two without learning (the pure stepping cost of each path).
@@ -25,29 +27,48 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 
 
+MAIN_CONFIG = ROOT / 'config' / 'trainer_sc0.yaml'
+
+
+def _main_sac():
+    from uav_agent.config import load_agent_config
+    return load_agent_config(MAIN_CONFIG).sac
+
+
 def bench_updates(preset_name, seconds):
+    import dataclasses
+
     from uav_agent.replay import ReplayBuffer
     from uav_agent.sac import preset, SAC
-    c = preset(preset_name, buffer_size=20_000)
-    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+    from uav_agent.symmetry import MirrorAugmenter
+    if preset_name == 'main':
+        c = dataclasses.replace(_main_sac(), buffer_size=20_000)
+    else:
+        c = preset(preset_name, buffer_size=20_000)
+    gen = torch.Generator().manual_seed(0)
+    sac = SAC(c, 54, 4, gen)
+    augment = MirrorAugmenter(gen) if c.augment_mirror else (lambda batch: batch)
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(20_000, 54, 4, np.random.default_rng(0))
     for _ in range(max(c.batch_size, 5000)):
         buf.add(rng.normal(size=54), rng.uniform(-1, 1, 4), rng.normal(), rng.normal(size=54),
                 False, False)
     for _ in range(3):
-        sac.update(buf.sample(c.batch_size))
+        sac.update(augment(buf.sample(c.batch_size)))
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        sac.update(buf.sample(c.batch_size))
+        sac.update(augment(buf.sample(c.batch_size)))
         n += 1
     return n / (time.perf_counter() - t0), c
 
 
 def _config(learn):
+    import dataclasses
+
     from uav_agent.config import agent_config_from_dict
-    return agent_config_from_dict({'seed': 0, 'sac': {
-        'learning_starts': 300, 'updates_per_step': 1.0 if learn else 0.0}})
+    cfg = agent_config_from_dict({'seed': 0})
+    return dataclasses.replace(cfg, sac=dataclasses.replace(
+        _main_sac(), learning_starts=300, updates_per_step=1.0 if learn else 0.0))
 
 
 def bench_steps(stepper, learn, seconds, warmup=600):
@@ -73,10 +94,11 @@ def main():
     s = args.seconds
     print(f'# bench_agent on {os.cpu_count()} CPUs, torch {torch.__version__}, 1 thread, '
           f'{s:g} s per figure; load average {os.getloadavg()[0]:.2f}')
-    for name in ('fast', 'thesis'):
+    for name in ('fast', 'main', 'thesis'):
         rate, c = bench_updates(name, s)
         print(f'SAC updates/s, batch {c.batch_size:4d} ({name}: {c.variant}, policy '
-              f'{c.policy_hidden}, critics {c.q_hidden}): {rate:8.1f}')
+              f'{c.policy_hidden}, critics {c.q_hidden}, layer norm {c.critic_layer_norm}, '
+              f'mirror {c.augment_mirror}): {rate:8.1f}')
 
     from uav_agent.loop import WorldStepper
     from uav_agent.session import make_world
@@ -121,7 +143,7 @@ def main():
             sim.kill()
     print(f'stepping only, steps/s:      in-process {inproc[False]:8.1f} | graph '
           f'{graph[False]:8.1f} | ratio {graph[False] / inproc[False]:.2f}')
-    print(f'training (fast), steps/s:    in-process {inproc[True]:8.1f} | graph '
+    print(f'training (main), steps/s:    in-process {inproc[True]:8.1f} | graph '
           f'{graph[True]:8.1f} | ratio {graph[True] / inproc[True]:.2f} (target >= 0.9)')
     print(f'graph, spin thread (background_spin:=true): stepping {background[False]:8.1f} | '
           f'training {background[True]:8.1f} | training ratio '

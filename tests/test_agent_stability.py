@@ -174,3 +174,114 @@ def test_learning_curve_cli_draws_one_column_per_seed(tmp_path):
     assert w3 > w1                       # three columns are wider than the single-run figure
     with pytest.raises(SystemExit):
         curve.main([str(three)])
+
+
+def _stage_config(stage, **sac):
+    from uav_agent.config import agent_config_from_dict
+    return agent_config_from_dict({'seed': 5, 'observation': {'stage': stage},
+                                   'sac': dict({'critic_layer_norm': True}, **sac)})
+
+
+@pytest.mark.parametrize('source', ['actor', 'trainer'])
+def test_start_from_is_function_preserving_for_the_groups_a_stage_adds(tmp_path, source):
+    from uav_agent.learner import Learner
+    from uav_agent.observation import stage_mask
+    old = Learner(_stage_config('SC0', augment_mirror=True))
+    batch = _batch(64)
+    for _ in range(5):
+        old.sac.update(batch)             # weights away from their initial values
+    if source == 'actor':
+        path = checkpoint.save_actor(tmp_path / 'a.pt', old.sac.actor, old.config,
+                                     old.pwm_map.params, meta={'env_steps': 7}, sac=old.sac)
+    else:
+        path = checkpoint.save_trainer(tmp_path / 't.pt', old)
+    new = Learner(_stage_config('SC1'))
+    text = new.start_from(path)
+    added = int((stage_mask('SC1') & ~stage_mask('SC0')).sum())
+    assert f'{added} new input values zero-weighted' in text and 'q_target' in text
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randn(32, 54, generator=g)
+    obs_sc1 = obs * torch.from_numpy(stage_mask('SC1')).float()   # rangers etc. live
+    obs_sc0 = obs * torch.from_numpy(stage_mask('SC0')).float()
+    act = torch.rand(32, 4, generator=g) * 2 - 1
+    with torch.no_grad():
+        assert torch.allclose(new.sac.actor(obs_sc1), old.sac.actor(obs_sc0), atol=1e-6)
+        for name in ('q', 'q_target'):
+            q_new = getattr(new.sac, name)(torch.cat([obs_sc1, act], -1))
+            q_old = getattr(old.sac, name)(torch.cat([obs_sc0, act], -1))
+            assert torch.allclose(q_new, q_old, atol=1e-5), name
+        # and the new groups do get gradients: training can learn to use them
+    new.sac.update(_batch(64, seed=4))
+    assert new.env_steps == 0 and len(new.buffer) == 0
+
+
+def test_start_from_refuses_mismatched_networks_by_name(tmp_path):
+    from uav_agent.learner import Learner
+    old = Learner(_stage_config('SC0'))
+    path = checkpoint.save_actor(tmp_path / 'a.pt', old.sac.actor, old.config,
+                                 old.pwm_map.params)
+    with pytest.raises(CheckpointError, match=r'sac.q_hidden \(128, 128\) != \(64, 64\)'):
+        Learner(_stage_config('SC1', q_hidden=[64, 64])).start_from(path)
+    with pytest.raises(CheckpointError, match='critic_layer_norm'):
+        Learner(_stage_config('SC1', critic_layer_norm=False)).start_from(path)
+    with pytest.raises(CheckpointError, match='no packaged policy'):
+        Learner(_stage_config('SC1')).start_from('nope')
+    # an actor-only file: the actor is kept, the critics start fresh
+    assert 'loaded actor;' in Learner(_stage_config('SC1')).start_from(path)
+
+
+def test_trainer_config_init_from_starts_the_session_and_resume_ignores_it(tmp_path):
+    import dataclasses
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.learner import Learner
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import make_world, TrainingSession
+    old = Learner(_stage_config('SC0'))
+    path = checkpoint.save_actor(tmp_path / 'a.pt', old.sac.actor, old.config,
+                                 old.pwm_map.params, sac=old.sac)
+    cfg = agent_config_from_dict({
+        'seed': 5, 'sac': {'critic_layer_norm': True, 'learning_starts': 20, 'batch_size': 16},
+        'trainer': {'init_from': str(path), 'total_steps': 40, 'eval_every_steps': 0,
+                    'final_eval_starts': 0, 'run_dir': str(tmp_path), 'run_name': 'init'}})
+    logs = []
+    world = make_world(cfg, rangers=False)
+    session = TrainingSession(cfg, WorldStepper(world), log=logs.append)
+    assert any(line.startswith(f'started from {path}') for line in logs)
+    for a, b in zip(session.learner.sac.actor.parameters(), old.sac.actor.parameters()):
+        assert torch.equal(a, b)
+    session.run()
+    logs.clear()
+    resumed = TrainingSession(dataclasses.replace(cfg), WorldStepper(world), log=logs.append,
+                              resume=str(tmp_path / 'init' / 'trainer.pt'))
+    assert not any('started from' in line for line in logs) and resumed.learner.env_steps == 40
+    world.close()
+
+
+def test_position_knee_keeps_the_gain_at_the_target_and_compresses_far_errors():
+    from uav_agent.action import PwmMap, PwmMapConfig
+    from uav_agent.observation import layout_id, ObservationBuilder, ObservationConfig
+    from uav_common.state import StepState
+    pwm_map = PwmMap(PwmMapConfig(mode='affine'))
+
+    def obs(cfg, err):
+        state = StepState()
+        state.target = np.array([0.0, 0.0, 1.7])
+        state.position = state.target + np.asarray(err, float)
+        state.orientation = np.array([0.0, 0.0, 0.0, 1.0])
+        b = ObservationBuilder(cfg, pwm_map)
+        b.reset(state)
+        return b.build(state)[0:3]
+
+    knee = ObservationConfig(position_knee=0.1, position_scale=5.0)
+    near = obs(knee, [0.002, -0.002, 0.001])
+    np.testing.assert_allclose(near, 5.0 * np.array([0.002, -0.002, 0.001]), rtol=0.02)
+    far = obs(knee, [12.0, -1.5, 0.0])
+    np.testing.assert_allclose(far, [0.5 * np.log1p(120.0), -0.5 * np.log1p(15.0), 0.0],
+                               rtol=1e-5)
+    assert 2.0 < far[0] < 2.5                        # a 12 m start stays O(1)
+    np.testing.assert_allclose(obs(ObservationConfig(), [12.0, -1.5, 0.0]), [12.0, -1.5, 0.0])
+    # checkpoints of the linear layout keep their id; the knee gets its own
+    assert layout_id(ObservationConfig()) == 'table4.1-v1-714231ed1863'
+    assert layout_id(knee) != layout_id(ObservationConfig(position_scale=5.0))
+    with pytest.raises(AgentConfigError, match='position_knee'):
+        ObservationConfig(position_knee=-1.0)

@@ -3,6 +3,7 @@
 Checked against rclpy's own serializer: the bytes the sim node publishes must be the messages
 of the contract.
 """
+import struct
 import subprocess
 import sys
 
@@ -97,6 +98,13 @@ def test_malformed_bytes_are_rejected(states):
         state_from_wire(odom=odom, imu=imu, range_array=rng[:40], status=status, target=target)
     with pytest.raises(CdrError, match='truncated MotorCommand'):
         command_from_wire(command_bytes(0, [0.0] * 4)[:24])
+    # a command with 5 or 0 floats (a client built against another definition, or raw CDR)
+    # is refused by name and size; it is never read past its end
+    good = command_bytes(7, [1.0] * 4)
+    with pytest.raises(CdrError, match=r'exactly 4 float32 values \(16 bytes\), got 20 bytes'):
+        command_from_wire(good + struct.pack('<f', 5.0))
+    with pytest.raises(CdrError, match=r'stamp 7 ns.*got 4 bytes'):
+        command_from_wire(good[:-16] + struct.pack('<I', 0))
     newer = wire.fill(states[2])
     with pytest.raises(ValueError, match='imu stamp'):
         state_from_wire(odom=odom, imu=newer[2], range_array=rng, status=status, target=target)

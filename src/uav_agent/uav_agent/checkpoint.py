@@ -66,13 +66,15 @@ def _load(path, expected_format):
     try:
         data = torch.load(path, map_location='cpu', weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means unusable
+        first = (str(exc).splitlines() or [''])[0][:200]
         raise CheckpointError(f'{path}: corrupt or not a uav_agent checkpoint '
-                              f'({type(exc).__name__}: {(str(exc).splitlines() or [""])[0][:200]})') \
-            from None
+                              f'({type(exc).__name__}: {first})') from None
     if not isinstance(data, dict) or 'format' not in data:
         raise CheckpointError(f'{path}: not a uav_agent checkpoint (no format field)')
-    if data['format'] != expected_format:
-        raise CheckpointError(f'{path}: format {data["format"]!r}, expected {expected_format!r}')
+    formats = (expected_format,) if isinstance(expected_format, str) else expected_format
+    if data['format'] not in formats:
+        raise CheckpointError(f'{path}: format {data["format"]!r}, expected '
+                              f'{" or ".join(map(repr, formats))}')
     if data.get('version') != VERSION:
         raise CheckpointError(f'{path}: format version {data.get("version")!r}, this code reads '
                               f'version {VERSION}')
@@ -93,12 +95,45 @@ def _header(fmt, config):
             'layout_id': layout_id(config.observation), 'obs_dim': OBS_DIM}
 
 
-def save_actor(path, actor: Actor, config: AgentConfig, pwm_params, meta=None):
-    """Write the actor alone (+ config, PWM map (low, mid, high), layout) for the policy node."""
+def save_actor(path, actor: Actor, config: AgentConfig, pwm_params, meta=None, sac=None):
+    """Write the actor (+ config, PWM map (low, mid, high), layout) for the policy node.
+
+    ``sac``: also store its critics (``q``, ``q_target``) and temperature, so the file can
+    start a later stage (``trainer.init_from``); the policy node ignores them.
+    """
     data = _header(ACTOR_FORMAT, config)
     data.update(actor=actor.state_dict(), pwm=[float(v) for v in pwm_params],
                 meta=json.dumps(meta or {}))
+    if sac is not None:
+        critics = {'q': sac.q.state_dict()}
+        if sac.q_target is not None:
+            critics['q_target'] = sac.q_target.state_dict()
+        data['critics'] = critics
+        data['log_alpha'] = sac.log_alpha.detach().clone()
     return _atomic_save(data, path)
+
+
+def load_start(path):
+    """What ``trainer.init_from`` starts from: (AgentConfig, weights dict, meta dict).
+
+    Accepts an actor checkpoint (packaged names included) or a trainer checkpoint. ``weights``
+    holds ``actor`` and, when stored, ``q``, ``q_target`` and ``log_alpha``.
+    """
+    data, config = _load(path, (ACTOR_FORMAT, TRAINER_FORMAT))
+    try:
+        if data['format'] == ACTOR_FORMAT:
+            weights = {'actor': data['actor'], **data.get('critics', {})}
+            meta = json.loads(data.get('meta', '{}'))
+        else:
+            mods = data['modules']
+            weights = {k: mods[k] for k in ('actor', 'q', 'q_target') if k in mods}
+            meta = {'env_steps': int(data['counters']['env_steps'])}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f'{path}: incomplete checkpoint ({type(exc).__name__}: '
+                              f'{exc})') from None
+    if 'log_alpha' in data:
+        weights['log_alpha'] = data['log_alpha']
+    return config, weights, meta
 
 
 def load_actor(path, expected_layout=None):

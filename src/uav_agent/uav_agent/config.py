@@ -65,6 +65,10 @@ class TrainerConfig:
     """Directory under which each run gets ``<run_dir>/<run_name>/`` (checkpoints, logs)."""
     run_name: str = ''
     """Run name; empty = ``<scenario>-<preset>-s<seed>-<time>``."""
+    init_from: str = ''
+    """Start the networks from this checkpoint (a packaged policy name such as ``sc0``, an
+    actor or a trainer checkpoint): function-preserving for the groups the stage adds
+    (uav_agent.learner.Learner.start_from); '' = random initialisation. Ignored on resume."""
     retry_failed: float = 0.0
     """Probability that a training episode ended by a terminal state is followed by one from
     the same start and target (uav_agent.loop.EpisodeRunner); 0 = off."""

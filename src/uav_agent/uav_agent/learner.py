@@ -10,7 +10,8 @@ import torch
 
 from uav_agent.action import PwmMap
 from uav_agent.config import AgentConfig
-from uav_agent.observation import ObservationBuilder, OBS_DIM
+from uav_agent.errors import CheckpointError
+from uav_agent.observation import layout_id, ObservationBuilder, OBS_DIM, stage_mask
 from uav_agent.replay import ReplayBuffer
 from uav_agent.sac import lr_at, SAC, target_entropy_at
 from uav_agent.task import Task
@@ -67,6 +68,65 @@ class Learner:
         self._update_credit = 0.0
         self._action = np.zeros(ACT_DIM, dtype=np.float32)
         self._t0 = time.monotonic()
+
+    def start_from(self, source):
+        """Load actor and critics from ``source`` (a packaged name such as ``sc0``, an actor or
+        a trainer checkpoint): the start of a curriculum stage. Returns a description.
+
+        Function-preserving for the groups the new stage adds: their first-layer input
+        weights are set to zero in the actor, the critics and the targets, so the networks
+        compute exactly what they computed on the old stage's observation. Groups the new
+        stage drops read zero from now on (not folded). Replay, counters and schedules start
+        fresh. Networks, observation scaling, PWM map and airframe must match.
+        """
+        from uav_agent import checkpoint
+        src, weights, meta = checkpoint.load_start(source)
+        c = self.config
+        problems = []
+        for what, old, new in (('airframe', src.airframe, c.airframe),
+                               ('pwm_map', src.pwm_map, c.pwm_map),
+                               ('observation scaling', layout_id(src.observation),
+                                layout_id(c.observation))):
+            if old != new:
+                problems.append(f'{what} {old!r} != {new!r}')
+        for key in ('policy_hidden', 'policy_activation', 'q_hidden', 'q_activation',
+                    'critic_layer_norm', 'variant'):
+            if getattr(src.sac, key) != getattr(c.sac, key):
+                problems.append(f'sac.{key} {getattr(src.sac, key)!r} != '
+                                f'{getattr(c.sac, key)!r}')
+        if problems:
+            raise CheckpointError(f'{source}: cannot start from it: ' + '; '.join(problems))
+        sac = self.sac
+        added = np.flatnonzero(stage_mask(c.observation.stage) &
+                               ~stage_mask(src.observation.stage))
+        dropped = np.flatnonzero(stage_mask(src.observation.stage) &
+                                 ~stage_mask(c.observation.stage))
+        try:
+            sac.actor.load_state_dict(weights['actor'])
+            loaded = ['actor']
+            for name in ('q', 'q_target'):
+                module = getattr(sac, name)
+                if name in weights and module is not None:
+                    module.load_state_dict(weights[name])
+                    loaded.append(name)
+        except RuntimeError as exc:
+            raise CheckpointError(f'{source}: weights do not fit: '
+                                  f'{str(exc).splitlines()[0][:200]}') from None
+        idx = torch.as_tensor(added, dtype=torch.long)
+        with torch.no_grad():
+            sac.actor.trunk[0].weight[:, idx] = 0.0
+            for name in loaded[1:]:
+                getattr(sac, name).net[0].weight[:, idx, :] = 0.0
+            if 'log_alpha' in weights and sac.log_alpha.requires_grad:
+                sac.log_alpha.copy_(weights['log_alpha'])
+            if 'q' in loaded and 'q_target' not in loaded and sac.q_target is not None:
+                sac.q_target.load_state_dict(sac.q.state_dict())
+                loaded.append('q_target (= q)')
+        if sac.actor_avg is not None:
+            sac.actor_avg.load_state_dict(sac.actor.state_dict())
+        return (f'started from {source} ({src.observation.stage}, {meta.get("env_steps", "?")}'
+                f' steps): loaded {", ".join(loaded)}; {len(added)} new input values '
+                f'zero-weighted, {len(dropped)} dropped')
 
     def act(self, obs):
         """Exploration action (4,) float32 in [-1, 1]: uniform before ``learning_starts``."""

@@ -7,7 +7,9 @@ raw values, e.g. PWM 0..100, which saturates tanh units):
 ====  =========================  ==  =============================================================
 item  group                      n   content, frame, scaling
 ====  =========================  ==  =============================================================
-1     UAV_Position_X_Y_Z          3  position - target [m, world ENU] * ``position_scale``
+1     UAV_Position_X_Y_Z          3  e = position - target [m, world ENU] * ``position_scale``;
+                                     with ``position_knee`` k > 0 each axis is
+                                     ``position_scale * k * sign(e) * log(1 + |e| / k)``
 2     UAV_Rotation_Matrix         9  R (base_link -> world), row-major, unscaled (in [-1, 1])
 3     UAV_Angular_Velocity        3  body rates p, q, r [rad/s, base_link FLU] * ``rate_scale``
 4     UAV_Linear_Velocity         3  velocity [m/s] in ``velocity_frame`` * ``velocity_scale``
@@ -89,7 +91,12 @@ class ObservationConfig:
     velocity_frame: str = 'world'
     """Frame of UAV_Linear_Velocity: ``world`` (ENU, as the original) or ``body`` (FLU)."""
     position_scale: float = 1.0
-    """Multiplier of the position error [1/m] (corner starts are ~2 m away)."""
+    """Multiplier of the position error [1/m] (corner starts are ~2 m away); with
+    ``position_knee`` > 0 it is the gain at the target."""
+    position_knee: float = 0.0
+    """0 = linear position error. k > 0 [m]: logarithmic per axis beyond k,
+    ``position_scale * k * sign(e) * log(1 + |e| / k)``: the gain stays ``position_scale``
+    near the target (fine hover) while far errors grow slowly (12 m -> 2.4 at k 0.1, scale 5)."""
     rate_scale: float = 0.25
     """Multiplier of body rates [s/rad]."""
     velocity_scale: float = 0.5
@@ -106,6 +113,9 @@ class ObservationConfig:
         if self.stage not in STAGES:
             raise AgentConfigError(f'observation.stage: unknown stage {self.stage!r}; '
                                    f'expected one of {sorted(STAGES)}')
+        if self.position_knee < 0:
+            raise AgentConfigError(f'observation.position_knee must be >= 0, got '
+                                   f'{self.position_knee}')
         if self.velocity_frame not in ('world', 'body'):
             raise AgentConfigError(f'observation.velocity_frame: {self.velocity_frame!r} is '
                                    "not 'world' or 'body'")
@@ -133,6 +143,8 @@ def layout_id(config: ObservationConfig):
     """
     desc = {'version': LAYOUT_VERSION, 'groups': [list(g) for g in GROUPS]}
     desc.update({k: v for k, v in asdict(config).items() if k != 'stage'})
+    if not config.position_knee:
+        del desc['position_knee']     # linear position error: the id checkpoints always had
     text = json.dumps(desc, sort_keys=True)
     return f'table4.1-v{LAYOUT_VERSION}-' + hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -190,7 +202,11 @@ class ObservationBuilder:
         self._prev_position[:] = state.position
         en = self._enabled
         rot = rotation_matrix(state.orientation)
-        out[0:3] = (state.position - state.target) * cfg.position_scale
+        err = state.position - state.target
+        if cfg.position_knee > 0:
+            k = cfg.position_knee
+            err = np.sign(err) * k * np.log1p(np.abs(err) / k)
+        out[0:3] = err * cfg.position_scale
         out[3:12] = rot.reshape(9)
         out[12:15] = state.angular_velocity * cfg.rate_scale
         vel = state.linear_velocity if cfg.velocity_frame == 'body' else rot @ \

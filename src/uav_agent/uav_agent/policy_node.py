@@ -18,7 +18,7 @@ from uav_agent.errors import ObservationTimeout
 from uav_agent.observation import ObservationBuilder
 from uav_agent.task import Task
 from uav_common import qos, topics
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 
 
 class PolicyNode(Node):
@@ -41,6 +41,7 @@ class PolicyNode(Node):
         self.timeout_s = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]',
                            floating_point_range=[FloatingPointRange(from_value=0.01,
                                                                     to_value=600.0)])
+        reject_unknown_parameters(self)
         if self.mode not in (qos.LOCKSTEP, qos.REALTIME):
             raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
         if not self.ckpt:

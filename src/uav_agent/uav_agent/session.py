@@ -71,6 +71,8 @@ class TrainingSession:
                      f'{self.learner.episodes} episodes, {len(self.learner.buffer)} transitions')
         else:
             self.learner = Learner(config)
+            if config.trainer.init_from:
+                self.log(self.learner.start_from(config.trainer.init_from))
         self.config = self.learner.config
         tc = self.config.trainer
         if not run_name:

@@ -19,7 +19,7 @@ from rclpy.node import Node
 from uav_agent.config import AgentConfig, agent_config_from_dict, load_agent_config
 from uav_agent.observation import needs_images
 from uav_common import qos, topics
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 
 
 def _share(*parts):
@@ -75,6 +75,8 @@ class TrainerNode(Node):
                                    FloatingPointRange(from_value=-1.0, to_value=1e7)]),
             'run_dir': p('run_dir', '', "run root directory ('' = file's, default runs/)"),
             'run_name': p('run_name', '', "run name ('' = generated)"),
+            'init_from': p('init_from', '', "start the networks from a packaged policy (sc0) "
+                           "or a checkpoint ('' = the file's trainer.init_from)"),
             'resume': p('resume', 'auto', "'auto' = continue <run>/trainer.pt if present, "
                         "'' = never, or a checkpoint path"),
             'attach': p('attach', False, 'use running sim/recorder nodes instead of launching'),
@@ -103,6 +105,7 @@ class TrainerNode(Node):
                                    floating_point_range=[FloatingPointRange(from_value=1.0,
                                                                             to_value=600.0)]),
         }
+        reject_unknown_parameters(self)
         from uav_msgs.msg import EpisodeReport
         self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
                                                 qos.report_qos())
@@ -129,7 +132,7 @@ class TrainerNode(Node):
         for key in ('time_budget_s', 'log_every_s', 'observation_timeout_s'):
             if pr[key] >= 0:
                 over[key] = pr[key]
-        for key in ('run_dir', 'run_name'):
+        for key in ('run_dir', 'run_name', 'init_from'):
             if pr[key]:
                 over[key] = pr[key]
         return replace(cfg, trainer=replace(t, **over))

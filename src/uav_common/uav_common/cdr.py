@@ -376,10 +376,23 @@ def _floats(data, pos):
 
 
 def command_from_wire(data):
-    """Return (stamp_ns, PWM (4,) float64) of a uav_msgs/MotorCommand's CDR bytes."""
+    """Return (stamp_ns, PWM (4,) float64) of a uav_msgs/MotorCommand's CDR bytes.
+
+    The payload after the header must be exactly the four float32 values of ``pwm`` (a fixed
+    array: no length prefix); anything shorter or longer, e.g. from a client built against
+    another definition, raises :class:`CdrError` naming the size and the stamp.
+    """
     stamp = stamp_of(data)
     try:
-        pwm = struct.unpack_from('<4f', data, _pad(_after_header(data), 4))
-    except struct.error as exc:
-        raise CdrError(f'truncated MotorCommand: {exc}') from exc
+        start = _pad(_after_header(data), 4)
+    except (struct.error, IndexError, ValueError) as exc:
+        raise CdrError(f'truncated MotorCommand header: {exc}') from exc
+    size = len(data) - start
+    if size < 16:
+        raise CdrError(f'truncated MotorCommand (stamp {stamp} ns): pwm needs 4 float32 '
+                       f'values (16 bytes), got {max(size, 0)} bytes')
+    if size != 16:
+        raise CdrError(f'malformed MotorCommand (stamp {stamp} ns): pwm must be exactly 4 '
+                       f'float32 values (16 bytes), got {size} bytes')
+    pwm = struct.unpack_from('<4f', data, start)
     return stamp, np.array(pwm, dtype=np.float64)

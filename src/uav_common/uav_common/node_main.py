@@ -1,5 +1,21 @@
-"""The Jazzy entry-point idiom, once: init, spin, clean shutdown on Ctrl-C or SIGTERM."""
+"""The Jazzy entry-point idiom, once: init, spin, clean shutdown on Ctrl-C or SIGTERM; the
+check every node makes of its parameters."""
 import sys
+
+
+def reject_unknown_parameters(node) -> None:
+    """Raise ValueError naming overrides the node never declared (rclpy ignores them silently).
+
+    Call it after the node declared all of its parameters: a typo such as ``total_step:=``
+    then stops the node instead of running with the default. ``node`` is an rclpy Node
+    (duck-typed: this module does not import rclpy at load time).
+    """
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    declared = set(node._parameters) | {'use_sim_time'}
+    unknown = sorted(set(overrides) - declared)
+    if unknown:
+        raise ValueError(f'{node.get_name()}: unknown parameters {unknown}; declared: '
+                         f'{sorted(declared)}')
 
 
 def run_node(make_node, args=None, spin=None):

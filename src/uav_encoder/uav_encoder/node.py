@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 from uav_common import topics
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_encoder.config import EncoderNodeConfig, field_docs
 
 
@@ -42,6 +42,7 @@ def _make_node():
         def __init__(self):
             super().__init__('encoder')
             self.cfg = self._read_config()
+            reject_unknown_parameters(self)
             torch.set_num_threads(self.cfg.torch_threads)
             path = self.cfg.checkpoint or str(DEFAULT_CHECKPOINT)
             model, meta = load_checkpoint(path, code_size=self.cfg.code_size or None)

@@ -38,7 +38,7 @@ import numpy as np
 from uav_common import qos, topics
 from uav_common.cdr import clock_bytes, command_from_wire, WireStepMessages
 from uav_common.convert import set_stamp, start_from_request
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 
 #: lock-step mode: period [s, wall] at which the executor serves everything but the hot path
 HOUSEKEEPING_PERIOD = 0.02
@@ -118,11 +118,7 @@ def _make_node():
                 p[name] = self.declare_parameter(
                     name, default, _descriptor(text, read_only=read_only, **opts)).value
             # rclpy silently ignores overrides of undeclared parameters: make a typo fail
-            overrides = getattr(self, '_parameter_overrides', {}) or {}
-            unknown = sorted(set(overrides) - set(PARAMETERS) - {'use_sim_time'})
-            if unknown:
-                raise ValueError(f'sim_node: unknown parameters {unknown}; declared: '
-                                 f'{sorted(PARAMETERS)}')
+            reject_unknown_parameters(self)
             if p['mode'] not in qos.MODES:
                 raise ValueError(f'parameter mode={p["mode"]!r} not one of {qos.MODES}')
             self._mode = p['mode']

@@ -1,8 +1,8 @@
 """``evaluate``: score a policy (PID baseline or SAC actor checkpoint) on the fixed protocol.
 
-    evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE] [--episodes N]
-             [--continuous N] [--no-corners] [--limit N] [--seed S] [--airframe thesis] [--pid-config YAML]
-             [--arena-limit auto|on|off]
+    evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE]
+             [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
+             [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -20,7 +20,8 @@ from uav_agent.task import TaskConfig
 
 def _parser():
     p = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n\n')[0])
-    p.add_argument('--policy', default='pid', help="'pid', a packaged policy name (sc0) or the path of an actor checkpoint")
+    p.add_argument('--policy', default='pid', help="'pid', a packaged policy name (sc0) or "
+                   'the path of an actor checkpoint')
     p.add_argument('--scenario', default='SC0', choices=('SC0', 'SC1', 'SC2', 'SC3'))
     p.add_argument('--out', required=True, help='output folder of the report')
     p.add_argument('--bag', default=None, help='score the episodes of this bag (.mcap or dir)')
@@ -78,7 +79,7 @@ def main(argv=None):
         from uav_sim.airframe import load_airframe
         from uav_sim.world import World, WorldConfig
         sampled = args.episodes if args.episodes is not None else (
-            0 if args.scenario == 'SC0' and not args.no_corners else 20)
+            0 if args.scenario == 'SC0' and (not args.no_corners or args.continuous) else 20)
         try:
             extra = {} if args.continuous_seed is None else {
                 'continuous_seed': args.continuous_seed}

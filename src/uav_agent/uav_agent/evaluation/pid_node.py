@@ -13,7 +13,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from uav_common import qos, topics
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 
 
 class PidNode(Node):
@@ -39,6 +39,7 @@ class PidNode(Node):
                       integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])
         self.timeout_s = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]')
         self.control_hz = p('control_hz', 20.0, 'control rate of the sim [Hz]')
+        reject_unknown_parameters(self)
         config = load_pid_config(cfg_path) if cfg_path else PidConfig()
         self.policy = PidPolicy(load_airframe(self.airframe), 1.0 / self.control_hz, config)
         self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,

@@ -4,6 +4,7 @@ Pure Python; never imports rclpy. The nodes build these from declared ROS parame
 """
 from dataclasses import dataclass, field
 import os
+
 import re
 import time
 from typing import Dict, Optional, Sequence, Tuple
@@ -34,19 +35,6 @@ class TopicFilter:
         if any(p.fullmatch(topic) for p in self.exclude):
             return False
         return not self.include or any(p.fullmatch(topic) for p in self.include)
-
-
-def reject_unknown_parameters(node) -> None:
-    """Raise ValueError naming overrides the node never declared (rclpy ignores them silently).
-
-    ``node`` is an rclpy Node (duck-typed: this module stays free of rclpy).
-    """
-    overrides = getattr(node, '_parameter_overrides', {}) or {}
-    declared = set(node._parameters) | {'use_sim_time'}
-    unknown = sorted(set(overrides) - declared)
-    if unknown:
-        raise ValueError(f'{node.get_name()}: unknown parameters {unknown}; declared: '
-                         f'{sorted(declared)}')
 
 
 def default_output_dir() -> str:

@@ -17,11 +17,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from uav_common import topics
-from uav_common.bag.config import (parse_remaps, PlaybackClock, PlayerConfig,
-                                   reject_unknown_parameters, TopicFilter)
+from uav_common.bag.config import parse_remaps, PlaybackClock, PlayerConfig, TopicFilter
 from uav_common.bag.qos_yaml import parse_qos
 from uav_common.bag.reader import BagReader, message_class
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_common.qos import clock_qos
 
 

@@ -28,12 +28,12 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
                        ReliabilityPolicy)
 
 from uav_common.bag.config import (default_output_dir, default_run_name, RecorderConfig,
-                                   reject_unknown_parameters, TopicFilter)
+                                   TopicFilter)
 from uav_common.bag.errors import BagError
 from uav_common.bag.qos_yaml import dump_qos, QosSpec
 from uav_common.bag.reader import message_class
 from uav_common.bag.writer import BagWriter, WriterConfig
-from uav_common.node_main import run_node
+from uav_common.node_main import reject_unknown_parameters, run_node
 
 _POLICY_ENUMS = (('history', HistoryPolicy), ('reliability', ReliabilityPolicy),
                  ('durability', DurabilityPolicy), ('liveliness', LivelinessPolicy))

@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Package a run's last actor as a named policy of uav_agent, with its model card.
+
+    python scripts/package_policy.py runs/sc0-main-s1 --name sc0 \\
+        --command "make train RUN=sc0-main-s1"
+
+Copies ``<run>/actor.pt`` (the last actor) to ``src/uav_agent/uav_agent/data/policies/<name>.pt``
+(re-saved with the run, command and date in its metadata), scores it on the evaluation protocol
+(216 corner starts, 100 fresh continuous starts; in-process) and writes the model card
+``<name>.md`` beside it: config, seed, command, scores, date. Packaged names resolve wherever a
+checkpoint is taken (``evaluate --policy sc0``, ``policy -p checkpoint:=sc0``).
+"""
+import argparse
+import datetime
+import json
+from pathlib import Path
+import sys
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'scripts'))
+
+
+def main():
+    from sweep_table import score_run
+    from uav_agent import checkpoint
+    from uav_agent.config import to_dict
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('run_dir')
+    parser.add_argument('--name', default='sc0')
+    parser.add_argument('--command', required=True, help='the command that trained the run')
+    args = parser.parse_args()
+    run = Path(args.run_dir)
+    actor, cfg, pwm, meta = checkpoint.load_actor(run / 'actor.pt')
+    date = datetime.date.today().isoformat()
+    meta = dict(meta, packaged_as=args.name, command=args.command, date=date)
+    out = checkpoint.POLICY_DIR / f'{args.name}.pt'
+    checkpoint.save_actor(out, actor, cfg, pwm, meta=meta)
+    scores = score_run(run)
+    final = json.loads((run / 'final_eval.json').read_text()) \
+        if (run / 'final_eval.json').is_file() else {}
+    c, k = scores['corners'], scores['continuous']
+    sac, last = cfg.sac, final.get('last', {})
+    rows = [
+        ('command', f'`{args.command}`'), ('date', date), ('seed', cfg.seed),
+        ('environment steps', meta.get('env_steps')),
+        ('scenario, stage, airframe',
+         f'{cfg.scenario}, {cfg.observation.stage}, {cfg.airframe}'),
+        ('PWM map', f'{cfg.pwm_map.mode} (stored in the file: the policy flies as trained)'),
+        ('SAC', f'preset {cfg.preset}; layer-normalised critics {sac.critic_layer_norm}; '
+                f'mirror augmentation {sac.augment_mirror}; target entropy '
+                f'{sac.target_entropy}; lr {sac.lr} -> {sac.lr_end}'),
+        ('actor', f'{list(sac.policy_hidden)} {sac.policy_activation}, tanh-squashed '
+                  'Gaussian; deterministic action tanh(mu)'),
+        ('critics', 'stored too (q, q_target, temperature): a next stage starts from them '
+                    '(`trainer.init_from`)'),
+        ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
+    lines = [f'# Packaged policy `{args.name}`: SC0 hover-and-reach actor', '',
+             'The **last** actor of a run of the main job (no snapshot selection). Fly it '
+             'right after setup:', '',
+             f'    ros2 run uav_agent policy --ros-args -r __ns:=/uav -p checkpoint:={args.name}',
+             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario SC0 --out report',
+             '', '| field | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in rows]
+    lines += ['', f'Scores (evaluation protocol, in-process, deterministic; '
+                  f'`python scripts/sweep_table.py {run}`):', '',
+              '| start set | survived | mean distance | steady-state error (last 2.5 s) | '
+              'success (final error <= 0.3 m) |', '|---|---|---|---|---|']
+    for label, r in (('216 corner starts', c), ('100 fresh continuous starts', k)):
+        lines.append(f"| {label} | {r['survived']}/{r['episodes']} | "
+                     f"{r['mean_distance']:.3f} m | {r['ss_error']:.3f} m | "
+                     f"{100 * r['success_rate']:.1f} % |")
+    worst = scores.get('worst_check_last_half', float('nan'))
+    lines += ['', f'Worst periodic check (24 held-out tilted starts) in the last half of '
+                  f'training: {worst:.3f} m. The trainer\'s own final test of this actor '
+                  f"(`final_eval.json`): corners {last.get('survived')}/"
+                  f"{last.get('episodes')}, {last.get('mean_distance', float('nan')):.3f} m.",
+              '', 'Continuous starts: x, y uniform in [-1.5, 1.5] m, z in [1.2, 2.2] m, roll, '
+                  'pitch, yaw uniform in [-0.785, 0.785] rad, seed 2024 '
+                  '(`uav_agent.loop.continuous_starts`); never used for selection.',
+              '', 'Full config (JSON):', '', '```json',
+              json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
+    card = '\n'.join(lines)
+    (checkpoint.POLICY_DIR / f'{args.name}.md').write_text(card)
+    print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,89 @@
+"""The packaged SC0 actor (``uav_agent/data/policies/sc0.pt``): it resolves by name in every
+place a checkpoint is taken, it is installed with the package, and it flies."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def test_packaged_sc0_is_listed_small_and_has_a_model_card():
+    from uav_agent import checkpoint
+    assert 'sc0' in checkpoint.packaged_policies()
+    path = checkpoint.resolve('sc0')
+    assert path == checkpoint.POLICY_DIR / 'sc0.pt' and path.stat().st_size < 200_000
+    card = (checkpoint.POLICY_DIR / 'sc0.md').read_text()
+    for needed in ('seed', 'make train', 'corner', 'continuous', 'steady'):
+        assert needed in card, needed
+    actor, cfg, pwm, meta = checkpoint.load_actor('sc0')
+    assert cfg.scenario == 'SC0' and cfg.sac.critic_layer_norm and meta['env_steps'] > 0
+
+
+def test_packaged_sc0_flies_the_fresh_continuous_starts():
+    """The model card's claim on the 100 fresh continuous starts (never used for selection)."""
+    from uav_agent.evaluation import metrics, protocol
+    from uav_sim.world import World, WorldConfig
+    policy = protocol.ActorPolicy('sc0')
+    world = World(WorldConfig(scenario='SC0', airframe=policy.config.airframe, rangers=False))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(corners=False, continuous=100))
+    trajs = protocol.run_in_process(policy, specs, world, policy.config.task)
+    world.close()
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.rates['survival_rate'] == 1.0
+    assert summary.mean['mean_distance'] <= 0.22
+    assert np.isfinite(summary.mean['ss_error'])
+
+
+def test_evaluate_cli_takes_the_packaged_name(tmp_path):
+    res = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy', 'sc0',
+                          '--no-corners', '--continuous', '4', '--out', str(tmp_path / 'r')],
+                         capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert '4 episodes, survival 100.0 %' in res.stdout and 'steady error' in res.stdout
+    report = (tmp_path / 'r' / 'report.md').read_text()
+    assert '4 continuous' in report and 'sc0' in report
+    bad = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy', 'sc9',
+                          '--out', str(tmp_path / 'x')], capture_output=True, text=True,
+                         timeout=240)
+    assert bad.returncode == 2
+    assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
+    assert 'packaged: sc0' in bad.stderr and 'Traceback' not in bad.stderr
+
+
+@pytest.mark.ros
+def test_policy_node_flies_the_packaged_actor_by_name(spawn):
+    sim = spawn([str(ROOT / 'install/uav_sim/lib/uav_sim/sim_node'), '--ros-args', '-r',
+                 '__ns:=/uav', '-p', 'rangers:=false'])
+    sim.wait_line('sim ready', timeout=60)
+    policy = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/policy'), '--ros-args', '-r',
+                    '__ns:=/uav', '-p', 'checkpoint:=sc0', '-p', 'episodes:=2'])
+    assert policy.wait(timeout=120) == 0, policy.output[-3000:]
+    out = policy.output
+    assert 'uav_agent/data/policies/sc0.pt' in out or 'policy sc0' in out
+    ends = [line for line in out.splitlines() if ']: episode ' in line]
+    assert len(ends) == 2 and all('TIME_LIMIT' in line for line in ends), out[-2000:]
+
+
+@pytest.mark.ros
+def test_trainer_starts_a_run_from_the_packaged_actor_through_the_graph(spawn, tmp_path):
+    """``-p init_from:=sc0``: the next stage's start, here on SC0 itself; the first
+    deterministic check flies like the packaged actor (nothing was lost in the transfer)."""
+    import yaml
+    cfg = tmp_path / 'trainer.yaml'
+    main = yaml.safe_load((ROOT / 'config' / 'trainer_sc0.yaml').read_text())
+    main['sac'].update(learning_starts=1000)
+    main['trainer'].update(total_steps=250, time_budget_s=0, eval_every_steps=250,
+                           eval_starts=4, final_eval_starts=0, final_continuous_starts=0,
+                           run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
+    cfg.write_text(yaml.safe_dump(main))
+    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
+                     '-p', f'config:={cfg}', '-p', 'run_name:=warm', '-p', 'record:=false',
+                     '-p', 'init_from:=sc0'], cwd=tmp_path)
+    assert trainer.wait(timeout=150) == 0, trainer.output[-4000:]
+    out = trainer.output
+    assert 'started from sc0 (SC0' in out and 'loaded actor, q, q_target' in out
+    # no update yet (learning starts after the 250 steps): the check flies the packaged
+    # actor itself, and every one of the 4 held-out starts survives
+    assert 'eval at 250 steps on 4 tilted starts: survived 4/4' in out, out[-3000:]

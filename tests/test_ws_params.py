@@ -1,0 +1,26 @@
+"""Every node refuses a parameter it does not declare (rclpy would ignore it silently): the
+process exits non-zero naming it, before it does any work. The sim, recorder and player have
+their own tests (test_sim_node, test_bag_ros)."""
+import pytest
+
+from conftest import ROOT
+
+NODES = {
+    'trainer': ROOT / 'install/uav_agent/lib/uav_agent/trainer',
+    'policy': ROOT / 'install/uav_agent/lib/uav_agent/policy',
+    'pid': ROOT / 'install/uav_agent/lib/uav_agent/pid',
+    'encoder': ROOT / 'install/uav_encoder/lib/uav_encoder/encoder_node',
+}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_node_exits_naming_an_unknown_parameter(spawn, name, tmp_path):
+    # a typo of a real parameter: 'total_step' for the trainer's total_steps, etc.
+    typo = {'trainer': 'total_step', 'policy': 'checkpiont', 'pid': 'episode',
+            'encoder': 'code_sise'}[name]
+    proc = spawn([str(NODES[name]), '--ros-args', '-r', '__ns:=/typo', '-p', f'{typo}:=3'],
+                 cwd=tmp_path)
+    assert proc.wait(60) != 0
+    assert f"unknown parameters ['{typo}']" in proc.output, proc.output[-2000:]
+    assert 'launched the graph' not in proc.output     # refused before any work
