@@ -10,7 +10,6 @@ second half of training (``evals.csv``: the highest mean distance among the chec
 half the run's steps). Prints a table; ``--json`` also writes the numbers.
 """
 import argparse
-import csv
 import json
 from pathlib import Path
 
@@ -38,15 +37,16 @@ def score_run(run_dir, continuous=100):
                          'ss_error': summary.mean['ss_error']}
     finally:
         world.close()
-    evals_path = run_dir / 'evals.csv'
-    if evals_path.is_file():
-        with open(evals_path, newline='') as f:
-            rows = list(csv.DictReader(f))
+    from uav_agent.curve import read_evals
+    for key, online in (('', False), ('_online', True)):
+        rows = read_evals(run_dir, online=online)
+        if not rows:
+            continue
         last = max(int(r['env_steps']) for r in rows)
-        out['steps'] = last
+        out['steps'] = out['steps'] or last
         half = [r for r in rows if int(r['env_steps']) >= last / 2]
-        out['worst_check_last_half'] = max(float(r['mean_distance']) for r in half)
-        out['checks_last_half'] = len(half)
+        out[f'worst_check_last_half{key}'] = max(float(r['mean_distance']) for r in half)
+        out[f'checks_last_half{key}'] = len(half)
     return out
 
 
@@ -54,11 +54,14 @@ def row(r):
     """Markdown row of one scored run."""
     c, k = r['corners'], r['continuous']
     worst = r.get('worst_check_last_half')
-    return (f"| {r['run']} | {r['seed']} | {r['steps'] or '-'} | {c['survived']}/{c['episodes']} "
-            f"| {c['mean_distance']:.3f} | {c['ss_error']:.3f} | "
-            f"{worst:.3f} ({r['checks_last_half']})" if worst is not None else '| -'
-            ) + (f" | {k['survived']}/{k['episodes']} | {k['mean_distance']:.3f} | "
-                 f"{k['ss_error']:.3f} |")
+    worst = f"{worst:.3f} ({r['checks_last_half']})" if worst is not None else '-'
+    online = r.get('worst_check_last_half_online')
+    if online is not None:
+        worst += f'; online actor {online:.3f}'
+    return (f"| {r['run']} | {r['seed']} | {r['steps'] or '-'} | "
+            f"{c['survived']}/{c['episodes']} | {c['mean_distance']:.3f} | "
+            f"{c['ss_error']:.3f} | {worst} | {k['survived']}/{k['episodes']} | "
+            f"{k['mean_distance']:.3f} | {k['ss_error']:.3f} |")
 
 
 def main():

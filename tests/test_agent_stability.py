@@ -285,3 +285,24 @@ def test_position_knee_keeps_the_gain_at_the_target_and_compresses_far_errors():
     assert layout_id(knee) != layout_id(ObservationConfig(position_scale=5.0))
     with pytest.raises(AgentConfigError, match='position_knee'):
         ObservationConfig(position_knee=-1.0)
+
+
+def test_eval_online_checks_both_actors_on_the_same_starts(tmp_path):
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.curve import read_evals
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import make_world, TrainingSession
+    cfg = agent_config_from_dict({
+        'seed': 2, 'sac': {'actor_ema': 0.5, 'learning_starts': 20, 'batch_size': 16},
+        'trainer': {'total_steps': 60, 'eval_every_steps': 30, 'eval_starts': 2,
+                    'eval_online': True, 'final_eval_starts': 0, 'run_dir': str(tmp_path),
+                    'run_name': 'pair', 'eval_set': 'tilted'}})
+    world = make_world(cfg, rangers=False)
+    TrainingSession(cfg, WorldStepper(world)).run()
+    world.close()
+    averaged, online = read_evals(tmp_path / 'pair'), read_evals(tmp_path / 'pair', online=True)
+    assert [r['env_steps'] for r in averaged] == [r['env_steps'] for r in online] == ['30', '60']
+    assert {r['starts'] for r in averaged} == {'tilted'}
+    assert {r['starts'] for r in online} == {'tilted-online'}
+    # 40 updates with tau 0.5: the two actors differ, and so (almost surely) do their flights
+    assert [r['mean_distance'] for r in averaged] != [r['mean_distance'] for r in online]

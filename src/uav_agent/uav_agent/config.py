@@ -46,6 +46,10 @@ class TrainerConfig:
     than the corner positions with the corner attitudes (each angle -0.785, 0 or 0.785 rad):
     as hard as the corner test and disjoint from it; ``corners`` = a fixed spread of the 216
     corner starts (then the final test is not independent of the selection)."""
+    eval_online: bool = False
+    """With ``sac.actor_ema``: also check the online (not averaged) actor on the same starts,
+    logged as ``<eval_set>-online`` rows of ``evals.csv`` (a paired comparison; selection and
+    checkpoints keep using the averaged actor)."""
     eval_seed: int = 1000
     """Seed of the held-out evaluation starts."""
     keep_best: bool = True

@@ -19,6 +19,15 @@ def _read(path):
         return list(csv.DictReader(f))
 
 
+def read_evals(run_dir, online=False):
+    """Rows of a run's ``evals.csv``: the periodic checks of the deployed (averaged, when
+    ``actor_ema`` is on) actor, or with ``online`` those of the online actor."""
+    path = Path(run_dir) / 'evals.csv'
+    if not path.is_file():
+        return []
+    return [r for r in _read(path) if r['starts'].endswith('-online') == online]
+
+
 def plot_learning_curve(run_dir, out_png, title=None, window=20):
     """Write the two-panel PNG; returns the output path."""
     import matplotlib
@@ -33,7 +42,7 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
     ret = np.array([float(r['return']) for r in rows])
     k = min(window, len(ret))
     smooth = np.convolve(ret, np.ones(k) / k, mode='valid')
-    evals = _read(run_dir / 'evals.csv') if (run_dir / 'evals.csv').is_file() else []
+    evals = read_evals(run_dir)
     which = evals[0].get('starts', 'corner') if evals else ''
     best_step = None
     if (run_dir / 'final_eval.json').is_file():
@@ -103,8 +112,8 @@ def plot_seeds(run_dirs, out_png, title=None, window=20):
         ax.set_title(run_dir.name, fontsize=9)
         ax.grid(alpha=0.3)
         dx = axes[1][col]
-        if (run_dir / 'evals.csv').is_file():
-            evals = _read(run_dir / 'evals.csv')
+        evals = read_evals(run_dir)
+        if evals:
             ex = np.array([float(e['env_steps']) for e in evals]) / 1000.0
             dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', ms=3,
                     color='tab:red', label=f'check: mean distance ({evals[0]["starts"]})')

@@ -136,8 +136,14 @@ class Learner:
         return self.sac.act(obs)
 
     def act_deterministic(self, obs):
-        """Deterministic action tanh(mu) (4,) float32."""
+        """Deterministic action tanh(mu) (4,) float32 (of the averaged actor when on)."""
         return self.sac.act(obs, deterministic=True)
+
+    def act_online(self, obs):
+        """Deterministic action tanh(mu) of the online actor (4,) float32."""
+        with torch.inference_mode():
+            a = self.sac.actor(torch.from_numpy(np.asarray(obs, np.float32))[None])
+        return a[0].numpy().copy()
 
     def record(self, obs, action, reward, next_obs, terminated, truncated):
         """Store a transition and count the step."""

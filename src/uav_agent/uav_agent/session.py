@@ -154,6 +154,9 @@ class TrainingSession:
         """Evaluate on the held-out starts; keep the actor if it is the best so far."""
         what = self.config.trainer.eval_set
         res = self._evaluate_logged(self.learner.act_deterministic, self._eval_starts, what)
+        if self.config.trainer.eval_online and self.learner.sac.actor_avg is not None:
+            self._evaluate_logged(self.learner.act_online, self._eval_starts, f'{what}-online',
+                                  tag='eval_online')
         self._periodic_at = self.learner.env_steps
         score = [res.survived, -res.mean_distance]
         if self.config.trainer.keep_best and (self.best is None or score > self.best['score']):
