@@ -13,6 +13,8 @@ sac:                          # overrides of the `fast` preset (uav_agent/sac.py
   lr_decay_steps: 148000      # hover point wanders less from one evaluation to the next
   critic_layer_norm: true     # LayerNorm in the critics: ends the late collapses and the
                               # swings of the deterministic policy (README, learner sweep)
+  actor_ema: 0.0005           # the deployed actor is a Polyak average of the online one
+                              # (time constant 2,000 updates): the last actor is no lottery
   augment_mirror: true        # each sampled transition -> one of its 4 mirror images
                               # (uav_agent/symmetry.py): the biggest single gain measured
 observation:

@@ -33,8 +33,10 @@ def _trainer_config(tmp_path, **trainer):
 def test_trainer_smoke_run_launches_graph_records_and_exits_clean(spawn, tmp_path):
     from uav_agent.checkpoint import load_actor
     cfg = _trainer_config(tmp_path)
+    # integers for float parameters are taken, as ROS users type them (scripts/train.sh)
     trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=smoke',
-                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+                     '-p', f'bag_dir:={tmp_path / "bags"}', '-p', 'time_budget_s:=600'],
+                    cwd=tmp_path)
     rc = trainer.wait(timeout=150)
     out = trainer.output
     assert rc == 0, out[-4000:]

@@ -59,8 +59,20 @@ class TrainerNode(Node):
         super().__init__('trainer')
 
         def p(name, default, description, **kw):
-            return self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True, **kw)).value
+            if not isinstance(default, float):
+                return self.declare_parameter(name, default, ParameterDescriptor(
+                    description=description, read_only=True, **kw)).value
+            # a float parameter also takes an integer (ROS users type -p time_budget_s:=300)
+            bounds = kw.pop('floating_point_range', None)
+            value = self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True, dynamic_typing=True, **kw)).value
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f'parameter {name}:={value!r}: expected a number')
+            value = float(value)
+            if bounds and not bounds[0].from_value <= value <= bounds[0].to_value:
+                raise ValueError(f'parameter {name}:={value:g}: outside '
+                                 f'[{bounds[0].from_value:g}, {bounds[0].to_value:g}]')
+            return value
         self.params = {
             'config': p('config', '', 'trainer YAML (config/trainer_sc0.yaml layout); '
                         "'' = the installed trainer_sc0.yaml"),
