@@ -114,7 +114,7 @@ def save_actor(path, actor: Actor, config: AgentConfig, pwm_params, meta=None, s
 
 
 def load_start(path):
-    """What ``trainer.init_from`` starts from: (AgentConfig, weights dict, meta dict).
+    """Read what ``trainer.init_from`` starts from: (AgentConfig, weights dict, meta dict).
 
     Accepts an actor checkpoint (packaged names included) or a trainer checkpoint. ``weights``
     holds ``actor`` and, when stored, ``q``, ``q_target`` and ``log_alpha``.

@@ -20,8 +20,11 @@ def _read(path):
 
 
 def read_evals(run_dir, online=False):
-    """Rows of a run's ``evals.csv``: the periodic checks of the deployed (averaged, when
-    ``actor_ema`` is on) actor, or with ``online`` those of the online actor."""
+    """Return the rows of a run's ``evals.csv`` of one actor.
+
+    The periodic checks of the deployed (averaged, when ``actor_ema`` is on) actor, or with
+    ``online`` those of the online actor.
+    """
     path = Path(run_dir) / 'evals.csv'
     if not path.is_file():
         return []

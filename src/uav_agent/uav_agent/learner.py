@@ -70,8 +70,10 @@ class Learner:
         self._t0 = time.monotonic()
 
     def start_from(self, source):
-        """Load actor and critics from ``source`` (a packaged name such as ``sc0``, an actor or
-        a trainer checkpoint): the start of a curriculum stage. Returns a description.
+        """Load actor and critics from ``source``: the start of a curriculum stage.
+
+        ``source``: a packaged name such as ``sc0``, an actor or a trainer checkpoint.
+        Returns a description.
 
         Function-preserving for the groups the new stage adds: their first-layer input
         weights are set to zero in the actor, the critics and the targets, so the networks

@@ -1,5 +1,8 @@
-"""The Jazzy entry-point idiom, once: init, spin, clean shutdown on Ctrl-C or SIGTERM; the
-check every node makes of its parameters."""
+"""The Jazzy entry-point idiom, once, and the parameter check every node makes.
+
+Init, spin, clean shutdown on Ctrl-C or SIGTERM (:func:`run_node`); unknown parameters refused
+(:func:`reject_unknown_parameters`).
+"""
 import sys
 
 
