@@ -31,9 +31,9 @@ task:
   terminate_outside_arena: false
   max_steps: 250
 trainer:
-  total_steps: 150000        # ~18 min through the graph on the 2-core machine (LayerNorm
-                              # critics cost ~25 % of the update rate)
-  time_budget_s: 1140         # 19 min cap: with the final test inside 20 min
+  total_steps: 150000        # ~18-19 min through the graph on the 2-core machine
+                              # (LayerNorm critics cost ~25 % of the update rate)
+  time_budget_s: 1200         # 20 min cap (the step budget ends the run first)
   log_every_s: 10
   eval_every_steps: 5000      # selection check (~3 s each): keeps actor_best.pt
   eval_starts: 24
