@@ -34,7 +34,14 @@ def main():
     date = datetime.date.today().isoformat()
     meta = dict(meta, packaged_as=args.name, command=args.command, date=date)
     out = checkpoint.POLICY_DIR / f'{args.name}.pt'
-    checkpoint.save_actor(out, actor, cfg, pwm, meta=meta)
+    # the critics of the same moment (the run's final trainer checkpoint): a next stage
+    # starts from actor and critics (trainer.init_from)
+    from uav_agent.learner import Learner
+    learner, _ = checkpoint.load_trainer(run / 'trainer.pt', Learner)
+    if learner.env_steps != meta.get('env_steps'):
+        sys.exit(f'{run}: trainer.pt ({learner.env_steps} steps) and actor.pt '
+                 f'({meta.get("env_steps")} steps) are not of the same moment')
+    checkpoint.save_actor(out, actor, cfg, pwm, meta=meta, sac=learner.sac)
     scores = score_run(run)
     final = json.loads((run / 'final_eval.json').read_text()) \
         if (run / 'final_eval.json').is_file() else {}
@@ -47,8 +54,9 @@ def main():
          f'{cfg.scenario}, {cfg.observation.stage}, {cfg.airframe}'),
         ('PWM map', f'{cfg.pwm_map.mode} (stored in the file: the policy flies as trained)'),
         ('SAC', f'preset {cfg.preset}; layer-normalised critics {sac.critic_layer_norm}; '
-                f'mirror augmentation {sac.augment_mirror}; target entropy '
-                f'{sac.target_entropy}; lr {sac.lr} -> {sac.lr_end}'),
+                f'averaged actor (actor_ema) {sac.actor_ema}; mirror augmentation '
+                f'{sac.augment_mirror}; target entropy {sac.target_entropy}; lr {sac.lr} -> '
+                f'{sac.lr_end}'),
         ('actor', f'{list(sac.policy_hidden)} {sac.policy_activation}, tanh-squashed '
                   'Gaussian; deterministic action tanh(mu)'),
         ('critics', 'stored too (q, q_target, temperature): a next stage starts from them '

@@ -13,12 +13,14 @@ def test_packaged_sc0_is_listed_small_and_has_a_model_card():
     from uav_agent import checkpoint
     assert 'sc0' in checkpoint.packaged_policies()
     path = checkpoint.resolve('sc0')
-    assert path == checkpoint.POLICY_DIR / 'sc0.pt' and path.stat().st_size < 200_000
+    assert path == checkpoint.POLICY_DIR / 'sc0.pt' and path.stat().st_size < 600_000
     card = (checkpoint.POLICY_DIR / 'sc0.md').read_text()
     for needed in ('seed', 'make train', 'corner', 'continuous', 'steady'):
         assert needed in card, needed
     actor, cfg, pwm, meta = checkpoint.load_actor('sc0')
     assert cfg.scenario == 'SC0' and cfg.sac.critic_layer_norm and meta['env_steps'] > 0
+    _, weights, _ = checkpoint.load_start('sc0')     # the critics travel with it
+    assert {'actor', 'q', 'q_target', 'log_alpha'} <= set(weights)
 
 
 def test_packaged_sc0_flies_the_fresh_continuous_starts():
@@ -87,3 +89,19 @@ def test_trainer_starts_a_run_from_the_packaged_actor_through_the_graph(spawn, t
     # no update yet (learning starts after the 250 steps): the check flies the packaged
     # actor itself, and every one of the 4 held-out starts survives
     assert 'eval at 250 steps on 4 tilted starts: survived 4/4' in out, out[-3000:]
+
+
+def test_packaged_policy_is_installed_with_the_package(tmp_path):
+    """A plain (non-symlink) install carries the policy and its card: build the wheel."""
+    import shutil
+    import zipfile
+    src = tmp_path / 'uav_agent'
+    shutil.copytree(ROOT / 'src' / 'uav_agent', src,
+                    ignore=shutil.ignore_patterns('__pycache__', '*.egg-info', 'build'))
+    res = subprocess.run([sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps',
+                          '--no-build-isolation', str(src), '-w', str(tmp_path / 'whl')],
+                         capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert {'uav_agent/data/policies/sc0.pt', 'uav_agent/data/policies/sc0.md'} <= names
