@@ -1,6 +1,6 @@
 # Parameters of uav_sim/sim_node for scenario SC0 (ros2 run uav_sim sim_node --ros-args
 # --params-file config/sim_sc0.yaml). Every key is a declared parameter (a typo fails).
-# SC0 (thesis 4.6.2 item 1): empty scene, target (0, 0, 1.7), constants.md start grid. No cameras
+# SC0 (thesis 4.6.2 item 1): empty scene, target (0, 0, 1.7), the reference code's start grid. No cameras
 # (stage 1 of the curriculum observes the 22 base values and the rangers).
 /**:
   ros__parameters:
@@ -8,7 +8,7 @@
     airframe: thesis          # thesis | ardrone2
     mode: lockstep            # lockstep (training, evaluation) | realtime
     physics_hz: 240
-    control_hz: 20            # one command per 0.05 s (constants.md)
+    control_hz: 20            # one command per 0.05 s (the reference code)
     camera_hz: 20
     rangers: true
     ray_count: 16             # rays per ranger cone (thesis: 500 random rays)

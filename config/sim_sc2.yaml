@@ -8,7 +8,7 @@
     airframe: thesis          # thesis | ardrone2
     mode: lockstep            # lockstep (training, evaluation) | realtime
     physics_hz: 240
-    control_hz: 20            # one command per 0.05 s (constants.md)
+    control_hz: 20            # one command per 0.05 s (the reference code)
     camera_hz: 20
     rangers: true
     ray_count: 16             # rays per ranger cone (thesis: 500 random rays)

@@ -7,18 +7,34 @@ For each run directory: its **last** actor (``actor.pt``) on the 216 corner star
 100 fresh continuous starts (the evaluation protocol, in-process: survived, mean distance,
 steady-state error = mean distance over the last 2.5 s), and the worst periodic check of the
 second half of training (``evals.csv``: the highest mean distance among the checks at or after
-half the run's steps). Prints a table; ``--json`` also writes the numbers.
+half the run's steps). Prints a table; ``--json`` also writes the numbers. ``--from-final``
+takes the last actor's scores from the run's own final test (``final_eval.json``: the same
+starts, steady-state error over the last 50 steps) instead of flying them again.
 """
 import argparse
 import json
 from pathlib import Path
 
 
-def score_run(run_dir, continuous=100):
+def _from_final(run_dir):
+    final = json.loads((Path(run_dir) / 'final_eval.json').read_text())['last']
+    cfg = json.loads((Path(run_dir) / 'config.json').read_text())
+
+    def entry(e):
+        return {'episodes': e['episodes'], 'survived': e['survived'],
+                'success_rate': float('nan'), 'mean_distance': e['mean_distance'],
+                'ss_error': e['ss_error']}
+    return {'run': Path(run_dir).name, 'seed': cfg['seed'], 'steps': None,
+            'corners': entry(final), 'continuous': entry(final['continuous'])}
+
+
+def score_run(run_dir, continuous=100, from_final=False):
     """Dict of the row's numbers for one run directory."""
     from uav_agent.evaluation import metrics, protocol
     from uav_sim.world import World, WorldConfig
     run_dir = Path(run_dir)
+    if from_final:
+        return _evals(run_dir, _from_final(run_dir))
     policy = protocol.ActorPolicy(run_dir / 'actor.pt')
     cfg = policy.config
     out = {'run': run_dir.name, 'seed': cfg.seed, 'steps': None}
@@ -37,6 +53,10 @@ def score_run(run_dir, continuous=100):
                          'ss_error': summary.mean['ss_error']}
     finally:
         world.close()
+    return _evals(run_dir, out)
+
+
+def _evals(run_dir, out):
     from uav_agent.curve import read_evals
     for key, online in (('', False), ('_online', True)):
         rows = read_evals(run_dir, online=online)
@@ -68,6 +88,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('runs', nargs='+')
     parser.add_argument('--json', default=None)
+    parser.add_argument('--from-final', action='store_true',
+                        help="take the last actor's scores from final_eval.json")
     args = parser.parse_args()
     print('| run | seed | steps | corners survived | mean dist [m] | steady err [m] | '
           'worst check, last half [m] (checks) | continuous survived | mean dist [m] | '
@@ -75,7 +97,7 @@ def main():
     print('|---|---|---|---|---|---|---|---|---|---|')
     scored = []
     for run in args.runs:
-        r = score_run(run)
+        r = score_run(run, from_final=args.from_final)
         scored.append(r)
         print(row(r), flush=True)
     if args.json:

@@ -64,7 +64,7 @@ def test_corner_starts_survive_on_the_thesis_airframe(world):
     per, summary = M.evaluate_episodes(trajs)
     assert summary.rates['survival_rate'] == 1.0, summary.end_reasons
     assert all(tr.steps == 250 for tr in trajs)
-    # the reference SAC policy averages 0.36 m over the corners (constants.md)
+    # the reference SAC policy averages 0.36 m over the corners (the reference code)
     assert summary.mean['mean_distance'] < 0.6
     assert summary.max['final_error'] < 0.2
 

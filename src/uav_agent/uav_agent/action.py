@@ -3,7 +3,7 @@
 Modes (``PwmMapConfig.mode``):
 
 - ``original``: ``pwm = clip(100 a, 0, 100)``, the thesis / reference code. Half of a squashed
-  Gaussian centred on 0 lands on PWM 0, a dead zone that slows early learning (constants.md);
+  Gaussian centred on 0 lands on PWM 0, a dead zone that slows early learning (the reference code);
   kept only to reproduce the original.
 - ``affine``: ``pwm = 50 + 50 a``, [-1, 1] -> [0, 100] with no dead zone.
 - ``hover`` (default): hover-centred, two slopes, no dead zone: a = -1 -> 0, a = 0 -> the

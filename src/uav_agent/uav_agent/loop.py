@@ -14,7 +14,7 @@ import numpy as np
 from uav_agent.errors import ObservationTimeout
 from uav_agent.task import EndReason
 
-#: corner starts of the robustness test (constants.md): x, y in {-1.5, 1.5}, z in {1.2, 2.2},
+#: corner starts of the robustness test (the reference code): x, y in {-1.5, 1.5}, z in {1.2, 2.2},
 #: roll, pitch, yaw in {-0.785, 0, 0.785}
 CORNER_XY = (-1.5, 1.5)
 CORNER_Z = (1.2, 2.2)

@@ -6,8 +6,8 @@ header). rclpy publishes such bytes as they are (``Publisher.publish(b'...')`` -
 ``publish_raw``) and hands them out as they are (``create_subscription(..., raw=True)``), which
 skips the Python <-> C message conversion that costs most of a lock-step hop (a Range array
 deserialised into Python builds 10 Range, 11 Header and 11 Time objects). The bytes are the same
-messages of the DESIGN.md contract: any subscriber or publisher, raw or not, interoperates
-(tests/test_sim_convert.py round-trips them through ``rclpy.serialization``).
+messages of the topic contract (README, "Topic contract"): any subscriber or publisher, raw or
+not, interoperates (tests/test_sim_convert.py round-trips them through ``rclpy.serialization``).
 
 Sim side: :class:`WireStepMessages` (same arguments as :class:`uav_common.convert.StepMessages`)
 keeps one template per step topic with the constant fields (frame ids, range cone, camera

@@ -1,4 +1,4 @@
-"""Topic, service and frame names of the uav_rl contract (``DESIGN.md``).
+"""Topic, service and frame names of the uav_rl topic contract (README, "Topic contract").
 
 The one home of every name: publishers and subscribers import these constants; no literal topic
 strings elsewhere. Names are relative (no leading ``/``) so they resolve under the vehicle

@@ -1,4 +1,4 @@
-"""``sim_node``: the PyBullet world behind the DESIGN.md topic contract (thin rclpy wrapper).
+"""``sim_node``: the PyBullet world behind the topic contract (thin rclpy wrapper).
 
 Publishes under its namespace (default ``uav``): ``odom``, ``pose``, ``imu``, ``range``,
 ``status``, ``target`` (+ ``camera/{front,floor}/image_raw`` and ``camera_info`` when

@@ -1,4 +1,4 @@
-"""Initial-state samplers (thesis 4.6.6, constants.md "Discretized Uniform"). Pure numpy.
+"""Initial-state samplers (thesis 4.6.6; the reference code's "Discretized Uniform"). Pure numpy.
 
 - ``discretized_uniform``: each of x, y, z, roll, pitch, yaw drawn independently and uniformly
   from ``linspace(low, high, n)`` of the scene's start grid (SC0: x, y in {-1.5, ..., 1.5},

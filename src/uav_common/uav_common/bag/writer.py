@@ -5,7 +5,7 @@ per type (encoding ``ros2msg``, full name ``pkg/msg/Type``, the concatenated def
 one channel per topic (encoding ``cdr``, metadata ``offered_qos_profiles`` and
 ``topic_type_hash``), and at close a ``rosbag2`` metadata record holding ``serialized_metadata``;
 the directory gets ``metadata.yaml`` (version 9). Departure from rosbag2's file names
-(``<run>_0.mcap``): the first file is ``<run>.mcap`` as DESIGN.md names it, later splits are
+(``<run>_0.mcap``): the first file is ``<run>.mcap`` (bags/<run>/<run>.mcap), later splits are
 ``<run>_1.mcap``, ``<run>_2.mcap``...; ``metadata.yaml`` lists them, so ``ros2 bag`` does not mind.
 Pure Python; never imports rclpy.
 """

@@ -1,4 +1,4 @@
-# A physically consistent AR.Drone 2.0 (constants.md "Actuation"): real mass and inertia, arm
+# A physically consistent AR.Drone 2.0 (the reference code's actuation constants): real mass and inertia, arm
 # 0.178 m. Eq. 4.1 is itself one AR.Drone 2.0 motor's identified curve, so it is kept: with
 # 0.48 kg it hovers at PWM ~55, as the real vehicle does.
 name: ardrone2

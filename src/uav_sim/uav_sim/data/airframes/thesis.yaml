@@ -1,4 +1,4 @@
-# Thesis airframe (thesis 4.2, eq. 4.1; constants.md "Actuation").
+# Thesis airframe (thesis 4.2, eq. 4.1; the reference code's actuation constants).
 # Mass and inertia as the thesis states (taken from [75]); geometry of the CoppeliaSim default
 # quadcopter, an AR.Drone 2.0 (thesis Fig. 4.3), whose arm is 0.178 m.
 name: thesis

@@ -1,5 +1,5 @@
 # SC0, empty environment (thesis 4.6.2 item 1, the scene of [75]): target fixed at (0, 0, 1.7),
-# start grid of constants.md ("Discretized Uniform"). Bases and rods of the arena stay (thesis:
+# start grid of the reference code ("Discretized Uniform"). Bases and rods of the arena stay (thesis:
 # "all scenes have 7 bases"), away from the start grid.
 name: SC0
 extends: arena
