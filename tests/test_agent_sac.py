@@ -64,16 +64,24 @@ def test_replay_keeps_terminated_and_truncated_apart():
 
 
 def test_truncated_transition_bootstraps_in_target():
+    """One update from the same start on two batches of the same input: [truncated,
+    terminated] pulls Q up towards the bootstrap value (~99 for row 0), [terminated,
+    terminated] pulls it down towards the reward 0. Treating truncation as terminal (no
+    bootstrap) would make the two updates equal."""
     c = preset('fast', batch_size=2, buffer_size=10, q_hidden=(8, 8), auto_alpha=False)
-    sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        sac.q_target.net[-1].bias.fill_(100.0)   # a large next-state value
     obs = torch.zeros(2, 54)
-    batch = (obs, torch.zeros(2, 4), torch.zeros(2), obs, torch.tensor([0.0, 1.0]))
-    q_before = sac.q(torch.cat([obs, torch.zeros(2, 4)], -1)).detach()
-    sac.update(batch)
-    # identical inputs, different targets: the truncated (non-terminal) row is pulled up to ~99
-    assert torch.allclose(q_before[:, 0], q_before[:, 1])
+    sa = torch.cat([obs, torch.zeros(2, 4)], -1)
+    after = {}
+    for name, term in (('truncated', [0.0, 1.0]), ('terminated', [1.0, 1.0])):
+        sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            sac.q_target.net[-1].bias.fill_(100.0)   # a large next-state value
+        before = sac.q(sa).detach()
+        assert torch.allclose(before[:, 0], before[:, 1])      # identical inputs
+        sac.update((obs, torch.zeros(2, 4), torch.zeros(2), obs, torch.tensor(term)))
+        after[name] = sac.q(sa).detach()
+    assert (after['truncated'].mean() > before.mean()).item()
+    assert (after['terminated'].mean() < before.mean()).item()
 
 
 def _small_config(seed=3, **trainer):
