@@ -63,6 +63,7 @@ def main():
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0][1].set_yscale('log')
+    axes[1][1].set_yscale('log')
     axes[1][0].set_yscale('log')
     axes[1][0].set_title('periodic check: mean distance [m] (24 tilted starts)', fontsize=10)
     axes[1][0].axhline(0.40, color='gray', ls='--', lw=0.8)
