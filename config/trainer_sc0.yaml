@@ -11,10 +11,10 @@ sac:                          # overrides of the `fast` preset (uav_agent/sac.py
                               # 0.52-0.54 m on the corners after 120k steps (in-process runs)
   lr_end: 1.0e-4              # learning rate 1e-3 -> 1e-4 linearly over the run: the policy's
   lr_decay_steps: 148000      # hover point wanders less from one evaluation to the next
-  critic_layer_norm: true     # LayerNorm in the critics: ends the late collapses and the
-                              # swings of the deterministic policy (README, learner sweep)
+  critic_layer_norm: true     # LayerNorm in the critics: steadier late checks (seed 1: worst
+                              # 0.30 m against 0.82 m without; README, learner sweep)
   actor_ema: 0.0005           # the deployed actor is a Polyak average of the online one
-                              # (time constant 2,000 updates): the last actor is no lottery
+                              # (~2,000 updates; seed 3: worst late check 0.31 against 0.59 m)
   augment_mirror: true        # each sampled transition -> one of its 4 mirror images
                               # (uav_agent/symmetry.py): the biggest single gain measured
 observation:

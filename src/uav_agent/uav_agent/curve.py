@@ -19,6 +19,16 @@ def _read(path):
         return list(csv.DictReader(f))
 
 
+def _save(fig, out_png, dpi):
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=dpi)
+    plt.close(fig)
+    return str(out_png)
+
+
 def read_evals(run_dir, online=False):
     """Return the rows of a run's ``evals.csv`` of one actor.
 
@@ -85,12 +95,7 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
         axes[1][0].set_ylabel('mean distance over the episode [m]')
         axes[1][0].legend(loc='upper right', fontsize=8)
     fig.suptitle(title or f'SC0 learning curve: {run_dir.name}')
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return str(out_png)
+    return _save(fig, out_png, dpi=110)
 
 
 def plot_seeds(run_dirs, out_png, title=None, window=20):
@@ -131,12 +136,7 @@ def plot_seeds(run_dirs, out_png, title=None, window=20):
     axes[1][0].set_ylabel('mean distance over the episode [m]')
     axes[1][0].legend(loc='upper right', fontsize=8)
     fig.suptitle(title or 'SC0 learning curves, one per seed')
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=100)
-    plt.close(fig)
-    return str(out_png)
+    return _save(fig, out_png, dpi=100)
 
 
 def main(argv=None):

@@ -81,15 +81,16 @@ class SACConfig:
     only): four transitions for each one flown, the same policy on mirrored starts."""
     critic_layer_norm: bool = False
     """Layer normalisation after every hidden layer of the critics (and their targets), before
-    the activation (Ball et al. 2023, RLPD; Nauman et al. 2024): bounds the critics'
-    features, so Q cannot extrapolate without limit and late-training collapses stop."""
+    the activation (Ball et al. 2023, RLPD; Nauman et al. 2024): bounded critic features. On
+    SC0 it steadied the late periodic checks (README, learner sweep); it costs ~25 % of the
+    update rate."""
     caps_temporal: float = 0.0
     """CAPS temporal smoothness weight (Mysore et al. 2021): adds
     ``caps_temporal * mean ||tanh(mu(s')) - tanh(mu(s))||`` to the actor loss (0 = off)."""
     caps_spatial: float = 0.0
     """CAPS spatial smoothness weight: adds ``caps_spatial * mean ||tanh(mu(s + e)) -
     tanh(mu(s))||``, e ~ N(0, ``caps_sigma``^2) on the enabled observation values (0 = off):
-    bounds the deterministic policy's gain, the cause of its lateral limit cycles."""
+    it lowers the deterministic policy's gain (against limit cycles)."""
     caps_sigma: float = 0.05
     """Std of the spatial-smoothness perturbation [observation units]."""
     actor_ema: float = 0.0
