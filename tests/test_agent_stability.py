@@ -306,3 +306,17 @@ def test_eval_online_checks_both_actors_on_the_same_starts(tmp_path):
     assert {r['starts'] for r in online} == {'tilted-online'}
     # 40 updates with tau 0.5: the two actors differ, and so (almost surely) do their flights
     assert [r['mean_distance'] for r in averaged] != [r['mean_distance'] for r in online]
+
+
+def test_alpha_min_is_a_floor_of_the_automatic_temperature():
+    batch = _batch()
+    out = {}
+    for floor in (0.0, 0.18):
+        sac = SAC(preset('fast', q_hidden=(32, 32), alpha=0.2, alpha_min=floor), 54, 4,
+                  torch.Generator().manual_seed(0))
+        for _ in range(200):
+            sac.update(batch)
+        out[floor] = sac.alpha
+    assert out[0.0] < 0.18 and out[0.18] == pytest.approx(0.18, rel=1e-5)
+    with pytest.raises(AgentConfigError, match='alpha_min'):
+        preset('fast', alpha_min=-0.1)

@@ -73,6 +73,8 @@ class SACConfig:
     linearly from ``target_entropy`` to ``target_entropy_end`` (0 = constant). A noisy policy
     settles elsewhere than its mean: annealing lets the deterministic policy (as evaluated)
     hover where the stochastic one learnt to."""
+    alpha_min: float = 0.0
+    """Floor of the automatic temperature (0 = none): alpha never falls below it."""
     grad_clip: float = 0.0
     """Global-norm gradient clip of every network, 0 = off."""
     augment_mirror: bool = False
@@ -130,6 +132,8 @@ class SACConfig:
                 raise AgentConfigError(f'sac.{key} must be >= 0, got {getattr(self, key)}')
         if not self.caps_sigma > 0:
             raise AgentConfigError(f'sac.caps_sigma must be > 0, got {self.caps_sigma}')
+        if self.alpha_min < 0:
+            raise AgentConfigError(f'sac.alpha_min must be >= 0, got {self.alpha_min}')
         if not 0.0 <= self.actor_ema < 1.0:
             raise AgentConfigError(f'sac.actor_ema must be in [0, 1), got {self.actor_ema}')
         if self.num_q < 1:
@@ -413,6 +417,9 @@ class SAC:
                 self.alpha_opt.zero_grad(set_to_none=True)
                 alpha_loss.backward()
                 self.alpha_opt.step()
+                if c.alpha_min > 0:
+                    with torch.no_grad():
+                        self.log_alpha.clamp_(min=math.log(c.alpha_min))
             _polyak(self.q_target, self.q, c.tau)
             self.last_info = {'loss/q': q_loss.detach(), 'loss/actor': actor_loss.detach(),
                               'q/mean': q_pi.detach().mean(), 'entropy': -logp.detach().mean()}
