@@ -320,3 +320,32 @@ def test_alpha_min_is_a_floor_of_the_automatic_temperature():
     assert out[0.0] < 0.18 and out[0.18] == pytest.approx(0.18, rel=1e-5)
     with pytest.raises(AgentConfigError, match='alpha_min'):
         preset('fast', alpha_min=-0.1)
+
+
+def test_sweep_table_from_final_reads_the_runs_own_final_test(tmp_path):
+    """``scripts/sweep_table.py --from-final`` (the README's sweep table): last-actor scores
+    from final_eval.json, the worst check of the second half from evals.csv."""
+    import json
+    import subprocess
+    import sys
+    from conftest import ROOT
+    run = tmp_path / 'ln-s9'
+    run.mkdir()
+    (run / 'config.json').write_text(json.dumps({'seed': 9}))
+    last = {'episodes': 216, 'survived': 215, 'mean_distance': 0.321, 'ss_error': 0.112,
+            'continuous': {'episodes': 100, 'survived': 100, 'mean_distance': 0.19,
+                           'ss_error': 0.098}}
+    (run / 'final_eval.json').write_text(json.dumps({'last': last}))
+    with open(run / 'evals.csv', 'w') as f:
+        f.write('env_steps,wall_s,episodes,survival_rate,mean_distance,worst_mean_distance,'
+                'mean_return,starts\n')
+        for step, dist in ((50, 0.9), (100, 0.3), (150, 0.45), (200, 0.2)):
+            f.write(f'{step},1,24,1.0,{dist},{dist},300,tilted\n')
+            f.write(f'{step},1,24,1.0,0.8,0.8,300,tilted-online\n')
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'sweep_table.py'),
+                          '--from-final', str(run)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    row = [line for line in res.stdout.splitlines() if line.startswith('| ln-s9')][0]
+    assert row == ('| ln-s9 | 9 | 200 | 215/216 | 0.321 | 0.112 | 0.450 (3); online actor '
+                   '0.800 | 100/100 | 0.190 | 0.098 |')

@@ -232,8 +232,6 @@ class ActorPolicy(Policy):
         from uav_agent.task import Task
 
         from uav_agent.action import PwmMap
-        from uav_agent.checkpoint import resolve
-        path = resolve(path)
         self.actor, self.config, pwm_params, self.meta = load_actor(path)
         obs_cfg = self.config.observation
         if stage is not None:
