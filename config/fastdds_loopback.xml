@@ -4,7 +4,10 @@
   local processes, UDPv4 restricted to 127.0.0.1 for discovery and as fallback, no builtin
   transports (they would bind every interface and multicast), unicast-only metatraffic and
   initial peers on 127.0.0.1. User data locators are left to Fast DDS so that local
-  processes use shared memory (an explicit UDP default unicast list would force UDP). Loaded through FASTRTPS_DEFAULT_PROFILES_FILE (env.sh does it).
+  processes use shared memory (an explicit UDP default unicast list would force UDP). A
+  participant that stops announcing itself for 5 s (a node killed by kill -9) leaves the graph
+  (the default lease is 20 s): the trainer notices a dead recorder within seconds. Loaded
+  through FASTRTPS_DEFAULT_PROFILES_FILE (env.sh does it).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -32,6 +35,10 @@
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <discovery_config>
+            <leaseDuration><sec>5</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
           </metatrafficUnicastLocatorList>

@@ -17,3 +17,5 @@ nodes:
     package: uav_common
     executable: recorder
     parameters: [recorder.yaml]
+    required: false             # a dead recorder (crash, full disk) does not stop training:
+                                # the trainer warns and its summary names the missing stretch

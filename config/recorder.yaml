@@ -3,6 +3,7 @@ recorder:
   ros__parameters:
     output_dir: ''            # '' = $UAV_WS/bags
     run_name: ''              # '' = run_YYYYmmdd_HHMMSS
+    append: false             # true: continue an existing bag of the run with a new file
     include: ['']             # regexes (full match); empty = every topic
     exclude: ['']             # regexes never recorded, e.g. '/rosout'
     discovery_period_s: 0.1   # graph polling for new topics [s]

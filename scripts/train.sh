@@ -2,7 +2,8 @@
 # The main job (`make train`): train SC0 through the ROS graph (trainer + sim + recorder as
 # separate processes, lock-step, the budget of config/trainer_sc0.yaml), then score the last
 # actor on the evaluation protocol (216 corner starts; 100 fresh continuous starts) and write
-# the reports.
+# the reports. Another stage: `-p config:=config/trainer_sc1.yaml` (then the report is the
+# scenario's protocol: 100 seeded world draws).
 # Extra arguments are ROS arguments of the trainer, e.g. `-p time_budget_s:=300 -p seed:=2`.
 # Expects env.sh to be sourced (the Makefile does it).
 set -euo pipefail
@@ -15,9 +16,18 @@ REPORT="runs/$RUN/report"
 # the last actor: the learner converges, no snapshot selection is needed (actor_best.pt, kept
 # by the periodic check, stays beside it and is tested in final_eval.json)
 ACTOR="runs/$RUN/actor.pt"
-ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --out "$REPORT"
-ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --no-corners --continuous 100 \
-    --out "$REPORT/continuous"
+SCENARIO="$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["scenario"])' \
+    "runs/$RUN/config.json")"
+if [ "$SCENARIO" = SC0 ]; then
+  ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --out "$REPORT"
+  ros2 run uav_agent evaluate --policy "$ACTOR" --scenario SC0 --no-corners --continuous 100 \
+      --out "$REPORT/continuous"
+  REPORTS="$REPORT/report.md (216 corners), $REPORT/continuous/report.md (100 fresh starts)"
+else
+  ros2 run uav_agent evaluate --policy "$ACTOR" --scenario "$SCENARIO" --episodes 100 \
+      --out "$REPORT"
+  REPORTS="$REPORT/report.md (100 seeded $SCENARIO episodes)"
+fi
 python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png"
 cat <<DONE
 
@@ -27,6 +37,6 @@ cat <<DONE
   trainer state:     runs/$RUN/trainer.pt    (resume: make train RUN=$RUN)
   bag (all topics):  bags/$RUN/
   logs:              runs/$RUN/tb (TensorBoard), runs/$RUN/episodes.csv
-  report:            $REPORT/report.md (216 corners), $REPORT/continuous/report.md (100 fresh starts)
+  report:            $REPORTS
   learning curve:    runs/$RUN/learning_curve.png
 DONE

@@ -81,6 +81,34 @@ def test_observation_values_and_scaling_sc0():
     assert np.all(o[22:] == 0.0)
 
 
+def test_observation_ranger_encodings_and_position_clip():
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.observation import layout_id, ObservationConfig
+    ranges = np.array([np.inf, 0.0, 0.75] + [3.0] * 7, np.float32)
+    s = _state(position=[6.0, 8.0, 1.7], ranges=ranges)
+    b = _builder(stage='SC1', ranger_encoding='range')
+    b.reset(s)
+    np.testing.assert_allclose(b.build(s)[22:25], [1.0, 0.0, 0.25], atol=1e-6)
+    b = _builder(stage='SC1', position_clip=2.5)
+    b.reset(s)
+    o = b.build(s)
+    np.testing.assert_allclose(o[22:25], [0.0, 1.0, 0.75], atol=1e-6)
+    # 10 m away along (0.6, 0.8, 0): saturated at 2.5 m, direction kept
+    np.testing.assert_allclose(o[0:3], [1.5, 2.0, 0.0], atol=1e-6)
+    near = _state(position=[1.0, -2.0, 2.2])
+    b.reset(near)
+    np.testing.assert_allclose(b.build(near)[0:3], [1.0, -2.0, 0.5], atol=1e-6)  # |e| < c
+    # neutral values keep the layout id of checkpoints written before the options existed
+    assert layout_id(ObservationConfig(position_clip=0.0, ranger_encoding='proximity')) == \
+        layout_id(ObservationConfig())
+    assert layout_id(ObservationConfig(position_clip=2.5)) != layout_id(ObservationConfig())
+    assert layout_id(ObservationConfig(ranger_encoding='range')) != \
+        layout_id(ObservationConfig())
+    for bad in ({'position_clip': -1.0}, {'ranger_encoding': 'sonar'}):
+        with pytest.raises(AgentConfigError, match=next(iter(bad))):
+            ObservationConfig(**bad)
+
+
 def test_observation_body_frame_velocity_and_later_stages():
     b = _builder(velocity_frame='body')
     q = [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)]
@@ -95,7 +123,8 @@ def test_observation_body_frame_velocity_and_later_stages():
     s1 = _state(position=[0.0, 3.0, 5.0], code_front=np.full(4, 4.0),
                 code_floor=np.full(4, 5.0), inside_arena=False)
     o1 = b.build(s1)
-    assert o0[22] == 1.0 and np.allclose(o0[23:32], 0.5)          # inf -> max range
+    # proximity 1 - r / 3 m: nothing in range (inf) reads 0, like a disabled group
+    assert o0[22] == 0.0 and np.allclose(o0[23:32], 0.5)
     assert o0[32] == 1.0 and o1[32] == 0.0                         # global limit
     np.testing.assert_allclose(o1[33], 5.0 * 0.1, atol=1e-6)       # travelled path 5 m
     np.testing.assert_allclose(o1[34:38], 3.0)                     # last floor = previous

@@ -66,11 +66,49 @@ def test_trainer_smoke_run_launches_graph_records_and_exits_clean(spawn, tmp_pat
     assert '[launch] all nodes exited' in out
 
 
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
 @pytest.mark.ros
-def test_trainer_resumes_after_kill_9(spawn, tmp_path):
-    cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0)
+def test_trainer_stops_on_sigterm_and_sigint_with_checkpoint_summary_and_closed_bag(
+        spawn, tmp_path, sig):
+    """docker, systemd, CI and ``timeout`` send SIGTERM, a user Ctrl-C: both checkpoint,
+    print the summary, stop the graph (the bag is closed) and exit 0."""
+    from uav_agent.checkpoint import load_actor, load_trainer
+    from uav_agent.learner import Learner
+    from uav_common.bag import bag_info
+    cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0,
+                          checkpoint_every_s=600.0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=stop',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
+    trainer.signal(sig)
+    assert trainer.wait(timeout=60) == 0, trainer.output[-3000:]
+    out = trainer.output
+    run = tmp_path / 'runs' / 'stop'
+    assert f'training finished (stopped by {sig.name})' in out, out[-3000:]
+    assert f'trainer checkpoint: {run / "trainer.pt"}' in out
+    saved, _ = load_trainer(run / 'trainer.pt', Learner)
+    _, _, _, meta = load_actor(run / 'actor.pt')
+    assert saved.env_steps > 0 and meta['env_steps'] == saved.env_steps
+    info = bag_info(tmp_path / 'bags' / 'stop')
+    # every command of the run is in the closed bag
+    assert info.complete and info.topics['/uav/motors/command'].message_count >= \
+        saved.env_steps
+    assert '[launch] all nodes exited' in out
+
+
+@pytest.mark.ros
+def test_trainer_resumes_after_kill_9_with_recording_and_continuous_logs(spawn, tmp_path):
+    """kill -9, then the same command: training, bag and logs continue from the checkpoint.
+
+    The bag gets a second file beside the first; episodes.csv and TensorBoard drop what was
+    logged after the checkpoint (the stretch the kill lost), so their steps never go back.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from uav_common.bag import bag_info
+    cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0,
+                          checkpoint_every_s=2.0)
     argv = [TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=crash',
-            '-p', 'record:=false']
+            '-p', f'bag_dir:={tmp_path / "bags"}']
     first = spawn(argv, cwd=tmp_path)
     first.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
     ckpt = tmp_path / 'runs' / 'crash' / 'trainer.pt'
@@ -85,7 +123,8 @@ def test_trainer_resumes_after_kill_9(spawn, tmp_path):
     from uav_agent.learner import Learner
     saved, _ = load_trainer(ckpt, Learner)
     assert saved.env_steps > 0
-    # the launcher of the killed trainer takes its graph down (parent-death signal)
+    time.sleep(2.0)   # the launcher of the killed trainer takes its graph down (parent death)
+    before = bag_info(tmp_path / 'bags' / 'crash').message_count
     second = spawn(argv + ['-p', 'total_steps:=' + str(saved.env_steps + 200)],
                    cwd=tmp_path)
     rc = second.wait(timeout=150)
@@ -95,3 +134,82 @@ def test_trainer_resumes_after_kill_9(spawn, tmp_path):
     m = re.search(r'resumed from \S+: (\d+) steps', out)
     assert m and int(m.group(1)) >= saved.env_steps
     assert f'training finished (step budget): {saved.env_steps + 200} steps' in out
+    assert 'appending to' in out
+    bag = tmp_path / 'bags' / 'crash'
+    assert sorted(p.name for p in bag.glob('*.mcap')) == ['crash.mcap', 'crash_1.mcap']
+    info = bag_info(bag)
+    assert info.message_count > before and info.topics['/uav/motors/command'].message_count \
+        >= saved.env_steps + 200
+    run = tmp_path / 'runs' / 'crash'
+    steps = [int(r['env_steps']) for r in csv.DictReader(open(run / 'episodes.csv'))]
+    assert steps == sorted(steps) and steps[-1] <= saved.env_steps + 200
+    acc = EventAccumulator(str(run / 'tb'))
+    acc.Reload()
+    tb_steps = [e.step for e in acc.Scalars('episode/return')]
+    assert tb_steps == sorted(tb_steps) and len(tb_steps) == len(steps)
+
+
+def _descendants(pid):
+    """{pid: cmdline} of every process below ``pid`` (its graph: launcher, sim, recorder)."""
+    import os
+    parent = {}
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                stat = open(f'/proc/{entry}/stat').read()
+                parent[int(entry)] = int(stat.rsplit(')', 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    out, todo = {}, [pid]
+    while todo:
+        p = todo.pop()
+        for child, ppid in parent.items():
+            if ppid == p and child not in out:
+                try:
+                    out[child] = open(f'/proc/{child}/cmdline').read().replace('\0', ' ')
+                except OSError:
+                    continue
+                todo.append(child)
+    return out
+
+
+def _graph_node(trainer, executable):
+    pids = [p for p, cmd in _descendants(trainer.popen.pid).items()
+            if f'/{executable} ' in cmd and '__node:=' in cmd]
+    assert len(pids) == 1, _descendants(trainer.popen.pid)
+    return pids[0]
+
+
+@pytest.mark.ros
+def test_trainer_survives_a_dead_recorder_and_names_the_bag_gap(spawn, tmp_path):
+    import os
+    cfg = _trainer_config(tmp_path, total_steps=900, final_eval_starts=0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=gap',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
+    os.kill(_graph_node(trainer, 'recorder'), signal.SIGKILL)
+    assert trainer.wait(timeout=150) == 0, trainer.output[-3000:]
+    out = trainer.output
+    assert 'training finished (step budget): 900 steps' in out
+    m = re.search(r'the recorder is gone at step (\d+)', out)
+    assert m and 0 < int(m.group(1)) < 900, out[-3000:]
+    assert f'bag gap: the recorder died at step {m.group(1)}' in out
+    assert f'steps {m.group(1)}-900 are missing' in out
+
+
+@pytest.mark.ros
+def test_trainer_reports_a_dead_sim_within_5_s_naming_it(spawn, tmp_path):
+    import os
+    cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=nosim',
+                     '-p', 'record:=false'], cwd=tmp_path)
+    trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
+    os.kill(_graph_node(trainer, 'sim_node'), signal.SIGKILL)
+    t0 = time.monotonic()
+    trainer.wait_for(lambda out: 'required node sim exited' in out, timeout=5)
+    assert time.monotonic() - t0 <= 5.0
+    rc = trainer.wait(timeout=60)
+    out = trainer.output
+    assert rc == 1 and 'training finished (the graph exited' in out, out[-3000:]
+    assert 'observation timeout' not in out             # not mistaken for a slow step
+    assert (tmp_path / 'runs' / 'nosim' / 'trainer.pt').is_file()   # checkpointed on the way

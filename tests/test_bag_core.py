@@ -320,3 +320,58 @@ def test_configs_filters_and_pacing():
         parse_remaps(['a=b'])
     clock = PlaybackClock(2.0, first_log_ns=1_000, start_wall_ns=50)
     assert clock.due_wall_ns(1_000) == 50 and clock.due_wall_ns(3_000) == 1_050
+
+
+def _append_bag(directory, per_topic, t0):
+    from rclpy.serialization import serialize_message
+    writer = BagWriter(str(directory), Path(directory).name, WriterConfig(), append=True)
+    written = []
+    for topic, type_name, msg in _samples()[:3]:
+        handle = writer.add_topic(topic, type_name, QOS)
+        for i in range(per_topic):
+            data = serialize_message(msg)
+            writer.write(handle, data, t0 + i, t0 + i)
+            written.append((topic, data))
+    writer.close()
+    return writer, written
+
+
+def test_append_continues_a_bag_in_a_new_file_and_counts_every_message(tmp_path):
+    """A resumed run's recorder: the old file is kept as it is, a new file follows it, and
+    metadata.yaml, rosbags and the bag reader see both recordings as one bag."""
+    from rosbags.highlevel import AnyReader
+    bag = tmp_path / 'resumed'
+    first = _write_bag(bag, per_topic=5)
+    old = (bag / 'resumed.mcap').read_bytes()
+    with pytest.raises(BagError, match='already holds a bag'):
+        BagWriter(str(bag), 'resumed')
+    writer, second = _append_bag(bag, 4, t0=5_000_000_000)
+    assert writer.appended_files == 1
+    assert (bag / 'resumed.mcap').read_bytes() == old
+    assert sorted(p.name for p in bag.glob('*.mcap')) == ['resumed.mcap', 'resumed_1.mcap']
+    info = bag_info(bag)
+    assert info.message_count == len(first) + len(second) and info.complete
+    topic = second[0][0]
+    assert info.topics[topic].message_count == 5 + 4
+    with AnyReader([bag]) as reader:
+        assert sum(c.msgcount for c in reader.connections) == len(first) + len(second)
+    # a killed recorder's unfinished file is counted record by record, then appended to
+    (bag / 'resumed_1.mcap').write_bytes((bag / 'resumed_1.mcap').read_bytes()[:-600])
+    _, third = _append_bag(bag, 2, t0=9_000_000_000)
+    assert (bag / 'resumed_2.mcap').is_file()
+    assert bag_info(bag).topics[topic].message_count >= 5 + 2
+
+
+def test_reindex_rebuilds_metadata_from_the_mcap_files_whatever_it_held(tmp_path):
+    bag = tmp_path / 'meta'
+    written = _write_bag(bag, per_topic=6)
+    for bad in ('{not: yaml: [', 'rosbag2_bagfile_information: {relative_file_paths: [x.mcap]}',
+                ''):
+        (bag / 'metadata.yaml').write_text(bad)
+        reindex(str(bag))
+        assert bag_info(bag).message_count == len(written)
+    (bag / 'metadata.yaml').unlink()
+    reindex(str(bag))
+    assert bag_info(bag).message_count == len(written)
+    with pytest.raises(CorruptBagError, match='holds no .mcap file'):
+        reindex(str(tmp_path))

@@ -194,6 +194,7 @@ def load_trainer(path, learner_factory):
         learner.episodes = int(c['episodes'])
         learner.wall_s = float(c['wall_s'])
         learner._update_credit = float(c['update_credit'])
+        learner.started_from = config.trainer.init_from   # no random warm-up after a resume
         learner.np_rng.bit_generator.state = json.loads(data['rng']['numpy'])
         learner.buffer.rng.bit_generator.state = json.loads(data['rng']['replay'])
         learner.torch_gen.set_state(data['rng']['torch'])

@@ -63,8 +63,9 @@ class TrainerConfig:
     with ``continuous_seed``; never used for selection (uav_agent.loop.continuous_starts)."""
     continuous_seed: int = 2024
     """Seed of the continuous starts of the final test."""
-    checkpoint_every_s: float = 120.0
-    """Full trainer checkpoint every this many wall seconds (and at the end)."""
+    checkpoint_every_s: float = 30.0
+    """Full trainer checkpoint every this many wall seconds (and at the end): what a kill -9
+    can lose. A save of 150k transitions takes 0.2-0.5 s (about 1 % of the run at 30 s)."""
     run_dir: str = 'runs'
     """Directory under which each run gets ``<run_dir>/<run_name>/`` (checkpoints, logs)."""
     run_name: str = ''

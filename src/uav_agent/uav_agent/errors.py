@@ -5,7 +5,7 @@ class AgentConfigError(ValueError):
     """A configuration value that cannot be used; the message names the key and the value."""
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded: missing, corrupt, or incompatible (message says why)."""
 
 

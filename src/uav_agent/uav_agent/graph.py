@@ -62,6 +62,9 @@ class GraphStepper:
         self._cmd.header.frame_id = topics.FRAME_BASE
         self._stamp_ns = None
         self.resets = 0
+        self.give_up = lambda: False
+        """Callable: True ends any wait at once (e.g. the graph's launcher exited), so a dead
+        sim is reported when it dies, not after ``timeout_s``."""
         self._closed = False
         self._thread = None
         if background:
@@ -106,15 +109,19 @@ class GraphStepper:
             with self._cv:
                 while not predicate():
                     left = deadline - time.monotonic()
-                    if left <= 0 or not self.node.context.ok():
+                    if left <= 0 or not self.node.context.ok() or self.give_up():
                         return predicate()
                     self._cv.wait(min(left, 0.05))
             return True
+        from rclpy.executors import ExternalShutdownException
         while not predicate():
             left = deadline - time.monotonic()
-            if left <= 0 or not self.node.context.ok():
+            if left <= 0 or not self.node.context.ok() or self.give_up():
                 return predicate()
-            self.executor.spin_once(timeout_sec=min(left, 0.1))
+            try:
+                self.executor.spin_once(timeout_sec=min(left, 0.1))
+            except ExternalShutdownException:
+                return predicate()   # the context went down: the caller stops and saves
         return True
 
     def wait_for_sim(self, timeout_s, give_up=lambda: False):
@@ -146,6 +153,13 @@ class GraphStepper:
         # matched them; a volatile reliable writer drops what it publishes before the match
         self._spin_until(lambda: False, settle_s)
         return True
+
+    def recorder_alive(self, recorder_name='recorder'):
+        """Tell whether the node ``recorder_name`` still subscribes to ``motors/command``."""
+        from uav_common.topics import MOTOR_COMMAND
+        name = self.node.resolve_topic_name(MOTOR_COMMAND)
+        return any(info.node_name == recorder_name
+                   for info in self.node.get_subscriptions_info_by_topic(name))
 
     def drain(self, publishers, timeout_s=5.0):
         """Wait until every reliable subscriber acknowledged ``publishers``; then a moment more.
@@ -266,11 +280,12 @@ def _die_with_parent():
 
 
 def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe,
-                 bag_dir, extra_sim_params=None):
+                 bag_dir, extra_sim_params=None, append_bag=False):
     """Write the run's launch YAML (from ``graph_file``) and start the launcher process.
 
     Drops the recorder when ``record`` is false; sets the recorder's output to
-    ``bag_dir/run_name`` and the sim's seed, scenario and airframe. Returns (Popen, bag path).
+    ``bag_dir/run_name`` (``append_bag``: continue the bag there, a resumed run) and the sim's
+    seed, scenario and airframe. Returns (Popen, bag path).
     """
     from uav_common.launcher import find_executable
     data = yaml.safe_load(Path(graph_file).read_text())
@@ -286,7 +301,8 @@ def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe
         if node.get('executable') == 'recorder':
             if not record:
                 continue
-            params.append({'output_dir': str(bag_dir), 'run_name': run_name})
+            params.append({'output_dir': str(bag_dir), 'run_name': run_name,
+                           'append': bool(append_bag)})
             bag = str(Path(bag_dir) / run_name)
         if node.get('package') == 'uav_sim':
             params.append(dict({'seed': int(seed), 'scenario': scenario,

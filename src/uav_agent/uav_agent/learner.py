@@ -3,6 +3,7 @@
 Both paths (the in-process loop and the trainer node) drive a :class:`Learner` the same way:
 ``act`` -> send PWM -> ``learn`` (overlaps the sim's step) -> receive state -> ``record``.
 """
+from dataclasses import replace
 import time
 
 import numpy as np
@@ -66,6 +67,8 @@ class Learner:
         self.wall_s = 0.0
         """Wall time spent training before this process (restored on resume) [s]."""
         self._update_credit = 0.0
+        self.started_from = ''
+        """Source of :meth:`start_from` ('' = random initialisation)."""
         self._action = np.zeros(ACT_DIM, dtype=np.float32)
         self._t0 = time.monotonic()
 
@@ -79,7 +82,10 @@ class Learner:
         weights are set to zero in the actor, the critics and the targets, so the networks
         compute exactly what they computed on the old stage's observation. Groups the new
         stage drops read zero from now on (not folded). Replay, counters and schedules start
-        fresh. Networks, observation scaling, PWM map and airframe must match.
+        fresh; the started actor acts from the first step (no uniform random warm-up; updates
+        still wait for ``learning_starts`` transitions). Networks, observation scaling, PWM
+        map and airframe must match, except ``observation.position_clip``, which a next stage
+        may add (it saturates only errors beyond the clip, which SC0 starts do not reach).
         """
         from uav_agent import checkpoint
         src, weights, meta = checkpoint.load_start(source)
@@ -87,8 +93,9 @@ class Learner:
         problems = []
         for what, old, new in (('airframe', src.airframe, c.airframe),
                                ('pwm_map', src.pwm_map, c.pwm_map),
-                               ('observation scaling', layout_id(src.observation),
-                                layout_id(c.observation))):
+                               ('observation scaling',
+                                layout_id(replace(src.observation, position_clip=0.0)),
+                                layout_id(replace(c.observation, position_clip=0.0)))):
             if old != new:
                 problems.append(f'{what} {old!r} != {new!r}')
         for key in ('policy_hidden', 'policy_activation', 'q_hidden', 'q_activation',
@@ -126,13 +133,15 @@ class Learner:
                 loaded.append('q_target (= q)')
         if sac.actor_avg is not None:
             sac.actor_avg.load_state_dict(sac.actor.state_dict())
+        sac.set_anchor()
+        self.started_from = str(source)
         return (f'started from {source} ({src.observation.stage}, {meta.get("env_steps", "?")}'
                 f' steps): loaded {", ".join(loaded)}; {len(added)} new input values '
                 f'zero-weighted, {len(dropped)} dropped')
 
     def act(self, obs):
         """Exploration action (4,) float32 in [-1, 1]: uniform before ``learning_starts``."""
-        if self.env_steps < self.config.sac.learning_starts:
+        if self.env_steps < self.config.sac.learning_starts and not self.started_from:
             self._action[:] = self.np_rng.uniform(-1.0, 1.0, ACT_DIM)
             return self._action.copy()
         return self.sac.act(obs)

@@ -52,6 +52,23 @@ def continuous_starts(n=100, seed=CONTINUOUS_SEED):
     return out
 
 
+SUCCESS_RADIUS_M = 0.3
+"""A surviving episode that ends this close to the target is a success [m] (the evaluation
+metrics' default success radius)."""
+
+
+@dataclass(frozen=True)
+class SeededStart:
+    """A start drawn by the world itself: reset with this seed (start and, SC1-SC3, target)."""
+
+    seed: int
+
+
+def seeded_starts(n, seed):
+    """``n`` seeded world resets ``seed``, ``seed + 1``, ... (the protocol's sampled episodes)."""
+    return [SeededStart(int(seed) + i) for i in range(n)]
+
+
 def spread(items, n):
     """``n`` items evenly spread over ``items`` (all when n >= len)."""
     if n >= len(items):
@@ -101,19 +118,36 @@ class EvalResult:
     ss_error: float = float('nan')
     """Mean over episodes of the mean distance over the last ``STEADY_WINDOW_STEPS`` steps
     flown (the steady-state error of the evaluation metrics) [m]."""
+    success: int = 0
+    """Episodes that survived and ended within ``SUCCESS_RADIUS_M`` of the target."""
+    spl: float = 0.0
+    """Success weighted by path length: mean of S_i L_i / max(P_i, L_i) (L: start-target
+    distance, P: path flown)."""
+    path_efficiency: float = 0.0
+    """Mean over episodes of L_i / max(P_i, L_i)."""
+
+    @property
+    def success_rate(self):
+        """Fraction of successful episodes."""
+        return self.success / max(1, self.episodes)
 
 
 def evaluate(act_fn, stepper, task, pwm_map, starts):
     """Run one deterministic episode per start; ``act_fn(obs) -> action (4,)``.
 
-    An episode survives when it ends by the time limit (no collision, not too far, in arena).
+    ``starts``: (position, rpy) tuples or :class:`SeededStart` (the world draws start and
+    target from the seed). An episode survives when it ends by the time limit (no collision,
+    not too far, in arena).
     """
     pwm = np.zeros(4, dtype=np.float32)
     stats = []
     steady = []
     window = np.zeros(STEADY_WINDOW_STEPS)
     for start in starts:
-        state = stepper.reset(start=start)
+        if isinstance(start, SeededStart):
+            state = stepper.reset(seed=start.seed)
+        else:
+            state = stepper.reset(start=start)
         obs = task.reset(state)
         n = 0
         while True:
@@ -132,11 +166,18 @@ def evaluate(act_fn, stepper, task, pwm_map, starts):
     for s in stats:
         reasons[s.end_reason.name] = reasons.get(s.end_reason.name, 0) + 1
     md = [s.mean_distance for s in stats]
+    eff = [s.shortest_path / max(s.travelled_path, s.shortest_path)
+           if max(s.travelled_path, s.shortest_path) > 1e-9 else 1.0 for s in stats]
+    ok = [s.end_reason == EndReason.TIME_LIMIT and s.final_error <= SUCCESS_RADIUS_M
+          for s in stats]
     return EvalResult(episodes=len(stats), survived=survived,
                       survival_rate=survived / max(1, len(stats)),
                       mean_distance=float(np.mean(md)), worst_mean_distance=float(np.max(md)),
                       mean_return=float(np.mean([s.episode_return for s in stats])),
-                      end_reasons=reasons, ss_error=float(np.mean(steady)))
+                      end_reasons=reasons, ss_error=float(np.mean(steady)),
+                      success=int(sum(ok)),
+                      spl=float(np.mean([e * k for e, k in zip(eff, ok)])),
+                      path_efficiency=float(np.mean(eff)))
 
 
 class EpisodeRunner:

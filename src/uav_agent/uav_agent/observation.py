@@ -8,13 +8,17 @@ raw values, e.g. PWM 0..100, which saturates tanh units):
 item  group                      n   content, frame, scaling
 ====  =========================  ==  =============================================================
 1     UAV_Position_X_Y_Z          3  e = position - target [m, world ENU] * ``position_scale``;
-                                     with ``position_knee`` k > 0 each axis is
+                                     with ``position_clip`` c > 0 the vector is saturated at
+                                     length c first (direction kept); with ``position_knee``
+                                     k > 0 each axis is then
                                      ``position_scale * k * sign(e) * log(1 + |e| / k)``
 2     UAV_Rotation_Matrix         9  R (base_link -> world), row-major, unscaled (in [-1, 1])
 3     UAV_Angular_Velocity        3  body rates p, q, r [rad/s, base_link FLU] * ``rate_scale``
 4     UAV_Linear_Velocity         3  velocity [m/s] in ``velocity_frame`` * ``velocity_scale``
 5     UAV_Propellers_Action       4  last applied PWM in action units (PwmMap.to_action)
-6     UAV_Ultrasonic_Sensors     10  range / 3 m, +inf -> 1 (RangeArray order)
+6     UAV_Ultrasonic_Sensors     10  proximity 1 - range / 3 m: 0 = nothing within 3 m (+inf),
+                                     1 = contact (RangeArray order); ``ranger_encoding:
+                                     range`` gives the earlier range / 3 m (1 = nothing)
 7     UAV_Global_Limit            1  1 inside the arena's flight limit, else 0
 8     UAV_Travelled_Path          1  path flown this episode [m] * ``path_scale``
 9     UAV_Last_Floor_Image        4  floor-camera code of the previous step
@@ -97,6 +101,14 @@ class ObservationConfig:
     """0 = linear position error. k > 0 [m]: logarithmic per axis beyond k,
     ``position_scale * k * sign(e) * log(1 + |e| / k)``: the gain stays ``position_scale``
     near the target (fine hover) while far errors grow slowly (12 m -> 2.4 at k 0.1, scale 5)."""
+    position_clip: float = 0.0
+    """0 = off. c > 0 [m]: the position error vector is saturated at length c (its direction
+    kept) before scaling, so a start 12 m away reads like one c away (SC1-SC3 starts are up to
+    ~12 m from the target; SC0's corners ~2.2 m, so a clip above that leaves SC0 unchanged)."""
+    ranger_encoding: str = 'proximity'
+    """``proximity``: 1 - range / 3 m, so nothing in range (and a disabled group) reads 0 and
+    switching the rangers on is function-preserving. ``range``: range / 3 m (1 = nothing),
+    the earlier encoding."""
     rate_scale: float = 0.25
     """Multiplier of body rates [s/rad]."""
     velocity_scale: float = 0.5
@@ -116,9 +128,19 @@ class ObservationConfig:
         if self.position_knee < 0:
             raise AgentConfigError(f'observation.position_knee must be >= 0, got '
                                    f'{self.position_knee}')
+        if self.position_clip < 0:
+            raise AgentConfigError(f'observation.position_clip must be >= 0, got '
+                                   f'{self.position_clip}')
+        if self.ranger_encoding not in ('proximity', 'range'):
+            raise AgentConfigError(f'observation.ranger_encoding: {self.ranger_encoding!r} is '
+                                   "not 'proximity' or 'range'")
         if self.velocity_frame not in ('world', 'body'):
             raise AgentConfigError(f'observation.velocity_frame: {self.velocity_frame!r} is '
                                    "not 'world' or 'body'")
+
+
+#: option -> value that leaves the layout id as it was before the option existed
+_NEUTRAL = {'position_knee': 0.0, 'position_clip': 0.0, 'ranger_encoding': 'proximity'}
 
 
 def stage_mask(stage):
@@ -139,12 +161,16 @@ def needs_images(stage):
 def layout_id(config: ObservationConfig):
     """Return the id of layout and scaling (not the stage): checkpoints must match it.
 
-    The stage is left out on purpose: a curriculum moves a policy to the next stage.
+    The stage is left out on purpose: a curriculum moves a policy to the next stage. Options
+    at their neutral value are left out too, so the id of a layout stays what checkpoints
+    written before the option existed stored (the proximity encoding of the rangers is the
+    neutral one: no checkpoint before it had the rangers enabled).
     """
     desc = {'version': LAYOUT_VERSION, 'groups': [list(g) for g in GROUPS]}
     desc.update({k: v for k, v in asdict(config).items() if k != 'stage'})
-    if not config.position_knee:
-        del desc['position_knee']     # linear position error: the id checkpoints always had
+    for key, neutral in _NEUTRAL.items():
+        if desc[key] == neutral:
+            del desc[key]
     text = json.dumps(desc, sort_keys=True)
     return f'table4.1-v{LAYOUT_VERSION}-' + hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -203,6 +229,10 @@ class ObservationBuilder:
         en = self._enabled
         rot = rotation_matrix(state.orientation)
         err = state.position - state.target
+        if cfg.position_clip > 0:
+            norm = float(np.sqrt(err @ err))
+            if norm > cfg.position_clip:
+                err = err * (cfg.position_clip / norm)
         if cfg.position_knee > 0:
             k = cfg.position_knee
             err = np.sign(err) * k * np.log1p(np.abs(err) / k)
@@ -215,7 +245,10 @@ class ObservationBuilder:
         out[18:22] = self._pwm_map.to_action(state.last_command)
         if 'UAV_Ultrasonic_Sensors' in en:
             ranges = np.minimum(np.nan_to_num(state.ranges, posinf=RANGE_MAX), RANGE_MAX)
-            out[SLICES['UAV_Ultrasonic_Sensors']] = ranges / RANGE_MAX
+            if cfg.ranger_encoding == 'proximity':
+                out[SLICES['UAV_Ultrasonic_Sensors']] = 1.0 - ranges / RANGE_MAX
+            else:
+                out[SLICES['UAV_Ultrasonic_Sensors']] = ranges / RANGE_MAX
         if 'UAV_Global_Limit' in en:
             out[SLICES['UAV_Global_Limit']] = 1.0 if state.inside_arena else 0.0
         if 'UAV_Travelled_Path' in en:

@@ -77,6 +77,18 @@ class SACConfig:
     """Floor of the automatic temperature (0 = none): alpha never falls below it."""
     grad_clip: float = 0.0
     """Global-norm gradient clip of every network, 0 = off."""
+    actor_delay_updates: int = 0
+    """Gradient updates at the start (``updates`` counts from 0 in a fresh learner and after
+    ``Learner.start_from``) during which only the critics learn: actor and temperature stay as
+    they are. A stage switch starts from critics that valued the previous stage's reward;
+    letting the actor follow them before they have fitted the new one unlearns the policy
+    it started from (an SC1 run from sc0 without it fell from 23/24 to 4/24 successes within
+    8,000 updates)."""
+    anchor_weight: float = 0.0
+    """0 = off. w > 0: the actor loss gets w * mean ||tanh(mu(s)) - a_0(s)||^2, a_0 the
+    deterministic actor the run started from (``Learner.start_from``; a frozen copy, saved
+    with the trainer state): a stage keeps what the previous stage learnt where the new
+    critic has nothing better to say, and moves where its gradient is strong."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -104,6 +116,15 @@ class SACConfig:
         """Validate values."""
         if self.variant not in ('modern', 'thesis'):
             raise AgentConfigError(f"sac.variant: {self.variant!r} is not 'modern' or 'thesis'")
+        if not self.anchor_weight >= 0:
+            raise AgentConfigError(f'sac.anchor_weight must be >= 0, got {self.anchor_weight}')
+        for key in ('lr', 'alpha'):
+            if not getattr(self, key) > 0:
+                raise AgentConfigError(f'sac.{key} must be > 0, got {getattr(self, key)}')
+        if self.actor_delay_updates < 0 or (self.actor_delay_updates and
+                                            self.variant != 'modern'):
+            raise AgentConfigError(f'sac.actor_delay_updates must be >= 0 (and 0 with the '
+                                   f'thesis variant), got {self.actor_delay_updates}')
         for key in ('batch_size', 'buffer_size'):
             if getattr(self, key) < 1:
                 raise AgentConfigError(f'sac.{key} must be >= 1, got {getattr(self, key)}')
@@ -298,6 +319,12 @@ class SAC:
             self.actor_avg = Actor(obs_dim, act_dim, c.policy_hidden, c.policy_activation)
             self.actor_avg.load_state_dict(self.actor.state_dict())
             self.actor_avg.requires_grad_(False)
+        self.anchor = None
+        """Frozen start actor of ``anchor_weight`` (a copy of the initial actor until
+        :meth:`set_anchor`)."""
+        if c.anchor_weight > 0:
+            self.anchor = Actor(obs_dim, act_dim, c.policy_hidden, c.policy_activation)
+            self.set_anchor()
         n_q = 2 if c.variant == 'modern' else c.num_q
         critic = functools.partial(Critic, hidden=c.q_hidden, activation=c.q_activation,
                                    layer_norm=c.critic_layer_norm)
@@ -333,6 +360,12 @@ class SAC:
     def alpha(self):
         """Current temperature (float)."""
         return float(self.log_alpha.detach().exp())
+
+    def set_anchor(self):
+        """Freeze the current actor as the anchor of ``anchor_weight`` (no-op when off)."""
+        if self.anchor is not None:
+            self.anchor.load_state_dict(self.actor.state_dict())
+            self.anchor.requires_grad_(False)
 
     @property
     def policy(self):
@@ -402,6 +435,8 @@ class SAC:
             q = self.q(torch.cat([obs, act], -1))
             q_loss = 0.5 * (q - y.unsqueeze(0)).pow(2).mean(1).sum()
             self._step(self.q_opt, q_loss, self.q.parameters())
+            if self.updates < c.actor_delay_updates:
+                return self._critic_only(q_loss, q)
             # actor (critic frozen for this pass)
             self.q.requires_grad_(False)
             a_pi, logp = self.actor.sample(obs, self.generator)
@@ -410,6 +445,12 @@ class SAC:
             smooth = self._caps_loss(obs, next_obs)
             if smooth is not None:
                 actor_loss = actor_loss + smooth
+            anchor = None
+            if self.anchor is not None:
+                with torch.no_grad():
+                    a0 = self.anchor(obs)
+                anchor = (self.actor(obs) - a0).pow(2).sum(-1).mean()
+                actor_loss = actor_loss + c.anchor_weight * anchor
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
             if self.alpha_opt is not None:
@@ -425,6 +466,8 @@ class SAC:
                               'q/mean': q_pi.detach().mean(), 'entropy': -logp.detach().mean()}
             if smooth is not None:
                 self.last_info['loss/caps'] = smooth.detach()
+            if anchor is not None:
+                self.last_info['loss/anchor'] = anchor.detach()
         else:
             # Algorithm 2.1: J_V, J_Q (each Q), policy, Polyak on V
             a_pi, logp = self.actor.sample(obs, self.generator)
@@ -455,6 +498,13 @@ class SAC:
         self.updates += 1
         return self.last_info
 
+    def _critic_only(self, q_loss, q):
+        """Finish an update of the critic warm-up (``actor_delay_updates``)."""
+        _polyak(self.q_target, self.q, self.config.tau)
+        self.last_info = {'loss/q': q_loss.detach(), 'q/mean': q.detach().mean()}
+        self.updates += 1
+        return self.last_info
+
     # state for checkpoints ---------------------------------------------------------------
     def modules(self):
         """Name -> module/optimiser of everything with state."""
@@ -464,6 +514,8 @@ class SAC:
             out['q_target'] = self.q_target
         if self.actor_avg is not None:
             out['actor_avg'] = self.actor_avg
+        if self.anchor is not None:
+            out['anchor'] = self.anchor
         if self.v is not None:
             out.update(v=self.v, v_target=self.v_target, v_opt=self.v_opt)
         if self.alpha_opt is not None:

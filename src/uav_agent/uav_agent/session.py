@@ -24,7 +24,7 @@ from uav_agent.config import AgentConfig, to_json
 from uav_agent.errors import ObservationTimeout
 from uav_agent.learner import Learner, make_task
 from uav_agent.loop import (continuous_starts, CORNER_ANGLES, CORNER_XY, CORNER_Z,
-                            corner_starts, EpisodeRunner, evaluate, spread)
+                            corner_starts, EpisodeRunner, evaluate, seeded_starts, spread)
 
 
 @dataclass
@@ -46,6 +46,42 @@ class Summary:
     """``actor_best.pt`` when a periodic evaluation selected one, else empty."""
     final_eval_best: dict = None
     """Final test of the kept best actor when it is a different actor than the last."""
+
+
+FINAL_SEED = 7
+"""Seed of the final test's first episode in SC1-SC3 (the evaluation protocol's default)."""
+
+
+def _truncate_after(path, env_steps):
+    """Drop the rows of a run CSV whose ``env_steps`` exceeds ``env_steps``; returns how many.
+
+    Atomic (temporary file + rename); a missing file is left alone.
+    """
+    if not path.is_file():
+        return 0
+    with open(path, newline='') as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return 0
+    col = rows[0].index('env_steps')
+    keep = [rows[0]] + [r for r in rows[1:] if len(r) > col and int(r[col]) <= env_steps]
+    dropped = len(rows) - len(keep)
+    if dropped:
+        tmp = path.with_suffix('.tmp')
+        with open(tmp, 'w', newline='') as f:
+            csv.writer(f).writerows(keep)
+        os.replace(tmp, path)
+    return dropped
+
+
+def _selection_score(scenario, res):
+    """Return the comparable score of a periodic check.
+
+    SC0: survival, then mean distance; SC1-SC3: success, then SPL.
+    """
+    if scenario == 'SC0':
+        return [res.survived, -res.mean_distance]
+    return [res.success, res.spl]
 
 
 class TrainingSession:
@@ -94,7 +130,18 @@ class TrainingSession:
                                     retry_failed=tc.retry_failed)
         from torch.utils.tensorboard import SummaryWriter
         self.tb_dir = str(self.dir / 'tb')
-        self.tb = SummaryWriter(self.tb_dir)
+        self.dropped_rows = 0
+        """Rows of episodes.csv and evals.csv written after the checkpoint resumed from
+        (the stretch a kill -9 lost), dropped so the logs continue from the checkpoint."""
+        purge = None
+        if resume is not None:
+            purge = self.learner.env_steps + 1     # TensorBoard drops the lost stretch too
+            for name in ('episodes.csv', 'evals.csv'):
+                self.dropped_rows += _truncate_after(self.dir / name, self.learner.env_steps)
+            if self.dropped_rows:
+                self.log(f'dropped {self.dropped_rows} log rows after step '
+                         f'{self.learner.env_steps} (not in the checkpoint resumed from)')
+        self.tb = SummaryWriter(self.tb_dir, purge_step=purge)
         new = not (self.dir / 'episodes.csv').exists()
         self._ep_file = open(self.dir / 'episodes.csv', 'a', newline='')
         self._ep_csv = csv.writer(self._ep_file)
@@ -124,6 +171,10 @@ class TrainingSession:
 
     def _periodic_starts(self):
         tc = self.config.trainer
+        if self.config.scenario != 'SC0':
+            # SC1-SC3: the world draws start and target from each seed, eval_seed, eval_seed +
+            # 1, ... (disjoint from the final test's FINAL_SEED, FINAL_SEED + 1, ...)
+            return seeded_starts(tc.eval_starts, tc.eval_seed)
         if tc.eval_set == 'corners':
             return spread(corner_starts(), tc.eval_starts)
         from uav_sim.sampler import sample_pose
@@ -152,13 +203,13 @@ class TrainingSession:
 
     def periodic_eval(self):
         """Evaluate on the held-out starts; keep the actor if it is the best so far."""
-        what = self.config.trainer.eval_set
+        what = self.config.trainer.eval_set if self.config.scenario == 'SC0' else 'sampled'
         res = self._evaluate_logged(self.learner.act_deterministic, self._eval_starts, what)
         if self.config.trainer.eval_online and self.learner.sac.actor_avg is not None:
             self._evaluate_logged(self.learner.act_online, self._eval_starts, f'{what}-online',
                                   tag='eval_online')
         self._periodic_at = self.learner.env_steps
-        score = [res.survived, -res.mean_distance]
+        score = _selection_score(self.config.scenario, res)
         if self.config.trainer.keep_best and (self.best is None or score > self.best['score']):
             lr = self.learner
             checkpoint.save_actor(self.best_path, lr.sac.policy, self.config, lr.pwm_map.params,
@@ -166,7 +217,7 @@ class TrainingSession:
                                         'selected_by': f'{res.episodes} {what} starts'})
             self.best = {'score': score, 'env_steps': lr.env_steps,
                          'mean_distance': res.mean_distance, 'survived': res.survived,
-                         'episodes': res.episodes}
+                         'success': res.success, 'spl': res.spl, 'episodes': res.episodes}
             self.log(f'new best actor at {lr.env_steps} steps -> {self.best_path}')
         return res
 
@@ -181,42 +232,55 @@ class TrainingSession:
         self.tb.add_scalar(f'{tag}/survival_rate', res.survival_rate, lr.env_steps)
         self.tb.add_scalar(f'{tag}/mean_distance', res.mean_distance, lr.env_steps)
         self.tb.add_scalar(f'{tag}/mean_return', res.mean_return, lr.env_steps)
+        self.tb.add_scalar(f'{tag}/success_rate', res.success_rate, lr.env_steps)
+        self.tb.add_scalar(f'{tag}/spl', res.spl, lr.env_steps)
         if row:
             new = not (self.dir / 'evals.csv').exists()
             with open(self.dir / 'evals.csv', 'a', newline='') as f:
                 w = csv.writer(f)
                 if new:
                     w.writerow(['env_steps', 'wall_s', 'episodes', 'survival_rate',
-                                'mean_distance', 'worst_mean_distance', 'mean_return', 'starts'])
+                                'mean_distance', 'worst_mean_distance', 'mean_return', 'starts',
+                                'success_rate', 'spl'])
                 w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
                             f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
-                            f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}', what])
+                            f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}', what,
+                            f'{res.success_rate:.4f}', f'{res.spl:.4f}'])
         self.last_eval = res
         self.log(f'{tag} at {lr.env_steps} steps on {res.episodes} {what} starts: survived '
                  f'{res.survived}/{res.episodes}, mean distance {res.mean_distance:.3f} m '
                  f'(worst {res.worst_mean_distance:.3f}), return {res.mean_return:.1f}, '
-                 f'ends {res.end_reasons}')
+                 + (f'success {res.success}/{res.episodes}, SPL {res.spl:.3f}, '
+                    if self.config.scenario != 'SC0' else '')
+                 + f'ends {res.end_reasons}')
         return res
 
     def final_evaluation(self, n_starts):
-        """Test on ``n_starts`` corner starts: the best actor (if selected) and the last one.
+        """Test the last actor and the best one (if selected) on ``n_starts`` starts.
 
-        Both are also tested on ``final_continuous_starts`` fresh continuous starts (stored
-        under ``continuous`` in each entry). Returns (result of the last actor, result of the
-        best actor or None when the best is the last); writes ``final_eval.json``.
+        SC0: corner starts, and ``final_continuous_starts`` fresh continuous starts (stored
+        under ``continuous`` in each entry). SC1-SC3: ``n_starts`` world resets seeded
+        ``FINAL_SEED``, ``FINAL_SEED + 1``, ... (the sampled episodes of ``evaluate --scenario
+        SCn --episodes n_starts``; never used for selection). Returns (result of the last actor,
+        result of the best actor or None when the best is the last); writes
+        ``final_eval.json``.
         """
         tc = self.config.trainer
-        starts = spread(corner_starts(), n_starts)
-        fresh = continuous_starts(tc.final_continuous_starts, tc.continuous_seed) \
-            if tc.final_continuous_starts else []
+        if self.config.scenario == 'SC0':
+            starts, what = spread(corner_starts(), n_starts), 'corner'
+            fresh = continuous_starts(tc.final_continuous_starts, tc.continuous_seed) \
+                if tc.final_continuous_starts else []
+        else:
+            starts, what = seeded_starts(n_starts, FINAL_SEED), 'sampled'
+            fresh = []
 
         def test(act, tag):
-            res = self._evaluate_logged(act, starts, 'corner', tag=f'final/{tag}', row=False)
-            entry = dict(res.__dict__)
+            res = self._evaluate_logged(act, starts, what, tag=f'final/{tag}', row=False)
+            entry = dict(res.__dict__, starts=what, success_rate=res.success_rate)
             if fresh:
                 cont = self._evaluate_logged(act, fresh, 'continuous',
                                              tag=f'final/{tag}_continuous', row=False)
-                entry['continuous'] = dict(cont.__dict__)
+                entry['continuous'] = dict(cont.__dict__, success_rate=cont.success_rate)
             return res, entry
 
         last, entry = test(self.learner.act_deterministic, 'last')
@@ -278,6 +342,10 @@ class TrainingSession:
             try:
                 self.runner.step()
             except ObservationTimeout as exc:
+                why = should_stop()      # a dead graph first: it is why nothing arrived
+                if why:
+                    stop = why if isinstance(why, str) else 'interrupted'
+                    break
                 self.timeouts += 1
                 self.log(f'observation timeout: {exc}; episode cut, resetting and going on')
             now = time.monotonic()
@@ -352,9 +420,12 @@ def summary_text(summary: Summary, bag=None):
     for who, e in (('last actor', summary.final_eval), ('best actor', summary.final_eval_best)):
         if not e:
             continue
-        lines.append(f'  final test ({who}): survived {e["survived"]}/{e["episodes"]} corner '
+        what = e.get('starts', 'corner')
+        extra = (f', success {e["success"]}/{e["episodes"]}, SPL {e["spl"]:.3f}, path '
+                 f'efficiency {e["path_efficiency"]:.3f}' if what != 'corner' else '')
+        lines.append(f'  final test ({who}): survived {e["survived"]}/{e["episodes"]} {what} '
                      f'starts, mean distance {e["mean_distance"]:.3f} m, steady error '
-                     f'{e["ss_error"]:.3f} m')
+                     f'{e["ss_error"]:.3f} m{extra}')
         c = e.get('continuous')
         if c:
             lines.append(f'    continuous starts: survived {c["survived"]}/{c["episodes"]}, mean '
@@ -373,9 +444,14 @@ def train_in_process(config: AgentConfig, world=None, log=None, resume=None):
 
 
 def make_world(config: AgentConfig, **overrides):
-    """Build the uav_sim World matching ``config`` (scenario, airframe, seed)."""
+    """Build the uav_sim World matching ``config`` (scenario, airframe, seed).
+
+    Rangers and cameras are on when the stage reads them (``overrides`` win).
+    """
     from uav_sim.world import World, WorldConfig
-    from uav_agent.observation import needs_images
-    wc = WorldConfig(scenario=config.scenario, airframe=config.airframe,
-                     cameras=needs_images(config.observation.stage), **overrides)
+    from uav_agent.observation import needs_images, STAGES
+    stage = config.observation.stage
+    kw = dict(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage], cameras=needs_images(stage))
+    kw.update(overrides)
+    wc = WorldConfig(scenario=config.scenario, airframe=config.airframe, **kw)
     return World(wc, seed=config.seed)

@@ -7,6 +7,15 @@ Reward::
 with the Euclidean distance (eq. 4.4 has sign typos inside the root) and the body rates
 p, q, r [rad/s, base_link] standing in for the Euler-angle rates of the text.
 
+Two departures for the long flights of SC1-SC3, both options and off by default (the thesis
+form): ``distance_clip`` d_c uses min(d, d_c) in the distance term, so the worst step is
+r_alive - k_distance d_c instead of about -17 at 19.5 m; ``terminal_penalty`` P is subtracted
+on a terminated step. Under eq. 4.3 with gamma 0.99 a crash from ~8 m away is worth about as
+much as flying there at 2 m/s (-107 against -108), so the thesis reward teaches crashing from
+far starts; with d_c = 2.5 and P = 100 (>= |worst step| / (1 - gamma)) ending an episode is
+never better than flying on. A d_c above the SC0 start distances (<= 2.2 m) leaves SC0's reward
+unchanged, so a policy moved on from SC0 keeps its values near the target.
+
 End of episode, checked in this order: collision, distance > ``max_distance``, outside the arena
 (these are *terminated*: no bootstrap), then ``max_steps`` reached (*truncated*: a time limit,
 bootstrapped through). The reason codes are those of ``uav_msgs/EpisodeReport``.
@@ -56,6 +65,11 @@ class TaskConfig:
     """A collision terminates the episode."""
     terminate_outside_arena: bool = True
     """Leaving the arena's flight limit terminates the episode."""
+    distance_clip: float = 0.0
+    """0 = off (thesis). d_c > 0 [m]: the distance term uses min(d, d_c)."""
+    terminal_penalty: float = 0.0
+    """Subtracted from the reward of a terminated step (collision, too far, outside the
+    arena) [1]; 0 = thesis."""
 
     def __post_init__(self):
         """Validate limits."""
@@ -63,11 +77,16 @@ class TaskConfig:
             raise AgentConfigError(f'task.max_steps must be >= 1, got {self.max_steps}')
         if not self.max_distance > 0:
             raise AgentConfigError(f'task.max_distance must be > 0, got {self.max_distance}')
+        for key in ('distance_clip', 'terminal_penalty'):
+            if not getattr(self, key) >= 0:
+                raise AgentConfigError(f'task.{key} must be >= 0, got {getattr(self, key)}')
 
 
 def reward(config: TaskConfig, state):
     """Reward of eq. 4.3 for a :class:`uav_common.state.StepState` (float)."""
     d = float(np.linalg.norm(state.target - state.position))
+    if config.distance_clip > 0:
+        d = min(d, config.distance_clip)
     p, q, r = state.angular_velocity
     return (config.r_alive - config.k_distance * d - config.k_roll * abs(p)
             - config.k_pitch * abs(q) - config.k_yaw * abs(r))
@@ -135,6 +154,8 @@ class Task:
         reason = end_reason(self.config, state)
         terminated = reason in TERMINAL_REASONS
         truncated = reason == EndReason.TIME_LIMIT
+        if terminated:
+            r -= self.config.terminal_penalty
         d = float(np.linalg.norm(state.target - state.position))
         s = self.stats
         s.steps += 1

@@ -11,6 +11,7 @@ from dataclasses import replace
 import os
 from pathlib import Path
 import signal
+import time
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
@@ -92,7 +93,8 @@ class TrainerNode(Node):
             'resume': p('resume', 'auto', "'auto' = continue <run>/trainer.pt if present, "
                         "'' = never, or a checkpoint path"),
             'attach': p('attach', False, 'use running sim/recorder nodes instead of launching'),
-            'graph': p('graph', '', "launch YAML of the graph ('' = config/graph_sc0.yaml)"),
+            'graph': p('graph', '', "launch YAML of the graph ('' = config/graph_<scenario>.yaml "
+                       'of the config, e.g. graph_sc1.yaml)'),
             'record': p('record', True, 'record every topic to an MCAP bag (recorder node)'),
             'bag_dir': p('bag_dir', '', "bag root ('' = $UAV_WS/bags)"),
             'eval_every_steps': p('eval_every_steps', -1, 'evaluation period [steps] '
@@ -102,7 +104,8 @@ class TrainerNode(Node):
                                    '(-1 = keep, 0 = none)', integer_range=[IntegerRange(
                                        from_value=-1, to_value=216, step=1)]),
             'eval_in_process': p('eval_in_process', True, 'evaluate on an in-process World '
-                                 '(same core, faster) instead of through the graph'),
+                                 '(same core, faster) instead of through the graph; stages '
+                                 'that read image codes always evaluate through the graph'),
             'log_every_s': p('log_every_s', -1.0, 'progress period [s] (-1 = keep)',
                              floating_point_range=[FloatingPointRange(from_value=-1.0,
                                                                       to_value=3600.0)]),
@@ -147,7 +150,13 @@ class TrainerNode(Node):
         for key in ('run_dir', 'run_name', 'init_from'):
             if pr[key]:
                 over[key] = pr[key]
-        return replace(cfg, trainer=replace(t, **over))
+        cfg = replace(cfg, trainer=replace(t, **over))
+        if cfg.trainer.init_from:   # a missing start is refused before any node is launched
+            from uav_agent.checkpoint import CheckpointError, resolve
+            if not resolve(cfg.trainer.init_from).is_file():
+                raise CheckpointError(f'trainer.init_from: {cfg.trainer.init_from}: no such '
+                                      'checkpoint file')
+        return cfg
 
     def publish_report(self, stats):
         """Publish ``agent/episode`` for a finished episode."""
@@ -163,7 +172,7 @@ def _train(node: TrainerNode):
     log = node.get_logger().info
     tc = cfg.trainer
     run_name = tc.run_name or (f'{cfg.scenario}-{cfg.preset}-s{cfg.seed}-'
-                               f'{__import__("time").strftime("%Y%m%d-%H%M%S")}')
+                               f'{time.strftime("%Y%m%d-%H%M%S")}')
     run_dir = Path(tc.run_dir) / run_name
     run_dir.mkdir(parents=True, exist_ok=True)
     resume = node.params['resume']
@@ -172,18 +181,23 @@ def _train(node: TrainerNode):
     elif resume == '':
         resume = None
     graph_proc, bag, stepper = None, None, None
-    stop = {'flag': False}
-    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__('flag', True))
+    # SIGINT (Ctrl-C) and SIGTERM (docker, systemd, timeout, CI) end the run the same way: the
+    # loop stops between two steps, checkpoints and the summary are written, the graph is
+    # stopped; the context stays valid meanwhile (rclpy's own handlers would shut it down)
+    stop = {'flag': ''}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda num, _: stop.__setitem__('flag', signal.Signals(num).name))
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
         if not node.params['attach']:
-            graph = node.params['graph'] or _share('config', 'graph_sc0.yaml')
+            graph = node.params['graph'] or _share('config',
+                                                   f'graph_{cfg.scenario.lower()}.yaml')
             bag_dir = node.params['bag_dir'] or os.path.join(
                 os.environ.get('UAV_WS', os.getcwd()), 'bags')
             graph_proc, bag, graph_file = launch_graph(
                 graph, run_dir, run_name, node.params['record'], cfg.seed, cfg.scenario,
-                cfg.airframe, bag_dir)
+                cfg.airframe, bag_dir, append_bag=resume is not None)
             log(f'launched the graph {graph_file} (launcher pid {graph_proc.pid})')
         stepper = GraphStepper(node, executor, required_topics(cfg.observation.stage),
                                timeout_s=tc.observation_timeout_s,
@@ -205,24 +219,51 @@ def _train(node: TrainerNode):
                                    f'{node.params["startup_timeout_s"]:g} s: the bag may miss '
                                    'the first messages')
         eval_stepper = None
-        if node.params['eval_in_process']:
-            eval_stepper = WorldStepper(sess.make_world(cfg, rangers=cfg.observation.stage !=
-                                                        'SC0'))
+        if node.params['eval_in_process'] and needs_images(cfg.observation.stage):
+            log(f'stage {cfg.observation.stage} reads the image codes: the checks fly through '
+                'the graph (the encoder node in the loop), not in-process')
+        elif node.params['eval_in_process']:
+            eval_stepper = WorldStepper(sess.make_world(cfg))
         session = sess.TrainingSession(cfg, stepper, eval_stepper=eval_stepper, log=log,
                                        on_episode=node.publish_report, resume=resume,
                                        run_name=run_name)
         log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
             f'{session.learner.pwm_map.describe()}; run {session.dir}')
 
+        stepper.give_up = graph_dead
+        recorder = {'gone_at': None, 'checked': time.monotonic()}
+
+        def watch_recorder():
+            # a dead recorder (crash, full disk) must not end training: warn once, go on, and
+            # name the stretch the bag misses in the summary
+            now = time.monotonic()
+            if bag is None or recorder['gone_at'] is not None or now - recorder['checked'] < 2:
+                return
+            recorder['checked'] = now
+            if not stepper.recorder_alive():
+                lr = session.learner
+                recorder['gone_at'] = (lr.env_steps, lr.episodes)
+                node.get_logger().warn(
+                    f'the recorder is gone at step {lr.env_steps} (episode {lr.episodes}): '
+                    f'training goes on; the bag {bag} misses everything from here')
+
         def should_stop():
             if graph_proc is not None and graph_proc.poll() is not None:
                 return f'the graph exited (launcher code {graph_proc.returncode})'
-            return stop['flag'] or not node.context.ok()
+            if stop['flag']:
+                return f'stopped by {stop["flag"]}'
+            watch_recorder()
+            return not node.context.ok()
         summary = session.run(should_stop=should_stop)
-        if bag is not None:  # every command and report of the run lands in the bag
-            stepper.drain([stepper._pub, node.report_pub])
+        if bag is not None and recorder['gone_at'] is None:
+            stepper.drain([stepper._pub, node.report_pub])   # every command lands in the bag
         for line in sess.summary_text(summary, bag=bag):
             log(line)
+        if recorder['gone_at'] is not None:
+            step, episode = recorder['gone_at']
+            node.get_logger().warn(f'  bag gap: the recorder died at step {step} (episode '
+                                   f'{episode}); the bag holds steps 0-{step} only, steps '
+                                   f'{step}-{summary.env_steps} are missing')
         if summary.stop_reason.startswith('the graph exited'):
             node.get_logger().error(f'{summary.stop_reason}: see the [launch] lines above')
             return 1

@@ -21,21 +21,61 @@ def reject_unknown_parameters(node) -> None:
                          f'{sorted(declared)}')
 
 
+#: exit code of a node stopped by bad input (a config, parameter, file or checkpoint)
+EXIT_BAD_INPUT = 2
+
+
+def _input_errors():
+    """Exception types that mean bad input, not a bug: reported in one line, exit 2."""
+    from rclpy.exceptions import ParameterException
+    import yaml
+    from uav_common.bag.errors import BagError
+    return (ValueError, ParameterException, yaml.YAMLError, BagError, FileNotFoundError)
+
+
+def _debug(argv):
+    """Tell whether the user asked for tracebacks (UAV_DEBUG=1 or ``--log-level debug``)."""
+    import os
+    argv = list(argv or ())
+    wants = any(a.lower() in ('debug', '--debug') or a.lower().endswith(':=debug')
+                for a in argv)
+    return os.environ.get('UAV_DEBUG', '') not in ('', '0') or wants
+
+
+def report_bad_input(name, exc, argv=None):
+    """Print the one-line error of a bad input (or the traceback when debugging)."""
+    if _debug(argv if argv is not None else sys.argv):
+        import traceback
+        traceback.print_exception(exc)
+    text = ' '.join(str(exc).split()) or type(exc).__name__
+    print(f'{name}: error: {text} (UAV_DEBUG=1 for the traceback)', file=sys.stderr,
+          flush=True)
+    return EXIT_BAD_INPUT
+
+
 def run_node(make_node, args=None, spin=None):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
     rclpy's own signal handlers (SIGINT and SIGTERM in Jazzy) shut the context down, which wakes
     a blocked ``spin`` (a Python-level handler would not run until the wait returned).
-    An rcl error raised after the context was shut down counts as a shutdown too. Exceptions
-    other than the shutdown ones propagate after cleanup so the process exits non-zero with a
-    traceback.
+    An rcl error raised after the context was shut down counts as a shutdown too. Bad input (a
+    malformed parameter file, a wrong parameter type, a config or checkpoint that cannot be
+    used: ValueError and its kind) is one line on stderr and exit code 2 (:data:`EXIT_BAD_INPUT`;
+    ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback). Other exceptions propagate
+    after cleanup so the process exits non-zero with a traceback.
     """
+    import os
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=args if args is not None else sys.argv)
+    argv = args if args is not None else sys.argv
+    prog = os.path.basename(argv[0]) if argv else 'node'
+    try:
+        rclpy.init(args=argv)
+    except RCLError as exc:   # e.g. a malformed --params-file, a bad remap
+        return report_bad_input(prog, exc, argv)
     node = None
     try:
         node = make_node()
@@ -50,6 +90,8 @@ def run_node(make_node, args=None, spin=None):
         # down ("publisher's context is invalid"): that is a clean stop, not a failure
         if rclpy.ok():
             raise
+    except _input_errors() as exc:
+        return report_bad_input(node.get_name() if node is not None else prog, exc, argv)
     finally:
         if node is not None:
             node.destroy_node()

@@ -56,6 +56,9 @@ class RecorderConfig:
     output_dir: str = ''
     #: run name (bag directory and file stem); '' = run_YYYYmmdd_HHMMSS
     run_name: str = ''
+    #: continue a bag already in ``<output_dir>/<run>`` with a new file (a resumed run); else
+    #: a directory that holds a bag is refused
+    append: bool = False
     #: regexes (full match) of topics to record; empty = every topic
     include: Tuple[str, ...] = ()
     #: regexes (full match) of topics never recorded

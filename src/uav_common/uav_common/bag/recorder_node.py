@@ -87,7 +87,10 @@ class RecorderNode(Node):
         out_dir = cfg.output_dir or default_output_dir()
         self.bag_dir = os.path.join(out_dir, self.run_name)
         self._writer = BagWriter(self.bag_dir, self.run_name, cfg.writer,
-                                 run_metadata=self._run_metadata())
+                                 run_metadata=self._run_metadata(), append=cfg.append)
+        if self._writer.appended_files:
+            self.get_logger().info(f'appending to {self.bag_dir}: {self._writer.appended_files} '
+                                   f'earlier file(s), {self._writer.message_count} messages')
         self._subs = {}
         self._takes = []        # (subscription, writer handle) for _take_all
         self._sub_node = None
@@ -103,7 +106,7 @@ class RecorderNode(Node):
         self.create_timer(cfg.discovery_period_s, self._discover, clock=steady)
         self.create_timer(min(0.25, cfg.writer.chunk_max_age_s / 2), self._writer.tick,
                           clock=steady)
-        self.get_logger().info(f'recording to {self._writer.files[0]}')
+        self.get_logger().info(f'recording to {self._writer.files[-1]}')
         self._discover()
 
     # -- parameters --------------------------------------------------------------------------
@@ -120,6 +123,8 @@ class RecorderNode(Node):
                                      'bag root directory; empty = $UAV_WS/bags or ./bags'),
             run_name=self._declare('run_name', d.run_name,
                                    'bag name (directory and file stem); empty = timestamped'),
+            append=self._declare('append', d.append, 'continue a bag already in the run '
+                                 'directory with a new file (resume); else refuse it'),
             include=tuple(self.declare_parameter(
                 'include', [''], ParameterDescriptor(
                     type=sa, read_only=True,

@@ -6,12 +6,12 @@ with every message found (same schemas, channels and metadata) and a proper summ
 ``ros2 bag reindex`` does. Pure Python; never imports rclpy.
 """
 from dataclasses import dataclass
+import glob
 import os
 from typing import Dict, Optional
 
 from uav_common.bag.errors import BagWriteError, CorruptBagError
 from uav_common.bag.mcap_file import McapFileWriter, scan, ScanResult
-from uav_common.bag.reader import BagReader, bag_files
 from uav_common.bag.writer import (bag_metadata, BagWriter, FileEntry, LIBRARY, TopicEntry,
                                    write_metadata_yaml)
 
@@ -143,16 +143,23 @@ def repair(source: str, output: Optional[str] = None, in_place: bool = False,
                         res.problem, backup)
 
 
-def reindex(directory: str) -> str:
-    """Rewrite ``directory/metadata.yaml`` from the MCAP files there; returns its path."""
-    files = bag_files(directory)
+def scan_directory(directory: str):
+    """Scan every MCAP file of a bag directory, ignoring its ``metadata.yaml``.
+
+    Returns (file entries, topic entries, run metadata), files in recording order (``<run>.mcap``,
+    ``<run>_1.mcap``, ...); unfinished files (a crash) are scanned record by record.
+    """
+    from uav_common.bag.reader import _FileView, _natural_key
     if not os.path.isdir(directory):
         raise CorruptBagError(f'{directory} is not a bag directory')
-    reader = BagReader(directory)
+    paths = sorted(glob.glob(os.path.join(directory, '*.mcap')), key=_natural_key)
+    if not paths:
+        raise CorruptBagError(f'bag directory {directory} holds no .mcap file')
     entries = []
     topics: Dict[str, TopicEntry] = {}
     custom: Dict[str, str] = {}
-    for view in reader._views:
+    for path in paths:
+        view = _FileView(path)
         tc = {}
         for cid, (topic, type_name, qos, type_hash) in view.channels.items():
             n = view.counts.get(cid, 0)
@@ -161,5 +168,13 @@ def reindex(directory: str) -> str:
             t.message_count += n
         entries.append(FileEntry(view.path, view.message_count, view.start_ns, view.end_ns, tc))
         custom.update(view.metadata.get(BagWriter.RUN_METADATA_NAME, {}))
-    del files
-    return write_metadata_yaml(directory, bag_metadata(entries, list(topics.values()), custom))
+    return entries, list(topics.values()), custom
+
+
+def reindex(directory: str) -> str:
+    """Rewrite ``directory/metadata.yaml`` from the MCAP files alone; returns its path.
+
+    Whatever the old ``metadata.yaml`` holds (missing, stale, corrupt) is ignored.
+    """
+    entries, topics, custom = scan_directory(directory)
+    return write_metadata_yaml(directory, bag_metadata(entries, topics, custom))

@@ -146,13 +146,21 @@ class BagWriter:
 
     def __init__(self, directory: str, run_name: str, config: WriterConfig = WriterConfig(),
                  run_metadata: Optional[Dict[str, str]] = None,
-                 definitions: Optional[MessageDefinitions] = None):
+                 definitions: Optional[MessageDefinitions] = None, append: bool = False):
+        """Open the bag; ``append``: continue a bag already in ``directory`` (a resumed run).
+
+        Appending never touches the files there: their messages are counted (an unfinished
+        file of a killed recorder is scanned record by record), a new file ``<run>_<n>.mcap``
+        is opened after them and ``metadata.yaml`` lists them all. Without ``append`` a
+        directory that already holds a bag is refused.
+        """
         if not run_name or '/' in run_name or run_name in ('.', '..'):
             raise ValueError(f'run name {run_name!r} must be a non-empty file name')
-        if os.path.exists(directory) and any(
-                n.endswith('.mcap') or n == 'metadata.yaml' for n in os.listdir(directory)):
+        existing = os.path.exists(directory) and any(
+            n.endswith('.mcap') for n in os.listdir(directory))
+        if not append and (existing or os.path.exists(os.path.join(directory, 'metadata.yaml'))):
             raise BagWriteError(f'bag directory {directory} already holds a bag; '
-                                'choose another run name')
+                                'choose another run name (or append to it)')
         os.makedirs(directory, exist_ok=True)
         self.directory = directory
         self.run_name = run_name
@@ -166,7 +174,13 @@ class BagWriter:
         self._file: Optional[McapFileWriter] = None
         self._channel_of: List[int] = []      # topic handle -> channel id in the current file
         self._max_dur_ns = int(config.max_file_duration_s * 1e9)
+        self.appended_files = 0
+        """Files of an earlier recording this bag continues (``append``)."""
+        if existing:
+            self._adopt()
         self._open_file()
+        for entry in self._topics:          # the earlier topics, registered in the new file
+            self._channel_of.append(self._register(entry))
 
     # -- topics ------------------------------------------------------------------------------
     def add_topic(self, name: str, type_name: str, offered_qos_profiles: str = '',
@@ -271,10 +285,24 @@ class BagWriter:
     def _info(self) -> dict:
         return bag_metadata(self._files, self._topics, self.run_metadata)
 
+    def _adopt(self) -> None:
+        from uav_common.bag.repair import scan_directory
+        files, topics, _ = scan_directory(self.directory)
+        self._files = files
+        self.appended_files = len(files)
+        for t in topics:
+            if t.type not in self._schemas:
+                self._schemas[t.type] = self._defs.full_text(t.type).encode('utf-8')
+            self._by_name[t.name] = len(self._topics)
+            self._topics.append(t)
+
     def _open_file(self) -> None:
         index = len(self._files)
         name = f'{self.run_name}.mcap' if index == 0 else f'{self.run_name}_{index}.mcap'
         path = os.path.join(self.directory, name)
+        while os.path.exists(path):        # never overwrite a file of the bag
+            index += 1
+            path = os.path.join(self.directory, f'{self.run_name}_{index}.mcap')
         cfg = self.config
         self._file = McapFileWriter(path, compression=cfg.compression, chunk_size=cfg.chunk_size,
                                     chunk_max_age_s=cfg.chunk_max_age_s,

@@ -1,0 +1,298 @@
+"""Curriculum stage SC1: the switch from the packaged SC0 actor, the stage's reward and
+observation options, its protocol checks and final test, and its training graph."""
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SC1_CONFIG = ROOT / 'config' / 'trainer_sc1.yaml'
+
+
+def _sc1_config(**trainer):
+    from uav_agent.config import agent_config_from_dict
+    data = yaml.safe_load(SC1_CONFIG.read_text())
+    data['trainer'].update(trainer)
+    return agent_config_from_dict(data, source=str(SC1_CONFIG))
+
+
+def _world_state(world, seed, offset):
+    """A reset of ``world`` (seeded: start and target drawn) moved to target + offset."""
+    from uav_sim.world import StartState
+    target = world.reset(seed=seed).target
+    start = StartState(position=np.asarray(target) + offset, rpy=np.array([0.3, -0.2, 0.5]),
+                       linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+    return world.reset(start=start, target=target)
+
+
+def test_switch_from_packaged_sc0_keeps_step0_actions_and_values_on_sc1_states():
+    """The no-collapse test: on real SC1 states (rangers live, absolute position, arena limit)
+    within the clip, the started actor's step-0 action equals the packaged SC0 actor's
+    (|da| <= 1e-6) and so do the critics; beyond the clip it acts as SC0 would at 2.5 m."""
+    from uav_agent.checkpoint import load_actor
+    from uav_agent.learner import Learner
+    from uav_agent.observation import ObservationBuilder
+    from uav_agent.session import make_world
+    cfg = _sc1_config()
+    new = Learner(cfg)
+    assert 'started from sc0' in new.start_from('sc0')
+    sc0, sc0_cfg, _, _ = load_actor('sc0')
+    world = make_world(cfg)
+    b_new = ObservationBuilder(cfg.observation, new.pwm_map)
+    b_old = ObservationBuilder(sc0_cfg.observation, new.pwm_map)
+    obs_new, obs_old = [], []
+    offsets = [np.array([1.2, -0.8, 0.4]), np.array([-0.3, 1.9, -0.5]),
+               np.array([0.0, 0.0, 0.1])]
+    for seed, off in enumerate(offsets):
+        s = _world_state(world, seed, off)
+        assert np.isfinite(s.ranges).any() or np.isinf(s.ranges).all()
+        b_new.reset(s)
+        b_old.reset(s)
+        obs_new.append(b_new.build(s))
+        obs_old.append(b_old.build(s))
+    # a start 9.3 m away reads like the same direction at 2.5 m
+    far = _world_state(world, 5, np.array([6.0, -7.0, 0.5]))
+    b_new.reset(far)
+    obs_new.append(b_new.build(far))
+    e = far.position - far.target
+    near_far = dataclasses.replace(far, position=far.target + e * 2.5 / np.linalg.norm(e))
+    b_old.reset(near_far)
+    obs_old.append(b_old.build(near_far))
+    world.close()
+    o_new, o_old = torch.from_numpy(np.stack(obs_new)), torch.from_numpy(np.stack(obs_old))
+    assert (o_new[:, 22:] != 0).any()               # the SC1 groups do carry values
+    with torch.no_grad():
+        da = (new.sac.actor(o_new) - sc0(o_old)).abs().max().item()
+        act = torch.zeros(len(o_new), 4)
+        q_new = new.sac.q(torch.cat([o_new, act], -1))
+    assert da <= 1e-6, da
+    old = Learner(dataclasses.replace(cfg, observation=sc0_cfg.observation))
+    old.start_from('sc0')
+    with torch.no_grad():
+        q_old = old.sac.q(torch.cat([o_old, act], -1))
+    assert torch.allclose(q_new, q_old, atol=1e-4)
+
+
+def test_started_learner_acts_with_its_actor_from_the_first_step():
+    """Before ``learning_starts`` a fresh learner explores uniformly; a started one samples
+    its (SC0-trained, low-entropy) actor, whose actions stay near its deterministic one."""
+    from uav_agent.learner import Learner
+    cfg = _sc1_config()
+    obs = np.zeros(54, np.float32)
+    obs[3:12] = np.eye(3).reshape(9)                       # level attitude
+    fresh = Learner(cfg)
+    assert fresh.env_steps < cfg.sac.learning_starts
+    spread = np.ptp([fresh.act(obs) for _ in range(50)], axis=0)
+    assert np.all(spread > 1.0)                            # uniform in [-1, 1]
+    started = Learner(cfg)
+    started.start_from('sc0')
+    mean = started.act_deterministic(obs)
+    acts = np.array([started.act(obs) for _ in range(50)])
+    assert np.abs(acts - mean).max() < 0.3, np.abs(acts - mean).max()
+
+
+def test_reward_distance_clip_and_terminal_penalty():
+    from uav_agent.action import PwmMap, PwmMapConfig
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.observation import ObservationBuilder, ObservationConfig
+    from uav_agent.task import reward, Task, TaskConfig
+    from uav_common.state import StepState
+    far = StepState(position=np.array([10.0, 0.0, 1.7]), target=np.array([0.0, 0.0, 1.7]),
+                    angular_velocity=np.zeros(3), collision=True, step=3)
+    assert reward(TaskConfig(), far) == pytest.approx(1.5 - 10.0)          # eq. 4.3
+    assert reward(TaskConfig(distance_clip=2.5), far) == pytest.approx(1.5 - 2.5)
+    near = dataclasses.replace(far, position=np.array([1.0, 0.0, 1.7]), collision=False)
+    assert reward(TaskConfig(distance_clip=2.5), near) == pytest.approx(0.5)  # unchanged
+    builder = ObservationBuilder(ObservationConfig(), PwmMap(PwmMapConfig(), hover_pwm=9.0))
+    task = Task(TaskConfig(distance_clip=2.5, terminal_penalty=100.0), builder)
+    task.reset(dataclasses.replace(near, step=0))
+    _, r, terminated, truncated, _ = task.step(far)
+    assert terminated and not truncated and r == pytest.approx(1.5 - 2.5 - 100.0)
+    for bad in ({'distance_clip': -1.0}, {'terminal_penalty': float('nan')}):
+        with pytest.raises(AgentConfigError, match=next(iter(bad))):
+            TaskConfig(**bad)
+
+
+def test_sc1_session_checks_seeded_draws_and_its_final_test_is_the_evaluate_protocol(
+        tmp_path):
+    """In-process SC1 run from the packaged actor: periodic checks on seeded world draws
+    (success, SPL in evals.csv), the final test on the draws seeded 7, 8, ... -- the same
+    episodes ``evaluate --scenario SC1 --episodes N`` flies, with the same outcomes."""
+    from uav_agent.evaluation.cli import main as evaluate
+    from uav_agent.loop import SeededStart
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import make_world, TrainingSession
+    cfg = _sc1_config(total_steps=120, time_budget_s=0, eval_every_steps=60, eval_starts=2,
+                      final_eval_starts=4, run_dir=str(tmp_path), run_name='sc1', log_every_s=0)
+    cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, learning_starts=60,
+                                                           batch_size=32))
+    logs = []
+    world = make_world(cfg)
+    session = TrainingSession(cfg, WorldStepper(world), log=logs.append)
+    assert session._eval_starts == [SeededStart(1000), SeededStart(1001)]
+    summary = session.run()
+    world.close()
+    run = tmp_path / 'sc1'
+    rows = list(csv.DictReader(open(run / 'evals.csv')))
+    assert [r['starts'] for r in rows] == ['sampled', 'sampled']
+    assert all(0.0 <= float(r['success_rate']) <= 1.0 and 0.0 <= float(r['spl']) <= 1.0
+               for r in rows)
+    final = json.loads((run / 'final_eval.json').read_text())['last']
+    assert final['starts'] == 'sampled' and final['episodes'] == 4 and 'continuous' not in final
+    assert summary.final_eval['success'] == final['success']
+    assert any('sampled starts' in line and 'SPL' in line for line in logs)
+    assert evaluate(['--policy', str(run / 'actor.pt'), '--scenario', 'SC1', '--episodes', '4',
+                     '--out', str(tmp_path / 'ev')]) == 0
+    per = json.loads((tmp_path / 'ev' / 'metrics.json').read_text())
+    rates = per['summary']['rates'] if 'summary' in per else per['rates']
+    assert rates['survival_rate'] == pytest.approx(final['survived'] / 4)
+    assert rates['success_rate'] == pytest.approx(final['success'] / 4)
+
+
+@pytest.mark.ros
+def test_trainer_sc1_stage_launches_its_graph_with_rangers_and_records_them(spawn, tmp_path):
+    """``-p config:=config/trainer_sc1.yaml`` alone: the SC1 graph (rangers on), the start from
+    the packaged sc0, the range topic in the bag, the final test on seeded draws."""
+    cfg = yaml.safe_load(SC1_CONFIG.read_text())
+    cfg['sac'].update(learning_starts=100, batch_size=32)
+    cfg['trainer'].update(total_steps=200, time_budget_s=0, eval_every_steps=0,
+                          final_eval_starts=2, run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
+    path = tmp_path / 'trainer_sc1.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
+                     '-p', f'config:={path}', '-p', 'run_name:=sc1',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    assert trainer.wait(timeout=180) == 0, trainer.output[-4000:]
+    out = trainer.output
+    assert 'started from sc0 (SC0' in out and 'training SC1' in out
+    assert 'graph_sc1.yaml' in out.replace(str(ROOT / 'config') + '/', '') or \
+        'graph.yaml' in out
+    graph = yaml.safe_load((tmp_path / 'runs' / 'sc1' / 'graph.yaml').read_text())
+    sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
+    assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()
+    assert {'scenario': 'SC1'}.items() <= sim['parameters'][-1].items()
+    assert 'final test (last actor): survived' in out and 'sampled starts' in out
+    from mcap.reader import make_reader
+    counts = {}
+    bag, = (tmp_path / 'bags' / 'sc1').glob('*.mcap')
+    with open(bag, 'rb') as f:
+        for _, channel, _ in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts.get('/uav/range', 0) >= 200 and counts.get('/uav/motors/command', 0) >= 200
+
+
+def _batch(n=128, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, 54, generator=g)
+    act = torch.rand(n, 4, generator=g) * 2 - 1
+    rew = torch.randn(n, generator=g)
+    nxt = obs + 0.05 * torch.randn(n, 54, generator=g)
+    return obs, act, rew, nxt, torch.zeros(n)
+
+
+def _flat(module):
+    return torch.cat([p.detach().flatten() for p in module.parameters()])
+
+
+def test_actor_delay_updates_trains_only_the_critics_first():
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.sac import preset, SAC
+    sac = SAC(preset('fast', actor_delay_updates=3, q_hidden=(32, 32)), 54, 4,
+              torch.Generator().manual_seed(0))
+    actor0, q0, alpha0 = _flat(sac.actor), _flat(sac.q), sac.alpha
+    target0 = _flat(sac.q_target)
+    for i in range(3):
+        info = sac.update(_batch(seed=i))
+        assert 'loss/actor' not in info
+    assert torch.equal(_flat(sac.actor), actor0) and sac.alpha == alpha0
+    assert not torch.equal(_flat(sac.q), q0) and not torch.equal(_flat(sac.q_target), target0)
+    assert sac.updates == 3
+    assert 'loss/actor' in sac.update(_batch(seed=9))
+    assert not torch.equal(_flat(sac.actor), actor0) and sac.alpha != alpha0
+    with pytest.raises(AgentConfigError, match='actor_delay_updates'):
+        preset('fast', actor_delay_updates=-1)
+    with pytest.raises(AgentConfigError, match='anchor_weight'):
+        preset('fast', anchor_weight=-0.5)
+
+
+def test_anchor_holds_the_actor_near_the_start_and_survives_a_resume(tmp_path):
+    """The anchor is the started actor; with a strong weight the actor stays much closer to it
+    than without; it is saved with the trainer state and comes back on resume."""
+    from uav_agent import checkpoint
+    from uav_agent.learner import Learner
+    from uav_agent.session import Learner as SessionLearner
+    drift = {}
+    for w in (0.0, 1000.0):
+        cfg = _sc1_config()
+        cfg = dataclasses.replace(cfg, sac=dataclasses.replace(
+            cfg.sac, anchor_weight=w, actor_delay_updates=0, lr=1e-3))
+        lr = Learner(cfg)
+        lr.start_from('sc0')
+        start = [p.detach().clone() for p in lr.sac.actor.parameters()]
+        if w:
+            for a, b in zip(lr.sac.anchor.parameters(), start):
+                assert torch.equal(a, b) and not a.requires_grad
+        obs = _batch(256, seed=1)[0]
+        for i in range(30):
+            lr.sac.update(_batch(seed=i))
+        with torch.no_grad():
+            a0 = lr.sac.anchor(obs) if w else None
+            drift[w] = (lr.sac.actor(obs) - (a0 if w else _start_actor(start, lr)(obs))
+                        ).abs().mean().item()
+        if w:
+            path = checkpoint.save_trainer(tmp_path / 't.pt', lr)
+            back, _ = checkpoint.load_trainer(path, SessionLearner)
+            for a, b in zip(back.sac.anchor.parameters(), start):
+                assert torch.equal(a, b)
+    assert drift[1000.0] < 0.25 * drift[0.0], drift
+
+
+def _start_actor(params, learner):
+    import copy
+    actor = copy.deepcopy(learner.sac.actor)
+    with torch.no_grad():
+        for p, v in zip(actor.parameters(), params):
+            p.copy_(v)
+    return actor
+
+
+@pytest.mark.ros
+def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_checks_through_the_graph(
+        spawn, tmp_path):
+    """SC2 reads the image codes: its graph has both cameras and the encoder node, the trainer
+    waits for the codes of every stamp, and its checks fly through the graph (the in-process
+    world has no encoder)."""
+    cfg = yaml.safe_load((ROOT / 'config' / 'trainer_sc2.yaml').read_text())
+    cfg['sac'].update(learning_starts=60, batch_size=32)
+    cfg['trainer'].update(total_steps=150, time_budget_s=0, eval_every_steps=0,
+                          final_eval_starts=1, run_dir=str(tmp_path / 'runs'), log_every_s=1.0,
+                          init_from='sc0')
+    path = tmp_path / 'trainer_sc2.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
+                     '-p', f'config:={path}', '-p', 'run_name:=sc2',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    assert trainer.wait(timeout=240) == 0, trainer.output[-4000:]
+    out = trainer.output
+    assert 'training SC2' in out and 'the checks fly through the graph' in out
+    assert 'final test (last actor): survived' in out
+    graph = yaml.safe_load((tmp_path / 'runs' / 'sc2' / 'graph.yaml').read_text())
+    assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'encoder_node', 'recorder'}
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    counts, nonzero = {}, 0
+    bag, = (tmp_path / 'bags' / 'sc2').glob('*.mcap')
+    with open(bag, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=['/uav/encoder/codes']):
+            nonzero += any(v != 0 for v in msg.front) or any(v != 0 for v in msg.floor)
+    with open(bag, 'rb') as f:
+        for _, channel, _ in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts.get('/uav/encoder/codes', 0) >= 150 and nonzero >= 150
+    assert counts.get('/uav/camera/front/image_raw', 0) >= 150
