@@ -281,3 +281,52 @@ def test_player_loops_and_publishes_clock_from_log_time(tmp_path):
     assert cmds[:25] == (list(range(10)) * 3)[:25]  # the bag again and again, in order
     assert clocks and set(clocks) <= set(log_times)  # /clock from log times
     assert 777 * 10**9 not in clocks  # the recorded /clock is not replayed in this mode
+
+
+@pytest.mark.ros
+def test_soak_script_counts_every_message_and_reports_memory_and_rate(tmp_path):
+    """scripts/soak.py (the README's soak figure) on a short run: per-window lines, RSS of the
+    sim, the recorder and the client, and zero messages missing from the bag per topic."""
+    import json
+    import subprocess
+    import sys
+    from conftest import ROOT
+    out = tmp_path / 'soak.json'
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'soak.py'), '--minutes',
+                          '0.35', '--window-s', '5', '--json', str(out), '--workdir',
+                          str(tmp_path / 'work')], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    assert 'messages missing from the bag: 0' in res.stdout
+    data = json.loads(out.read_text())
+    assert len(data['windows']) >= 3 and set(data['rss_growth_pct']) == {'sim', 'recorder',
+                                                                         'client'}
+    topics = {r['topic']: r for r in data['topics']}
+    assert {'/uav/odom', '/uav/motors/command', '/uav/range'} <= set(topics)
+    assert all(r['published'] > 1000 and r['missing'] == 0 for r in topics.values())
+
+
+@pytest.mark.ros
+def test_a_recorded_pid_run_has_every_command_in_its_bag(spawn, tmp_path):
+    """sim + recorder + pid started together by the launcher: the pid node waits until the
+    recorder records, so the bag holds every command of its episodes (none lost at start)."""
+    import re
+    import yaml
+    from conftest import ROOT
+    from uav_common.bag import bag_info
+    graph = {'namespace': 'rec', 'parameters': {'use_sim_time': True}, 'nodes': [
+        {'name': 'sim', 'package': 'uav_sim', 'executable': 'sim_node',
+         'parameters': [{'rangers': False}]},
+        {'name': 'recorder', 'package': 'uav_common', 'executable': 'recorder',
+         'parameters': [{'output_dir': str(tmp_path / 'bags'), 'run_name': 'pid'}]},
+        {'name': 'pid', 'package': 'uav_agent', 'executable': 'pid',
+         'parameters': [{'episodes': 2}], 'exit_on_finish': True}]}
+    path = tmp_path / 'graph.yaml'
+    path.write_text(yaml.safe_dump(graph))
+    launch = spawn([str(ROOT / 'install/uav_common/lib/uav_common/launch'), str(path)],
+                   cwd=tmp_path)
+    assert launch.wait(180) == 0, launch.output[-3000:]
+    steps = [int(n) for n in re.findall(r'episode \d+: (\d+) steps', launch.output)]
+    assert len(steps) == 2, launch.output[-3000:]
+    info = bag_info(tmp_path / 'bags' / 'pid')
+    assert info.topics['/rec/motors/command'].message_count == sum(steps)
+    assert info.topics['/rec/odom'].message_count == sum(steps) + 2     # + the two step-0s

@@ -191,3 +191,46 @@ def test_params_file_loads_and_a_typo_fails(spawn):
     bad = spawn(SIM + ['-p', 'ray_cont:=8'])
     assert bad.wait(60) != 0
     assert "unknown parameters ['ray_cont']" in bad.output
+
+
+def _line(proc, text, timeout=20):
+    """The first output line of ``proc`` holding ``text`` (waits for it)."""
+    out = proc.wait_line(text, timeout=timeout)
+    return next(line for line in out.splitlines() if text in line)
+
+
+def _raw_command(stamp_ns, values):
+    """CDR bytes of a MotorCommand whose pwm carries ``values`` float32 (any count)."""
+    import struct
+    from rclpy.serialization import serialize_message
+    from uav_msgs.msg import MotorCommand
+    good = serialize_message(fill_command(MotorCommand(), stamp_ns, np.zeros(4)))
+    return good[:-16] + struct.pack(f'<{len(values)}f', *values)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('mode', [qos.LOCKSTEP, qos.REALTIME])
+def test_every_command_on_the_wire_is_validated_in_both_modes(spawn, ros_node, mode):
+    """Raw CDR with 3 or 5 pwm values and non-finite values are refused naming the field and
+    the sender's stamp; out-of-range values are clipped, counted and logged."""
+    extra = ['-p', 'real_time_factor:=2.0'] if mode == qos.REALTIME else []
+    sim = spawn(SIM + ['-p', f'mode:={mode}', '-p', 'rangers:=false'] + extra)
+    sim.wait_line('sim ready', timeout=60)
+    client = Client(ros_node(f'wire_{mode}'), [topics.ODOM, topics.STATUS], mode=mode)
+    client.spin_until(lambda: client.pub.get_subscription_count() > 0, 30.0, 'sim subscriber')
+    stamp = 0
+    if mode == qos.LOCKSTEP:
+        stamp = stamp_to_ns(client.reset(seed=1).stamp)
+    for n, what in ((5, 'got 20 bytes'), (3, 'got 12 bytes')):
+        time.sleep(2.1)       # the refusal log is throttled to one line per 2 s
+        client.pub.publish(_raw_command(stamp + 7, [9.0] * n))
+        line = _line(sim, what)
+        assert 'pwm must be exactly 4 float32' in line or 'pwm needs 4 float32' in line
+        assert f'stamp {stamp + 7} ns' in line
+    client.send(stamp, np.array([9.0, np.inf, 9.0, 9.0]))
+    line = _line(sim, 'motor 2' if mode == qos.LOCKSTEP else 'non-finite')
+    assert f'stamped {stamp}' in line and 'rejected' in line
+    client.send(stamp, np.array([150.0, 9.0, -3.0, 9.0]))
+    _line(sim, 'clipped 2 PWM value(s) outside [0, 100]')
+    sim.signal()
+    sim.wait(20)

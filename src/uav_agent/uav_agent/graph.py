@@ -154,6 +154,19 @@ class GraphStepper:
         self._spin_until(lambda: False, settle_s)
         return True
 
+    def wait_for_recorder_if_present(self, timeout_s=30.0, recorder_name='recorder'):
+        """When a node ``recorder_name`` runs in this namespace, wait until it records.
+
+        For nodes that start a recorded run (pid, policy): their first commands then land in
+        the bag. Returns None when no recorder runs, else :meth:`wait_for_recorder`'s result.
+        """
+        ns = self.node.get_namespace()
+        present = any(name == recorder_name and space == ns
+                      for name, space in self.node.get_node_names_and_namespaces())
+        if not present:
+            return None
+        return self.wait_for_recorder(timeout_s, recorder_name=recorder_name)
+
     def recorder_alive(self, recorder_name='recorder'):
         """Tell whether the node ``recorder_name`` still subscribes to ``motors/command``."""
         from uav_common.topics import MOTOR_COMMAND

@@ -77,6 +77,9 @@ def _lockstep(node: PolicyNode):
     if not stepper.wait_for_sim(60.0):
         node.get_logger().error(f'no {topics.SRV_RESET} service within 60 s')
         return 1
+    if stepper.wait_for_recorder_if_present() is False:   # a recorded run: nothing lost
+        node.get_logger().warn('the recorder did not subscribe to every step topic within '
+                               '30 s: the bag may miss the first messages')
     pwm = np.zeros(4, dtype=np.float32)
     done = 0
     while node.context.ok() and (node.episodes == 0 or done < node.episodes):

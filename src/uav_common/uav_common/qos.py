@@ -9,8 +9,11 @@ LOCKSTEP = 'lockstep'
 REALTIME = 'realtime'
 MODES = (LOCKSTEP, REALTIME)
 
-#: depth of lock-step queues: a few control steps of slack, bounded
-LOCKSTEP_DEPTH = 10
+#: depth of lock-step queues, bounded. A reliable KEEP_LAST writer overwrites what a slow
+#: reader has not acknowledged once ``depth`` samples are outstanding: with 10 the recorder lost
+#: 14 consecutive steps of every topic in a 36 s soak at 300-400 steps/s (scripts/soak.py); 500
+#: is 1.2-1.7 s of slack at that rate (a few MB of history for the camera topics)
+LOCKSTEP_DEPTH = 500
 
 
 def sensor_qos(mode: str) -> QoSProfile:

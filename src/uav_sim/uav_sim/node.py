@@ -155,6 +155,7 @@ def _make_node():
             self._state = None
             self._ignored = 0
             self._rejected = 0
+            self._clipped_logged = 0
             self._published_at = time.monotonic()
             self._pwm = np.zeros(4, dtype=np.float64)
             self._pwm_at_ns = 0
@@ -206,8 +207,8 @@ def _make_node():
                 if not np.all(np.isfinite(pwm)):
                     self._rejected += 1
                     self.get_logger().error(
-                        f'rejected non-finite command {pwm.tolist()} ({self._rejected} so far)',
-                        throttle_duration_sec=2.0)
+                        f'rejected non-finite motors/command stamped {stamp} ns: pwm '
+                        f'{pwm.tolist()} ({self._rejected} so far)', throttle_duration_sec=2.0)
                     return
                 self._pwm = pwm
                 self._pwm_at_ns = self._world.time_ns
@@ -229,7 +230,17 @@ def _make_node():
                                         f'({self._rejected} so far)', throttle_duration_sec=2.0)
                 return
             self.steps += 1
+            self._log_clipping(stamp)
             self._publish(state)
+
+        def _log_clipping(self, stamp):
+            clipped = self._world.clipped_commands
+            if clipped > self._clipped_logged:
+                self.get_logger().warn(
+                    f'clipped {clipped - self._clipped_logged} PWM value(s) outside [0, 100] '
+                    f'(motors/command stamped {stamp} ns; {clipped} so far)',
+                    throttle_duration_sec=2.0)
+                self._clipped_logged = clipped
 
         def _tick(self):
             if self._world.time_ns - self._pwm_at_ns > self._command_timeout_ns:
@@ -241,6 +252,7 @@ def _make_node():
                 self._pwm[:] = 0.0
             self.steps += 1
             self._publish(self._world.step(self._pwm))
+            self._log_clipping(self._pwm_at_ns)
 
         def _watchdog(self):
             if self._state is None:
