@@ -1,8 +1,8 @@
 # Curriculum stage SC2 (fixed obstacles): `ros2 run uav_agent trainer --ros-args -p
 # config:=config/trainer_sc2.yaml` starts from the packaged SC1 actor and its critics
 # (trainer.init_from: sc1) and brings up config/graph_sc2.yaml (sim with rangers and both
-# cameras, encoder node, recorder). The stage reads the image codes, so the periodic checks and
-# the final test fly through the graph (the encoder node in the loop), not in-process.
+# cameras, encoder node, recorder). The stage reads the image codes: the periodic checks and
+# the final test (in-process) run the same encoder in the loop (uav_agent/codes.py).
 # Layout: uav_agent.config (every key optional, unknown keys refused).
 preset: fast
 seed: 1

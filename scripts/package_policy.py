@@ -6,8 +6,10 @@
 
 Copies ``<run>/actor.pt`` (the last actor) to ``src/uav_agent/uav_agent/data/policies/<name>.pt``
 (re-saved with the run, command and date in its metadata), scores it on the evaluation protocol
-(216 corner starts, 100 fresh continuous starts; in-process) and writes the model card
-``<name>.md`` beside it: config, seed, command, scores, date. Packaged names resolve wherever a
+(SC0: 216 corner starts, 100 fresh continuous starts; SC1-SC3: 100 seeded world draws, seeds
+7..106, never used in training or selection; in-process, the PID baseline on the same
+episodes beside it) and writes the model card ``<name>.md`` beside it: config, seed, command,
+scores, date. Packaged names resolve wherever a
 checkpoint is taken (``evaluate --policy sc0``, ``policy -p checkpoint:=sc0``).
 """
 import argparse
@@ -41,7 +43,11 @@ def main():
     if learner.env_steps != meta.get('env_steps'):
         sys.exit(f'{run}: trainer.pt ({learner.env_steps} steps) and actor.pt '
                  f'({meta.get("env_steps")} steps) are not of the same moment')
+    if learner.buffer.size:
+        meta['obs_mean'] = [round(float(v), 6) for v in learner.buffer.obs_mean()]
     checkpoint.save_actor(out, actor, cfg, pwm, meta=meta, sac=learner.sac)
+    if cfg.scenario != 'SC0':
+        return _stage_card(args, run, out, cfg, meta, date)
     scores = score_run(run)
     final = json.loads((run / 'final_eval.json').read_text()) \
         if (run / 'final_eval.json').is_file() else {}
@@ -91,6 +97,105 @@ def main():
     (checkpoint.POLICY_DIR / f'{args.name}.md').write_text(card)
     print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
     return 0
+
+
+def stage_scores(policy_path, scenario, episodes=100):
+    """Protocol figures of an actor and of the PID baseline on ``episodes`` seeded draws."""
+    from uav_agent.evaluation import metrics, protocol
+    from uav_sim.airframe import load_airframe
+    from uav_sim.world import World, WorldConfig
+    from uav_agent.task import TaskConfig
+    pc = protocol.ProtocolConfig(scenario=scenario, sampled=episodes)
+    actor = protocol.ActorPolicy(policy_path)
+    world = World(WorldConfig(scenario=scenario, airframe=actor.config.airframe,
+                              rangers=True, cameras=False))
+    out = {}
+    try:
+        for name, policy in (('actor', actor), ('pid', protocol.PidPolicy(
+                load_airframe(actor.config.airframe), 0.05))):
+            trajs = protocol.run_in_process(policy, protocol.build_protocol(pc), world,
+                                            TaskConfig())
+            _, summary = metrics.evaluate_episodes(trajs)
+            out[name] = dict(summary.rates, episodes=summary.episodes,
+                             spl=summary.mean['spl'],
+                             path_efficiency=summary.mean['path_efficiency'],
+                             mean_distance=summary.mean['mean_distance'],
+                             ends=dict(summary.end_reasons))
+    finally:
+        world.close()
+    return out
+
+
+def _start_scores(cfg):
+    """Protocol figures of the actor the stage started from, as the stage's run saw it."""
+    import tempfile
+    from uav_agent import checkpoint
+    from uav_agent.learner import Learner
+    learner = Learner(cfg)
+    learner.start_from(cfg.trainer.init_from)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = checkpoint.save_actor(Path(tmp) / 'start.pt', learner.sac.policy, cfg,
+                                     learner.pwm_map.params)
+        return stage_scores(path, cfg.scenario)['actor']
+
+
+def _stage_card(args, run, out, cfg, meta, date):
+    from uav_agent.config import to_dict
+    scores = stage_scores(out, cfg.scenario)
+    start = _start_scores(cfg)
+    final = json.loads((run / 'final_eval.json').read_text()) \
+        if (run / 'final_eval.json').is_file() else {}
+    sac, last = cfg.sac, final.get('last', {})
+    rows = [
+        ('command', f'`{args.command}`'), ('date', date), ('seed', cfg.seed),
+        ('started from', f'`{cfg.trainer.init_from}` (trainer.init_from; function-preserving '
+                         'switch)'),
+        ('environment steps', meta.get('env_steps')),
+        ('scenario, stage, airframe',
+         f'{cfg.scenario}, {cfg.observation.stage}, {cfg.airframe}'),
+        ('observation', f'position error clipped at {cfg.observation.position_clip} m; '
+                        f'rangers as {cfg.observation.ranger_encoding}'),
+        ('reward', f'eq. 4.3 with the distance term clipped at {cfg.task.distance_clip} m, '
+                   f'terminal penalty {cfg.task.terminal_penalty}'),
+        ('SAC', f'preset {cfg.preset}; layer-normalised critics {sac.critic_layer_norm}; '
+                f'averaged actor {sac.actor_ema}; lr {sac.lr}; critic warm-up '
+                f'{sac.actor_delay_updates} updates; anchor to the start actor '
+                f'{sac.anchor_weight}'),
+        ('critics', 'stored too: the next stage starts from them (`trainer.init_from`)'),
+        ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
+    lines = [f'# Packaged policy `{args.name}`: curriculum stage {cfg.scenario}', '',
+             'The **last** actor of the stage run (no snapshot selection). Fly it:', '',
+             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {cfg.scenario} '
+             '--episodes 100 --out report', '', '| field | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in rows]
+    lines += ['', f'Scores on 100 seeded {cfg.scenario} episodes (world draws seeded 7..106, '
+                  'never used in training or selection; in-process, deterministic; success = '
+                  'survived and final error <= 0.3 m):', '',
+              '| policy | success | survival | collisions | SPL | path efficiency | mean '
+              'distance | ends |', '|---|---|---|---|---|---|---|---|']
+    table = [(f'`{args.name}`', scores['actor']),
+             (f'the stage\'s start (`{cfg.trainer.init_from}` through the switch, untrained)',
+              start), ('PID baseline', scores['pid'])]
+    for label, r in table:
+        lines.append(f"| {label} | {100 * r['success_rate']:.0f} % | "
+                     f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
+                     f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
+                     f"{r['mean_distance']:.3f} m | {r['ends']} |")
+    if last:
+        lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, the same "
+                      f"episodes): success {last.get('success')}/{last.get('episodes')}, SPL "
+                      f"{last.get('spl', float('nan')):.3f}."]
+    lines += ['', 'Full config (JSON):', '', '```json',
+              json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
+    (checkpoint_dir() / f'{args.name}.md').write_text('\n'.join(lines))
+    print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
+    return 0
+
+
+def checkpoint_dir():
+    """Folder of the packaged policies."""
+    from uav_agent import checkpoint
+    return checkpoint.POLICY_DIR
 
 
 if __name__ == '__main__':

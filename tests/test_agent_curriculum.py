@@ -262,16 +262,14 @@ def _start_actor(params, learner):
 
 
 @pytest.mark.ros
-def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_checks_through_the_graph(
-        spawn, tmp_path):
+def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn, tmp_path):
     """SC2 reads the image codes: its graph has both cameras and the encoder node, the trainer
-    waits for the codes of every stamp, and its checks fly through the graph (the in-process
-    world has no encoder)."""
+    waits for the codes of every stamp, and its in-process checks run the same encoder in the
+    loop (equal codes: checked on the bag below)."""
     cfg = yaml.safe_load((ROOT / 'config' / 'trainer_sc2.yaml').read_text())
     cfg['sac'].update(learning_starts=60, batch_size=32)
     cfg['trainer'].update(total_steps=150, time_budget_s=0, eval_every_steps=0,
-                          final_eval_starts=1, run_dir=str(tmp_path / 'runs'), log_every_s=1.0,
-                          init_from='sc0')
+                          final_eval_starts=1, run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
     path = tmp_path / 'trainer_sc2.yaml'
     path.write_text(yaml.safe_dump(cfg))
     trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
@@ -279,20 +277,109 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_checks_through_the_g
                      '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
     assert trainer.wait(timeout=240) == 0, trainer.output[-4000:]
     out = trainer.output
-    assert 'training SC2' in out and 'the checks fly through the graph' in out
+    assert 'training SC2' in out and 'in-process checks run the encoder in the loop' in out
+    assert 'started from sc1 (SC1' in out        # the curriculum's chain: sc0 -> sc1 -> SC2
     assert 'final test (last actor): survived' in out
     graph = yaml.safe_load((tmp_path / 'runs' / 'sc2' / 'graph.yaml').read_text())
     assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'encoder_node', 'recorder'}
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    counts, nonzero = {}, 0
+    counts, nonzero, by_stamp = {}, 0, {}
     bag, = (tmp_path / 'bags' / 'sc2').glob('*.mcap')
+    names = ['/uav/encoder/codes', '/uav/camera/front/image_raw', '/uav/camera/floor/image_raw']
     with open(bag, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, _, msg in reader.iter_decoded_messages(topics=['/uav/encoder/codes']):
-            nonzero += any(v != 0 for v in msg.front) or any(v != 0 for v in msg.floor)
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=names):
+            stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+            by_stamp.setdefault(stamp, {})[channel.topic] = msg
+            if channel.topic == names[0]:
+                nonzero += any(v != 0 for v in msg.front) or any(v != 0 for v in msg.floor)
+    # the in-process encoder (evaluate, in-process training) gives the node's numbers
+    from uav_agent.codes import InProcessEncoder
+    from uav_common.state import StepState
+    encoder, compared = InProcessEncoder(), 0
+    for stamp, msgs in sorted(by_stamp.items())[:20]:
+        if len(msgs) < 3:
+            continue
+        img = {t: np.frombuffer(bytes(m.data), np.uint8).reshape(m.height, m.width, 3)
+               for t, m in msgs.items() if t != names[0]}
+        state = encoder(StepState(image_front=img[names[1]], image_floor=img[names[2]]))
+        codes = msgs[names[0]]
+        np.testing.assert_allclose(state.code_front, codes.front, atol=1e-6)
+        np.testing.assert_allclose(state.code_floor, codes.floor, atol=1e-6)
+        assert state.code_loss == pytest.approx((codes.front_loss + codes.floor_loss) / 2,
+                                                abs=1e-6)
+        compared += 1
+    assert compared >= 10
     with open(bag, 'rb') as f:
         for _, channel, _ in make_reader(f).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts.get('/uav/encoder/codes', 0) >= 150 and nonzero >= 150
     assert counts.get('/uav/camera/front/image_raw', 0) >= 150
+
+
+def test_dropped_groups_are_folded_into_the_first_layer_biases(tmp_path):
+    """SC2 -> SC3 drops the image codes: at their mean over the source's replay, the new
+    networks compute exactly what the old ones did with those inputs live."""
+    from uav_agent import checkpoint
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.learner import Learner
+    from uav_agent.observation import stage_mask
+
+    def cfg(stage):
+        return agent_config_from_dict({'seed': 3, 'observation': {'stage': stage},
+                                       'sac': {'critic_layer_norm': True}})
+    old = Learner(cfg('SC2'))
+    g = torch.Generator().manual_seed(5)
+    for _ in range(5):
+        old.sac.update(_batch(64))
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        o = rng.normal(size=54).astype(np.float32) * stage_mask('SC2') + 0.7
+        old.buffer.add(o, rng.uniform(-1, 1, 4), 0.0, o, False, False)
+    path = checkpoint.save_trainer(tmp_path / 'sc2.pt', old)
+    new = Learner(cfg('SC3'))
+    text = new.start_from(path)
+    dropped = stage_mask('SC2') & ~stage_mask('SC3')
+    assert f'{int(dropped.sum())} dropped ({int(dropped.sum())} folded into the biases)' in text
+    mean = torch.from_numpy(old.buffer.obs_mean().astype(np.float32))
+    obs = torch.randn(16, 54, generator=g) * torch.from_numpy(stage_mask('SC3')).float()
+    obs_old = obs.clone()
+    obs_old[:, torch.from_numpy(dropped)] = mean[torch.from_numpy(dropped)]
+    act = torch.rand(16, 4, generator=g) * 2 - 1
+    with torch.no_grad():
+        assert torch.allclose(new.sac.actor(obs), old.sac.actor(obs_old), atol=1e-5)
+        for name in ('q', 'q_target'):
+            assert torch.allclose(getattr(new.sac, name)(torch.cat([obs, act], -1)),
+                                  getattr(old.sac, name)(torch.cat([obs_old, act], -1)),
+                                  atol=1e-4), name
+
+
+def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(tmp_path,
+                                                                           monkeypatch):
+    """An SC2 actor (it reads the image codes) evaluated in-process: cameras on, the shipped
+    encoder fills the codes every step (they are not zero), the report says so."""
+    from uav_agent import checkpoint
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.evaluation.cli import main as evaluate
+    from uav_agent.evaluation import protocol
+    from uav_agent.learner import Learner
+    data = yaml.safe_load((ROOT / 'config' / 'trainer_sc2.yaml').read_text())
+    data['trainer']['init_from'] = 'sc0'
+    cfg = agent_config_from_dict(data)
+    learner = Learner(cfg)
+    learner.start_from('sc0')
+    path = checkpoint.save_actor(tmp_path / 'sc2.pt', learner.sac.policy, cfg,
+                                 learner.pwm_map.params)
+    seen = []
+    real = protocol.ActorPolicy.act
+
+    def spy(self, state):
+        seen.append(None if state.code_front is None else np.array(state.code_front))
+        return real(self, state)
+    monkeypatch.setattr(protocol.ActorPolicy, 'act', spy)
+    assert evaluate(['--policy', str(path), '--scenario', 'SC2', '--episodes', '2',
+                     '--limit', '1', '--out', str(tmp_path / 'ev')]) == 0
+    assert seen and all(c is not None and c.shape == (4,) for c in seen)
+    assert any(np.any(c != 0) for c in seen)
+    assert 'in-process World + encoder' in (tmp_path / 'ev' / 'report.md').read_text()

@@ -51,7 +51,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0' in bad.stderr and 'Traceback' not in bad.stderr
+    assert 'packaged: sc0, sc1' in bad.stderr and 'Traceback' not in bad.stderr
 
 
 @pytest.mark.ros
@@ -104,4 +104,30 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {'uav_agent/data/policies/sc0.pt', 'uav_agent/data/policies/sc0.md'} <= names
+    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1')
+            for ext in ('pt', 'md')} <= names
+
+
+def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
+    """sc1 (the SC1 stage's last actor): the card's row on the 100 seeded SC1 episodes (seeds
+    7..106, never used in training or selection), and its start from sc0."""
+    import re
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics, protocol
+    from uav_agent.task import TaskConfig
+    from uav_sim.world import World, WorldConfig
+    card = (checkpoint.POLICY_DIR / 'sc1.md').read_text()
+    row = re.search(r'^\| `sc1` \| (\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card, re.M)
+    assert row, card[:2000]
+    actor, cfg, _, meta = checkpoint.load_actor('sc1')
+    assert cfg.scenario == 'SC1' and cfg.trainer.init_from == 'sc0'
+    assert cfg.observation.stage == 'SC1' and meta['env_steps'] > 0 and 'obs_mean' in meta
+    policy = protocol.ActorPolicy('sc1')
+    world = World(WorldConfig(scenario='SC1', airframe=cfg.airframe, rangers=True))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC1', sampled=100))
+    trajs = protocol.run_in_process(policy, specs, world, TaskConfig())
+    world.close()
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert round(100 * summary.rates['success_rate']) == int(row.group(1))
+    assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
+    assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)

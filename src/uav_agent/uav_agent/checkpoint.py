@@ -117,7 +117,8 @@ def load_start(path):
     """Read what ``trainer.init_from`` starts from: (AgentConfig, weights dict, meta dict).
 
     Accepts an actor checkpoint (packaged names included) or a trainer checkpoint. ``weights``
-    holds ``actor`` and, when stored, ``q``, ``q_target`` and ``log_alpha``.
+    holds ``actor`` and, when stored, ``q``, ``q_target`` and ``log_alpha``; ``meta`` holds
+    ``obs_mean`` (the mean observation of the run's replay) when known.
     """
     data, config = _load(path, (ACTOR_FORMAT, TRAINER_FORMAT))
     try:
@@ -128,6 +129,9 @@ def load_start(path):
             mods = data['modules']
             weights = {k: mods[k] for k in ('actor', 'q', 'q_target') if k in mods}
             meta = {'env_steps': int(data['counters']['env_steps'])}
+            obs = data['replay'].get('obs')
+            if obs is not None and len(obs):
+                meta['obs_mean'] = obs.double().mean(0).tolist()
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f'{path}: incomplete checkpoint ({type(exc).__name__}: '
                               f'{exc})') from None

@@ -62,6 +62,8 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
         import json
         sel = json.loads((run_dir / 'final_eval.json').read_text()).get('best', {})
         best_step = str(sel.get('selection', {}).get('env_steps'))
+    scenario = _scenario(run_dir)
+    stage_run = scenario != 'SC0' and evals and 'success_rate' in evals[0]
     rows_n = 2 if evals else 1
     fig, axes = plt.subplots(rows_n, 2, figsize=(11, 4 * rows_n), sharex='col', squeeze=False)
     panels = ((steps, 'environment steps [thousands]'), (wall, 'wall time [min]'))
@@ -75,27 +77,49 @@ def plot_learning_curve(run_dir, out_png, title=None, window=20):
             ax.plot(ex, [float(e['mean_return']) for e in evals], 'o-', color='tab:red',
                     label=f'deterministic eval ({which} starts)')
             dx = axes[1][col]
-            dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', color='tab:red',
-                    label='eval: mean distance to target')
-            dx.axhline(0.36, color='gray', lw=0.8, ls='--', label='0.36 m (original policy)')
             best = [i for i, e in enumerate(evals) if e['env_steps'] == best_step]
-            if best:
-                dx.plot(ex[best], [float(evals[i]['mean_distance']) for i in best], '*',
-                        ms=14, color='gold', mec='k', label='kept as actor_best.pt')
-            dx.set_yscale('log')
+            if stage_run:   # SC1-SC3: the protocol's success rate and SPL
+                dx.plot(ex, [float(e['success_rate']) for e in evals], 'o-', color='tab:red',
+                        label='eval: success rate')
+                dx.plot(ex, [float(e['spl']) for e in evals], 's-', color='tab:purple',
+                        label='eval: SPL')
+                if best:
+                    dx.plot(ex[best], [float(evals[i]['success_rate']) for i in best], '*',
+                            ms=14, color='gold', mec='k', label='kept as actor_best.pt')
+                dx.set_ylim(0.0, 1.05)
+            else:
+                dx.plot(ex, [float(e['mean_distance']) for e in evals], 'o-', color='tab:red',
+                        label='eval: mean distance to target')
+                dx.axhline(0.36, color='gray', lw=0.8, ls='--',
+                           label='0.36 m (original policy)')
+                if best:
+                    dx.plot(ex[best], [float(evals[i]['mean_distance']) for i in best], '*',
+                            ms=14, color='gold', mec='k', label='kept as actor_best.pt')
+                dx.set_yscale('log')
             dx.set_xlabel(label)
             dx.grid(alpha=0.3, which='both')
         else:
             ax.set_xlabel(label)
-        ax.axhline(375.0, color='gray', lw=0.8, ls='--', label='maximum 375')
+        if scenario == 'SC0':
+            ax.axhline(375.0, color='gray', lw=0.8, ls='--', label='maximum 375')
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel('episode return (eq. 4.3)')
+    axes[0][0].set_ylabel('episode return (training reward)')
     axes[0][0].legend(loc='lower right', fontsize=8)
     if evals:
-        axes[1][0].set_ylabel('mean distance over the episode [m]')
-        axes[1][0].legend(loc='upper right', fontsize=8)
-    fig.suptitle(title or f'SC0 learning curve: {run_dir.name}')
+        axes[1][0].set_ylabel('success rate, SPL' if stage_run else
+                              'mean distance over the episode [m]')
+        axes[1][0].legend(loc='lower right' if stage_run else 'upper right', fontsize=8)
+    fig.suptitle(title or f'{scenario} learning curve: {run_dir.name}')
     return _save(fig, out_png, dpi=110)
+
+
+def _scenario(run_dir):
+    """Scenario of a run (its config.json), SC0 when unknown."""
+    import json
+    try:
+        return json.loads((Path(run_dir) / 'config.json').read_text()).get('scenario', 'SC0')
+    except (OSError, ValueError):
+        return 'SC0'
 
 
 def plot_seeds(run_dirs, out_png, title=None, window=20):

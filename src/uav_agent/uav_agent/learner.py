@@ -81,7 +81,9 @@ class Learner:
         Function-preserving for the groups the new stage adds: their first-layer input
         weights are set to zero in the actor, the critics and the targets, so the networks
         compute exactly what they computed on the old stage's observation. Groups the new
-        stage drops read zero from now on (not folded). Replay, counters and schedules start
+        stage drops read zero from now on; their mean value over the source run's replay
+        (``obs_mean`` of the checkpoint, when stored) is folded into the first-layer biases, so
+        at that mean the networks still compute what they computed. Replay, counters and schedules start
         fresh; the started actor acts from the first step (no uniform random warm-up; updates
         still wait for ``learning_starts`` transitions). Networks, observation scaling, PWM
         map and airframe must match, except ``observation.position_clip``, which a next stage
@@ -122,10 +124,23 @@ class Learner:
             raise CheckpointError(f'{source}: weights do not fit: '
                                   f'{str(exc).splitlines()[0][:200]}') from None
         idx = torch.as_tensor(added, dtype=torch.long)
+        folded = 0
         with torch.no_grad():
             sac.actor.trunk[0].weight[:, idx] = 0.0
             for name in loaded[1:]:
                 getattr(sac, name).net[0].weight[:, idx, :] = 0.0
+            mean = meta.get('obs_mean')
+            if mean is not None and len(dropped):
+                drop = torch.as_tensor(dropped, dtype=torch.long)
+                x = torch.as_tensor(mean, dtype=torch.float32)[drop]
+                first = sac.actor.trunk[0]
+                first.bias += first.weight[:, drop] @ x
+                first.weight[:, drop] = 0.0
+                for name in loaded[1:]:
+                    layer = getattr(sac, name).net[0]          # (E, in, out), bias (E, 1, out)
+                    layer.bias += (x @ layer.weight[:, drop, :]).unsqueeze(1)
+                    layer.weight[:, drop, :] = 0.0
+                folded = len(dropped)
             if 'log_alpha' in weights and sac.log_alpha.requires_grad:
                 sac.log_alpha.copy_(weights['log_alpha'])
             if 'q' in loaded and 'q_target' not in loaded and sac.q_target is not None:
@@ -137,7 +152,7 @@ class Learner:
         self.started_from = str(source)
         return (f'started from {source} ({src.observation.stage}, {meta.get("env_steps", "?")}'
                 f' steps): loaded {", ".join(loaded)}; {len(added)} new input values '
-                f'zero-weighted, {len(dropped)} dropped')
+                f'zero-weighted, {len(dropped)} dropped ({folded} folded into the biases)')
 
     def act(self, obs):
         """Exploration action (4,) float32 in [-1, 1]: uniform before ``learning_starts``."""

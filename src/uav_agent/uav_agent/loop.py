@@ -78,11 +78,16 @@ def spread(items, n):
 
 
 class WorldStepper:
-    """Stepper over an in-process :class:`uav_sim.world.World`."""
+    """Stepper over an in-process :class:`uav_sim.world.World`.
 
-    def __init__(self, world):
+    ``encoder``: a callable filling a state's image codes (:class:`uav_agent.codes.
+    InProcessEncoder`) for stages that read them; None = codes stay unset.
+    """
+
+    def __init__(self, world, encoder=None):
         """Wrap ``world``."""
         self.world = world
+        self.encoder = encoder or (lambda state: state)
         self._next = None
 
     def reset(self, seed=None, start=None, target=None):
@@ -92,11 +97,11 @@ class WorldStepper:
             start = StartState(position=np.asarray(start[0], float),
                                rpy=np.asarray(start[1], float),
                                linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
-        return self.world.reset(seed=seed, start=start, target=target)
+        return self.encoder(self.world.reset(seed=seed, start=start, target=target))
 
     def send(self, pwm):
         """Step the world now (in-process there is nothing to overlap)."""
-        self._next = self.world.step(pwm)
+        self._next = self.encoder(self.world.step(pwm))
 
     def receive(self):
         """State after the last :meth:`send`."""

@@ -51,6 +51,12 @@ class ReplayBuffer:
                 torch.from_numpy(self.reward[idx]), torch.from_numpy(self.next_obs[idx]),
                 torch.from_numpy(self.terminated[idx]))
 
+    def obs_mean(self):
+        """Mean observation over the stored transitions (obs_dim,) float64; zeros if empty."""
+        if self.size == 0:
+            return np.zeros(self.obs_dim)
+        return self.obs[:self.size].mean(axis=0, dtype=np.float64)
+
     def state_dict(self):
         """Return the filled part as torch tensors (for checkpoints) plus counters."""
         n = self.size

@@ -310,7 +310,10 @@ class TrainingSession:
         checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name,
                                                               'best': self.best})
         checkpoint.save_actor(self.actor_path, lr.sac.policy, self.config, lr.pwm_map.params,
-                              meta={'env_steps': lr.env_steps, 'run_name': self.run_name})
+                              meta={'env_steps': lr.env_steps, 'run_name': self.run_name,
+                                    'obs_mean': [round(float(v), 6)
+                                                 for v in lr.buffer.obs_mean()]},
+                              sac=lr.sac)
 
     def _budget_left(self, t_start):
         tc = self.config.trainer
@@ -439,8 +442,18 @@ def train_in_process(config: AgentConfig, world=None, log=None, resume=None):
     from uav_agent.loop import WorldStepper
     if world is None:
         world = make_world(config)
-    session = TrainingSession(config, WorldStepper(world), log=log, resume=resume)
+    session = TrainingSession(config, WorldStepper(world, encoder=make_encoder(config)),
+                              log=log, resume=resume)
     return session.run()
+
+
+def make_encoder(config: AgentConfig):
+    """In-process encoder for a stage that reads the image codes, else None."""
+    from uav_agent.observation import needs_images
+    if not needs_images(config.observation.stage):
+        return None
+    from uav_agent.codes import InProcessEncoder
+    return InProcessEncoder()
 
 
 def make_world(config: AgentConfig, **overrides):

@@ -104,8 +104,8 @@ class TrainerNode(Node):
                                    '(-1 = keep, 0 = none)', integer_range=[IntegerRange(
                                        from_value=-1, to_value=216, step=1)]),
             'eval_in_process': p('eval_in_process', True, 'evaluate on an in-process World '
-                                 '(same core, faster) instead of through the graph; stages '
-                                 'that read image codes always evaluate through the graph'),
+                                 '(same core, faster; with the encoder in the loop for stages '
+                                 'that read image codes) instead of through the graph'),
             'log_every_s': p('log_every_s', -1.0, 'progress period [s] (-1 = keep)',
                              floating_point_range=[FloatingPointRange(from_value=-1.0,
                                                                       to_value=3600.0)]),
@@ -219,11 +219,13 @@ def _train(node: TrainerNode):
                                    f'{node.params["startup_timeout_s"]:g} s: the bag may miss '
                                    'the first messages')
         eval_stepper = None
-        if node.params['eval_in_process'] and needs_images(cfg.observation.stage):
-            log(f'stage {cfg.observation.stage} reads the image codes: the checks fly through '
-                'the graph (the encoder node in the loop), not in-process')
-        elif node.params['eval_in_process']:
-            eval_stepper = WorldStepper(sess.make_world(cfg))
+        if node.params['eval_in_process']:
+            # a stage that reads the image codes gets the encoder in the loop in-process too
+            # (the node's checkpoint and numbers: uav_agent.codes)
+            eval_stepper = WorldStepper(sess.make_world(cfg), encoder=sess.make_encoder(cfg))
+            if needs_images(cfg.observation.stage):
+                log(f'stage {cfg.observation.stage} reads the image codes: the in-process '
+                    'checks run the encoder in the loop')
         session = sess.TrainingSession(cfg, stepper, eval_stepper=eval_stepper, log=log,
                                        on_episode=node.publish_report, resume=resume,
                                        run_name=run_name)

@@ -15,6 +15,7 @@ import sys
 import time
 
 from uav_agent.errors import CheckpointError
+from uav_agent.observation import needs_images
 from uav_agent.task import TaskConfig
 
 
@@ -111,6 +112,21 @@ def main(argv=None):
             sys.stderr.write(f'evaluate: {exc}\n')
             world.close()
             return 2
+        encoder = None
+        stage = getattr(policy, 'task', None) and policy.task.builder.config.stage
+        if stage and needs_images(stage):
+            if args.graph:
+                world.close()
+                sys.stderr.write(f'evaluate: stage {stage} reads the image codes: --graph '
+                                 'does not run an encoder node yet; evaluate in-process (the '
+                                 'encoder runs in the loop there)\n')
+                return 2
+            # the encoder in the loop: the same shipped checkpoint as encoder_node
+            from uav_agent.codes import InProcessEncoder
+            world.close()
+            world = World(WorldConfig(scenario=args.scenario, airframe=args.airframe,
+                                      rangers=True, cameras=True))
+            encoder = InProcessEncoder()
         if args.graph:
             from uav_agent.errors import ObservationTimeout
             from uav_agent.evaluation.graph_eval import run_through_graph
@@ -123,9 +139,9 @@ def main(argv=None):
                 return 1
             where = 'ROS graph (sim_node in lock-step)'
         else:
-            trajs = protocol.run_in_process(policy, specs, world, task)
+            trajs = protocol.run_in_process(policy, specs, world, task, encoder=encoder)
             world.close()
-            where = 'in-process World'
+            where = 'in-process World' + (' + encoder' if encoder is not None else '')
         corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''
         cont = f'{args.continuous} continuous + ' if args.continuous else ''
         source = (f'{where}, {len(specs)} episodes ({corners}{cont}{sampled} sampled, '

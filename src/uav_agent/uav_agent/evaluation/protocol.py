@@ -268,23 +268,27 @@ def _start_state(start):
 
 def run_in_process(policy: Policy, specs: Sequence[EpisodeSpec], world,
                    task_config: TaskConfig = TaskConfig(),
-                   progress: Optional[Callable[[int, EpisodeTrajectory], None]] = None):
+                   progress: Optional[Callable[[int, EpisodeTrajectory], None]] = None,
+                   encoder=None):
     """Fly ``specs`` with ``policy`` in ``world`` (a uav_sim World); returns trajectories.
 
-    ``progress(i, trajectory)`` is called after each episode.
+    ``progress(i, trajectory)`` is called after each episode. ``encoder``: fills each state's
+    image codes (:class:`uav_agent.codes.InProcessEncoder`, the encoder in the loop) when the
+    policy's stage reads them.
     """
+    encode = encoder or (lambda state: state)
     recorder = TrajectoryRecorder(task_config)
     out: List[EpisodeTrajectory] = []
     scenario = world.config.scenario
     for i, spec in enumerate(specs):
         start = _start_state(spec.start) if spec.start is not None else None
-        state = world.reset(seed=spec.seed, start=start, target=spec.target)
+        state = encode(world.reset(seed=spec.seed, start=start, target=spec.target))
         recorder.start(state)
         policy.reset(state)
         reason = EndReason.NONE
         while reason == EndReason.NONE:
             pwm = np.array(policy.act(state), dtype=np.float32)
-            state = world.step(pwm)
+            state = encode(world.step(pwm))
             reason = recorder.add(state.last_command, state)
         traj = recorder.finish(scenario=scenario, episode=i, label=spec.label)
         out.append(traj)
