@@ -355,8 +355,8 @@ def test_dropped_groups_are_folded_into_the_first_layer_biases(tmp_path):
                                   atol=1e-4), name
 
 
-def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(tmp_path,
-                                                                           monkeypatch):
+def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
+        tmp_path, monkeypatch):
     """An SC2 actor (it reads the image codes) evaluated in-process: cameras on, the shipped
     encoder fills the codes every step (they are not zero), the report says so."""
     from uav_agent import checkpoint

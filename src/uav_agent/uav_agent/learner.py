@@ -83,11 +83,12 @@ class Learner:
         compute exactly what they computed on the old stage's observation. Groups the new
         stage drops read zero from now on; their mean value over the source run's replay
         (``obs_mean`` of the checkpoint, when stored) is folded into the first-layer biases, so
-        at that mean the networks still compute what they computed. Replay, counters and schedules start
-        fresh; the started actor acts from the first step (no uniform random warm-up; updates
-        still wait for ``learning_starts`` transitions). Networks, observation scaling, PWM
-        map and airframe must match, except ``observation.position_clip``, which a next stage
-        may add (it saturates only errors beyond the clip, which SC0 starts do not reach).
+        at that mean the networks still compute what they computed. Replay, counters and
+        schedules start fresh; the started actor acts from the first step (no uniform random
+        warm-up; updates still wait for ``learning_starts`` transitions). Networks,
+        observation scaling, PWM map and airframe must match, except
+        ``observation.position_clip``, which a next stage may add (it saturates only errors
+        beyond the clip, which SC0 starts do not reach).
         """
         from uav_agent import checkpoint
         src, weights, meta = checkpoint.load_start(source)
