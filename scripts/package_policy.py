@@ -105,16 +105,22 @@ def stage_scores(policy_path, scenario, episodes=100):
     from uav_sim.airframe import load_airframe
     from uav_sim.world import World, WorldConfig
     from uav_agent.task import TaskConfig
+    from uav_agent.observation import needs_images
     pc = protocol.ProtocolConfig(scenario=scenario, sampled=episodes)
     actor = protocol.ActorPolicy(policy_path)
+    images = needs_images(actor.config.observation.stage)
+    encoder = None
+    if images:   # the encoder in the loop, as the node runs it
+        from uav_agent.codes import InProcessEncoder
+        encoder = InProcessEncoder()
     world = World(WorldConfig(scenario=scenario, airframe=actor.config.airframe,
-                              rangers=True, cameras=False))
+                              rangers=True, cameras=images))
     out = {}
     try:
         for name, policy in (('actor', actor), ('pid', protocol.PidPolicy(
                 load_airframe(actor.config.airframe), 0.05))):
             trajs = protocol.run_in_process(policy, protocol.build_protocol(pc), world,
-                                            TaskConfig())
+                                            TaskConfig(), encoder=encoder)
             _, summary = metrics.evaluate_episodes(trajs)
             out[name] = dict(summary.rates, episodes=summary.episodes,
                              spl=summary.mean['spl'],

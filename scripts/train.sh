@@ -11,7 +11,12 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 RUN="${RUN:-sc0_$(date +%Y%m%d_%H%M%S)}"
-ros2 run uav_agent trainer --ros-args -p run_name:="$RUN" "$@"
+# a run that ends early (a dead sim, a signal) still gets the report of its last actor
+rc=0
+ros2 run uav_agent trainer --ros-args -p run_name:="$RUN" "$@" || rc=$?
+if [ ! -f "runs/$RUN/actor.pt" ]; then
+  exit "$rc"
+fi
 REPORT="runs/$RUN/report"
 # the last actor: the learner converges, no snapshot selection is needed (actor_best.pt, kept
 # by the periodic check, stays beside it and is tested in final_eval.json)
@@ -28,7 +33,8 @@ else
       --out "$REPORT"
   REPORTS="$REPORT/report.md (100 seeded $SCENARIO episodes)"
 fi
-python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png"
+python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png" ||
+    echo "[train] no learning curve (see the line above)"
 cat <<DONE
 
 [train] run $RUN finished
@@ -40,3 +46,10 @@ cat <<DONE
   report:            $REPORTS
   learning curve:    runs/$RUN/learning_curve.png
 DONE
+if [ -f "runs/$RUN/bag_gap.txt" ]; then
+  echo "  bag gap:           $(cat "runs/$RUN/bag_gap.txt")"
+fi
+if [ "$rc" -ne 0 ]; then
+  echo "[train] the trainer exited with code $rc: the report is of the last actor it saved"
+fi
+exit "$rc"

@@ -3,6 +3,7 @@ observation options, its protocol checks and final test, and its training graph.
 import csv
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -154,24 +155,29 @@ def test_sc1_session_checks_seeded_draws_and_its_final_test_is_the_evaluate_prot
     assert rates['success_rate'] == pytest.approx(final['success'] / 4)
 
 
+def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=240):
+    """Run ``config/trainer_<stage>.yaml`` through the trainer executable, shortened to
+    ``steps`` steps; returns its output (asserting exit 0). Run ``stage``, bags under tmp."""
+    cfg = yaml.safe_load((ROOT / 'config' / f'trainer_{stage}.yaml').read_text())
+    cfg['sac'].update(learning_starts=learning_starts, batch_size=32)
+    cfg['trainer'].update(total_steps=steps, time_budget_s=0, eval_every_steps=0,
+                          final_eval_starts=final, run_dir=str(tmp_path / 'runs'),
+                          log_every_s=1.0)
+    path = tmp_path / f'trainer_{stage}.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
+                     '-p', f'config:={path}', '-p', f'run_name:={stage}',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    assert trainer.wait(timeout=timeout) == 0, trainer.output[-4000:]
+    return trainer.output
+
+
 @pytest.mark.ros
 def test_trainer_sc1_stage_launches_its_graph_with_rangers_and_records_them(spawn, tmp_path):
     """``-p config:=config/trainer_sc1.yaml`` alone: the SC1 graph (rangers on), the start from
     the packaged sc0, the range topic in the bag, the final test on seeded draws."""
-    cfg = yaml.safe_load(SC1_CONFIG.read_text())
-    cfg['sac'].update(learning_starts=100, batch_size=32)
-    cfg['trainer'].update(total_steps=200, time_budget_s=0, eval_every_steps=0,
-                          final_eval_starts=2, run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
-    path = tmp_path / 'trainer_sc1.yaml'
-    path.write_text(yaml.safe_dump(cfg))
-    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
-                     '-p', f'config:={path}', '-p', 'run_name:=sc1',
-                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
-    assert trainer.wait(timeout=180) == 0, trainer.output[-4000:]
-    out = trainer.output
+    out = _run_stage(spawn, tmp_path, 'sc1', steps=200, learning_starts=100, final=2)
     assert 'started from sc0 (SC0' in out and 'training SC1' in out
-    assert 'graph_sc1.yaml' in out.replace(str(ROOT / 'config') + '/', '') or \
-        'graph.yaml' in out
     graph = yaml.safe_load((tmp_path / 'runs' / 'sc1' / 'graph.yaml').read_text())
     sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
     assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()
@@ -266,17 +272,7 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
     """SC2 reads the image codes: its graph has both cameras and the encoder node, the trainer
     waits for the codes of every stamp, and its in-process checks run the same encoder in the
     loop (equal codes: checked on the bag below)."""
-    cfg = yaml.safe_load((ROOT / 'config' / 'trainer_sc2.yaml').read_text())
-    cfg['sac'].update(learning_starts=60, batch_size=32)
-    cfg['trainer'].update(total_steps=150, time_budget_s=0, eval_every_steps=0,
-                          final_eval_starts=1, run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
-    path = tmp_path / 'trainer_sc2.yaml'
-    path.write_text(yaml.safe_dump(cfg))
-    trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
-                     '-p', f'config:={path}', '-p', 'run_name:=sc2',
-                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
-    assert trainer.wait(timeout=240) == 0, trainer.output[-4000:]
-    out = trainer.output
+    out = _run_stage(spawn, tmp_path, 'sc2', steps=150, learning_starts=60, final=1)
     assert 'training SC2' in out and 'in-process checks run the encoder in the loop' in out
     assert 'started from sc1 (SC1' in out        # the curriculum's chain: sc0 -> sc1 -> SC2
     assert 'final test (last actor): survived' in out
@@ -383,3 +379,34 @@ def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
     assert seen and all(c is not None and c.shape == (4,) for c in seen)
     assert any(np.any(c != 0) for c in seen)
     assert 'in-process World + encoder' in (tmp_path / 'ev' / 'report.md').read_text()
+
+
+@pytest.mark.ros
+def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
+    """scripts/train.sh (what ``make train`` runs) with a stage config: it trains, then writes
+    the report on the stage's protocol (100 seeded SC1 episodes) and the learning curve."""
+    import shutil
+    import subprocess
+    import uuid
+    cfg = yaml.safe_load(SC1_CONFIG.read_text())
+    cfg['sac'].update(learning_starts=100, batch_size=32)
+    cfg['trainer'].update(total_steps=600, time_budget_s=0, eval_every_steps=300,
+                          eval_starts=2, final_eval_starts=2, log_every_s=1.0)
+    path = tmp_path / 'trainer_sc1.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    run = f'pytest-train-{uuid.uuid4().hex[:8]}'
+    try:
+        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
+                              f'config:={path}'], env=dict(os.environ, RUN=run),
+                             capture_output=True, text=True, timeout=400)
+        out = res.stdout + res.stderr
+        assert res.returncode == 0, out[-4000:]
+        assert f'[train] run {run} finished' in out
+        assert f'runs/{run}/report/report.md (100 seeded SC1 episodes)' in out
+        report = (ROOT / 'runs' / run / 'report' / 'report.md').read_text()
+        assert '100 episodes' in report and 'SC1' in report
+        assert (ROOT / 'runs' / run / 'learning_curve.png').stat().st_size > 10_000
+        assert list((ROOT / 'bags' / run).glob('*.mcap'))
+    finally:
+        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
+        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)

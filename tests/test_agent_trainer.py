@@ -195,6 +195,9 @@ def test_trainer_survives_a_dead_recorder_and_names_the_bag_gap(spawn, tmp_path)
     assert m and 0 < int(m.group(1)) < 900, out[-3000:]
     assert f'bag gap: the recorder died at step {m.group(1)}' in out
     assert f'steps {m.group(1)}-900 are missing' in out
+    # the file scripts/train.sh prints at the end of make train's report
+    gap = (tmp_path / 'runs' / 'gap' / 'bag_gap.txt').read_text()
+    assert f'steps {m.group(1)}-900 are missing' in gap
 
 
 @pytest.mark.ros

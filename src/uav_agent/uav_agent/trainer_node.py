@@ -263,9 +263,10 @@ def _train(node: TrainerNode):
             log(line)
         if recorder['gone_at'] is not None:
             step, episode = recorder['gone_at']
-            node.get_logger().warn(f'  bag gap: the recorder died at step {step} (episode '
-                                   f'{episode}); the bag holds steps 0-{step} only, steps '
-                                   f'{step}-{summary.env_steps} are missing')
+            gap = (f'the recorder died at step {step} (episode {episode}); the bag holds steps '
+                   f'0-{step} only, steps {step}-{summary.env_steps} are missing')
+            (session.dir / 'bag_gap.txt').write_text(gap + '\n')   # for make train's report
+            node.get_logger().warn(f'  bag gap: {gap}')
         if summary.stop_reason.startswith('the graph exited'):
             node.get_logger().error(f'{summary.stop_reason}: see the [launch] lines above')
             return 1
