@@ -99,7 +99,7 @@ def main():
     return 0
 
 
-def stage_scores(policy_path, scenario, episodes=100):
+def stage_scores(policy_path, scenario, episodes=100, with_pid=True):
     """Protocol figures of an actor and of the PID baseline on ``episodes`` seeded draws."""
     from uav_agent.evaluation import metrics, protocol
     from uav_sim.airframe import load_airframe
@@ -113,22 +113,25 @@ def stage_scores(policy_path, scenario, episodes=100):
     if images:   # the encoder in the loop, as the node runs it
         from uav_agent.codes import InProcessEncoder
         encoder = InProcessEncoder()
-    world = World(WorldConfig(scenario=scenario, airframe=actor.config.airframe,
-                              rangers=True, cameras=images))
     out = {}
-    try:
-        for name, policy in (('actor', actor), ('pid', protocol.PidPolicy(
-                load_airframe(actor.config.airframe), 0.05))):
+    runs = [('actor', actor, images, encoder)]
+    if with_pid:   # the PID reads no images: no cameras to render for it
+        runs.append(('pid', protocol.PidPolicy(load_airframe(actor.config.airframe), 0.05),
+                     False, None))
+    for name, policy, cameras, enc in runs:
+        world = World(WorldConfig(scenario=scenario, airframe=actor.config.airframe,
+                                  rangers=True, cameras=cameras))
+        try:
             trajs = protocol.run_in_process(policy, protocol.build_protocol(pc), world,
-                                            TaskConfig(), encoder=encoder)
-            _, summary = metrics.evaluate_episodes(trajs)
-            out[name] = dict(summary.rates, episodes=summary.episodes,
-                             spl=summary.mean['spl'],
-                             path_efficiency=summary.mean['path_efficiency'],
-                             mean_distance=summary.mean['mean_distance'],
-                             ends=dict(summary.end_reasons))
-    finally:
-        world.close()
+                                            TaskConfig(), encoder=enc)
+        finally:
+            world.close()
+        per, summary = metrics.evaluate_episodes(trajs)
+        out[name] = dict(summary.rates, episodes=summary.episodes, spl=summary.mean['spl'],
+                         first10_success=int(sum(m['success'] for m in per[:10])),
+                         path_efficiency=summary.mean['path_efficiency'],
+                         mean_distance=summary.mean['mean_distance'],
+                         ends=dict(summary.end_reasons))
     return out
 
 
@@ -142,7 +145,7 @@ def _start_scores(cfg):
     with tempfile.TemporaryDirectory() as tmp:
         path = checkpoint.save_actor(Path(tmp) / 'start.pt', learner.sac.policy, cfg,
                                      learner.pwm_map.params)
-        return stage_scores(path, cfg.scenario)['actor']
+        return stage_scores(path, cfg.scenario, with_pid=False)['actor']
 
 
 def _stage_card(args, run, out, cfg, meta, date):
@@ -187,6 +190,8 @@ def _stage_card(args, run, out, cfg, meta, date):
                      f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
                      f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
                      f"{r['mean_distance']:.3f} m | {r['ends']} |")
+    lines += ['', f"First 10 of these episodes (seeds 7..16): {scores['actor']['first10_success']}"
+                  '/10 successes (a quick check: `tests/test_agent_packaged.py`).']
     if last:
         lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, the same "
                       f"episodes): success {last.get('success')}/{last.get('episodes')}, SPL "

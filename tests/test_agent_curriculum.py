@@ -410,3 +410,16 @@ def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
     finally:
         shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
         shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
+
+
+@pytest.mark.ros
+def test_trainer_sc3_stage_starts_from_sc2_folding_the_image_groups(spawn, tmp_path):
+    """SC3 (walking people, no images in Table 5.1) from the packaged sc2: the 17 image and
+    loss values it drops are folded into the biases; its graph runs no cameras or encoder."""
+    out = _run_stage(spawn, tmp_path, 'sc3', steps=150, learning_starts=60, final=1)
+    assert 'started from sc2 (SC2' in out and '17 dropped (17 folded into the biases)' in out
+    assert 'training SC3' in out and 'final test (last actor): survived' in out
+    graph = yaml.safe_load((tmp_path / 'runs' / 'sc3' / 'graph.yaml').read_text())
+    assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'recorder'}
+    sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
+    assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()

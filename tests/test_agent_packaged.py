@@ -51,7 +51,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1' in bad.stderr and 'Traceback' not in bad.stderr
+    assert 'packaged: sc0, sc1, sc2' in bad.stderr and 'Traceback' not in bad.stderr
 
 
 @pytest.mark.ros
@@ -104,7 +104,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1')
+    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2')
             for ext in ('pt', 'md')} <= names
 
 
@@ -131,3 +131,31 @@ def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
     assert round(100 * summary.rates['success_rate']) == int(row.group(1))
     assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
     assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)
+
+
+def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
+    """sc2 (the SC2 stage's last actor, from sc1): it reads the image codes, and the first 10
+    of its card's 100 seeded SC2 episodes, flown with the encoder in the loop, give the card's
+    success count (the 100 take minutes with the cameras; ``package_policy.py`` flies them)."""
+    import re
+    from uav_agent import checkpoint
+    from uav_agent.codes import InProcessEncoder
+    from uav_agent.evaluation import metrics, protocol
+    from uav_agent.observation import needs_images
+    from uav_agent.task import TaskConfig
+    from uav_sim.world import World, WorldConfig
+    card = (checkpoint.POLICY_DIR / 'sc2.md').read_text()
+    first = re.search(r'First 10 of these episodes \(seeds 7\.\.16\): (\d+)/10', card)
+    assert first and re.search(r'^\| `sc2` \| \d+ % \|', card, re.M), card[:2000]
+    _, cfg, _, meta = checkpoint.load_actor('sc2')
+    assert cfg.scenario == 'SC2' and cfg.trainer.init_from == 'sc1'
+    assert needs_images(cfg.observation.stage) and 'obs_mean' in meta
+    policy = protocol.ActorPolicy('sc2')
+    world = World(WorldConfig(scenario='SC2', airframe=cfg.airframe, rangers=True,
+                              cameras=True))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC2', sampled=10))
+    trajs = protocol.run_in_process(policy, specs, world, TaskConfig(),
+                                    encoder=InProcessEncoder())
+    world.close()
+    per, _ = metrics.evaluate_episodes(trajs)
+    assert sum(m['success'] for m in per) == int(first.group(1))
