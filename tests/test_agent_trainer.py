@@ -183,21 +183,22 @@ def _graph_node(trainer, executable):
 @pytest.mark.ros
 def test_trainer_survives_a_dead_recorder_and_names_the_bag_gap(spawn, tmp_path):
     import os
-    cfg = _trainer_config(tmp_path, total_steps=900, final_eval_starts=0)
+    cfg = _trainer_config(tmp_path, total_steps=4000, final_eval_starts=0)
     trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=gap',
                      '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
     trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
+    # the DDS lease (5 s) must expire before the run ends: 4,000 steps are ~20 s idle
     os.kill(_graph_node(trainer, 'recorder'), signal.SIGKILL)
     assert trainer.wait(timeout=150) == 0, trainer.output[-3000:]
     out = trainer.output
-    assert 'training finished (step budget): 900 steps' in out
+    assert 'training finished (step budget): 4000 steps' in out
     m = re.search(r'the recorder is gone at step (\d+)', out)
-    assert m and 0 < int(m.group(1)) < 900, out[-3000:]
+    assert m and 0 < int(m.group(1)) < 4000, out[-3000:]
     assert f'bag gap: the recorder died at step {m.group(1)}' in out
-    assert f'steps {m.group(1)}-900 are missing' in out
+    assert f'steps {m.group(1)}-4000 are missing' in out
     # the file scripts/train.sh prints at the end of make train's report
     gap = (tmp_path / 'runs' / 'gap' / 'bag_gap.txt').read_text()
-    assert f'steps {m.group(1)}-900 are missing' in gap
+    assert f'steps {m.group(1)}-4000 are missing' in gap
 
 
 @pytest.mark.ros
