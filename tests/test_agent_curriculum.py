@@ -423,3 +423,47 @@ def test_trainer_sc3_stage_starts_from_sc2_folding_the_image_groups(spawn, tmp_p
     assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'recorder'}
     sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
     assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()
+
+
+@pytest.mark.ros
+def test_make_train_script_still_reports_when_the_trainer_is_stopped(tmp_path):
+    """SIGTERM to the trainer of ``make train`` (docker, CI, ``timeout``): it checkpoints and
+    exits 0, and the script still writes the report of the last actor it saved."""
+    import shutil
+    import signal
+    import subprocess
+    import time
+    import uuid
+    from test_agent_trainer import _descendants
+    cfg = yaml.safe_load(SC1_CONFIG.read_text())
+    cfg['sac'].update(learning_starts=100, batch_size=32)
+    cfg['trainer'].update(total_steps=100000, time_budget_s=0, eval_every_steps=0,
+                          final_eval_starts=2, log_every_s=0.5)
+    path = tmp_path / 'trainer_sc1.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    run = f'pytest-stop-{uuid.uuid4().hex[:8]}'
+    log = open(tmp_path / 'train.log', 'w+')
+    proc = subprocess.Popen(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
+                             f'config:={path}'], env=dict(os.environ, RUN=run), stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while (tmp_path / 'train.log').read_text().count('steps/s') < 4:
+            assert time.monotonic() < deadline and proc.poll() is None, \
+                (tmp_path / 'train.log').read_text()[-3000:]
+            time.sleep(0.3)
+        trainer = [p for p, cmd in _descendants(proc.pid).items()
+                   if 'uav_agent/trainer' in cmd and 'python' in cmd]
+        assert trainer, _descendants(proc.pid)
+        os.kill(trainer[0], signal.SIGTERM)
+        assert proc.wait(timeout=300) == 0, (tmp_path / 'train.log').read_text()[-3000:]
+        out = (tmp_path / 'train.log').read_text()
+        assert 'training finished (stopped by SIGTERM)' in out
+        assert f'[train] run {run} finished' in out
+        assert (ROOT / 'runs' / run / 'report' / 'report.md').is_file()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        log.close()
+        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
+        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
