@@ -40,6 +40,6 @@ trainer:
   eval_set: tilted            # held out: corner attitudes at non-corner grid positions
   keep_best: true
   final_eval_starts: 216      # the test: all corner starts, best and last actor
-  checkpoint_every_s: 30      # a kill -9 loses at most 30 s (a save: 0.2-0.5 s, ~1 %)
+  checkpoint_every_s: 30      # a kill -9 loses at most 30 s (a save: <= 0.3 s, ~1 %)
   run_dir: runs
   observation_timeout_s: 5.0

@@ -44,6 +44,6 @@ trainer:
   eval_starts: 24
   keep_best: true
   final_eval_starts: 100      # the test: world draws seeded 7..106 (= evaluate --episodes 100)
-  checkpoint_every_s: 30      # a kill -9 loses at most 30 s (a save: 0.2-0.5 s, ~1 %)
+  checkpoint_every_s: 30      # a kill -9 loses at most 30 s (a save: <= 0.3 s, ~1 %)
   run_dir: runs
   observation_timeout_s: 5.0

@@ -9,9 +9,12 @@ Prints, from one run on this machine (torch on 1 thread, as the trainer runs):
     learner);
   - graph training steps/s (sim_node process, lock-step over DDS, the trainer's GraphStepper,
     learning overlapped with the sim's step) and the ratio graph / in-process (target >= 0.9);
-  - the same two without learning (the pure stepping cost of each path).
+  - the same two without learning (the pure stepping cost of each path);
+  - the trainer checkpoint: save time and size with 150,000 transitions in the replay (the cost
+    of ``trainer.checkpoint_every_s``); ``--checkpoint-only`` prints this figure alone.
 
-Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]``. Must run where DDS is
+Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]
+[--checkpoint-only]``. Must run where DDS is
 confined to loopback (env.sh sets the profile).
 """
 import argparse
@@ -86,11 +89,46 @@ def bench_steps(stepper, learn, seconds, warmup=600):
     return n / (time.perf_counter() - t0)
 
 
+def bench_checkpoint(transitions=150_000, repeats=3):
+    """Save the main job's trainer state with ``transitions`` in the replay; (s list, MB)."""
+    import tempfile
+    from uav_agent import checkpoint
+    from uav_agent.config import load_agent_config
+    from uav_agent.learner import Learner
+    learner = Learner(load_agent_config(MAIN_CONFIG))
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=54).astype(np.float32)
+    act = np.zeros(4, np.float32)
+    for _ in range(transitions):
+        learner.buffer.add(obs, act, 0.0, obs, False, False)
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, 'trainer.pt')
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            checkpoint.save_trainer(path, learner)
+            times.append(time.perf_counter() - t0)
+        size = os.path.getsize(path) / 1e6
+    return times, size
+
+
+def _print_checkpoint():
+    times, size = bench_checkpoint()
+    print(f'trainer checkpoint, 150,000 transitions: {size:.1f} MB, save '
+          f'{min(times):.2f}-{max(times):.2f} s ({len(times)} saves; at a 30 s period '
+          f'{100 * max(times) / 30:.1f} % of the run at most)')
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='per measurement [s]')
+    parser.add_argument('--checkpoint-only', action='store_true',
+                        help='print the checkpoint figure alone')
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.checkpoint_only:
+        _print_checkpoint()
+        return
     s = args.seconds
     print(f'# bench_agent on {os.cpu_count()} CPUs, torch {torch.__version__}, 1 thread, '
           f'{s:g} s per figure; load average {os.getloadavg()[0]:.2f}')
@@ -148,6 +186,7 @@ def main():
     print(f'graph, spin thread (background_spin:=true): stepping {background[False]:8.1f} | '
           f'training {background[True]:8.1f} | training ratio '
           f'{background[True] / inproc[True]:.2f}')
+    _print_checkpoint()
 
 
 if __name__ == '__main__':

@@ -198,15 +198,9 @@ def _stage_card(args, run, out, cfg, meta, date):
                       f"{last.get('spl', float('nan')):.3f}."]
     lines += ['', 'Full config (JSON):', '', '```json',
               json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
-    (checkpoint_dir() / f'{args.name}.md').write_text('\n'.join(lines))
+    (out.parent / f'{args.name}.md').write_text('\n'.join(lines))
     print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
     return 0
-
-
-def checkpoint_dir():
-    """Folder of the packaged policies."""
-    from uav_agent import checkpoint
-    return checkpoint.POLICY_DIR
 
 
 if __name__ == '__main__':

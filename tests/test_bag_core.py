@@ -373,5 +373,10 @@ def test_reindex_rebuilds_metadata_from_the_mcap_files_whatever_it_held(tmp_path
     (bag / 'metadata.yaml').unlink()
     reindex(str(bag))
     assert bag_info(bag).message_count == len(written)
+    # the README's command: ros2 run uav_common bag reindex <dir>
+    (bag / 'metadata.yaml').write_text('{not: yaml: [')
+    subprocess.run([sys.executable, '-m', 'uav_common.bag.cli', 'reindex', str(bag)],
+                   capture_output=True, text=True, check=True)
+    assert bag_info(bag).message_count == len(written)
     with pytest.raises(CorruptBagError, match='holds no .mcap file'):
         reindex(str(tmp_path))

@@ -56,8 +56,11 @@ def test_bad_input_is_one_line_naming_it_and_exit_2(spawn, tmp_path, case):
 
 
 @pytest.mark.ros
-def test_uav_debug_adds_the_traceback(spawn, tmp_path):
-    proc = spawn([TRAINER, '--ros-args', '-p', 'config:=/nope/trainer.yaml'], cwd=tmp_path,
-                 env={'UAV_DEBUG': '1'})
+@pytest.mark.parametrize('how', ['UAV_DEBUG=1', '--log-level debug'])
+def test_uav_debug_or_debug_log_level_adds_the_traceback(spawn, tmp_path, how):
+    env = {'UAV_DEBUG': '1'} if how == 'UAV_DEBUG=1' else {}
+    extra = ['--log-level', 'debug'] if how != 'UAV_DEBUG=1' else []
+    proc = spawn([TRAINER, '--ros-args', '-p', 'config:=/nope/trainer.yaml'] + extra,
+                 cwd=tmp_path, env=env)
     assert proc.wait(60) == 2
     assert 'Traceback' in proc.output and 'trainer: error: /nope/trainer.yaml' in proc.output

@@ -65,7 +65,8 @@ class TrainerConfig:
     """Seed of the continuous starts of the final test."""
     checkpoint_every_s: float = 30.0
     """Full trainer checkpoint every this many wall seconds (and at the end): what a kill -9
-    can lose. A save of 150k transitions takes 0.2-0.5 s (about 1 % of the run at 30 s)."""
+    can lose. A save of 150k transitions takes 0.12-0.29 s (``bench_agent.py
+    --checkpoint-only``)."""
     run_dir: str = 'runs'
     """Directory under which each run gets ``<run_dir>/<run_name>/`` (checkpoints, logs)."""
     run_name: str = ''

@@ -124,9 +124,9 @@ class GraphStepper:
                 return predicate()   # the context went down: the caller stops and saves
         return True
 
-    def wait_for_sim(self, timeout_s, give_up=lambda: False):
-        """Wait until ``sim/reset`` is served; False on timeout or when ``give_up()``."""
-        self._spin_until(lambda: self._client.service_is_ready() or give_up(), timeout_s)
+    def wait_for_sim(self, timeout_s):
+        """Wait until ``sim/reset`` is served; False on timeout or when :attr:`give_up`."""
+        self._spin_until(self._client.service_is_ready, timeout_s)
         return self._client.service_is_ready()
 
     def wait_for_recorder(self, timeout_s, report_topic=None, recorder_name='recorder',

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uav_agent.errors import ObservationTimeout
+from uav_agent.evaluation.metrics import MetricsConfig
 from uav_agent.task import EndReason
 
 #: corner starts of the robustness test (the reference code): x, y in {-1.5, 1.5}, z in {1.2, 2.2},
@@ -52,9 +53,9 @@ def continuous_starts(n=100, seed=CONTINUOUS_SEED):
     return out
 
 
-SUCCESS_RADIUS_M = 0.3
+SUCCESS_RADIUS_M = MetricsConfig.success_radius_m
 """A surviving episode that ends this close to the target is a success [m] (the evaluation
-metrics' default success radius)."""
+metrics' success radius, defined there)."""
 
 
 @dataclass(frozen=True)

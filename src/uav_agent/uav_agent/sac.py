@@ -282,8 +282,12 @@ class Actor(nn.Module):
         """Deterministic action tanh(mu) (B, act_dim)."""
         return torch.tanh(self.mu(self.trunk(obs)))
 
-    def sample(self, obs, generator=None):
-        """Reparameterised sample: (action (B, A), log-prob (B,)) with the tanh correction."""
+    def sample(self, obs, generator=None, with_mean=False):
+        """Reparameterised sample: (action (B, A), log-prob (B,)) with the tanh correction.
+
+        ``with_mean``: also return the deterministic action tanh(mu) (B, A) of the same pass
+        (what :meth:`forward` computes, without a second pass through the trunk).
+        """
         h = self.trunk(obs)
         mu = self.mu(h)
         log_std = self.log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -295,6 +299,8 @@ class Actor(nn.Module):
         # log(1 - tanh(u)^2), numerically stable form
         squash = 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
         log_prob = log_prob - squash.sum(-1)
+        if with_mean:
+            return a, log_prob, torch.tanh(mu)
         return a, log_prob
 
 
@@ -400,12 +406,11 @@ class SAC:
             nn.utils.clip_grad_norm_(params, self.config.grad_clip)
         opt.step()
 
-    def _caps_loss(self, obs, next_obs):
-        """CAPS temporal + spatial smoothness of the deterministic action (None when off)."""
+    def _caps_loss(self, obs, next_obs, mean):
+        """CAPS temporal + spatial smoothness of ``mean``, tanh(mu) of ``obs``; None when off."""
         c = self.config
         if c.caps_temporal <= 0 and c.caps_spatial <= 0:
             return None
-        mean = self.actor(obs)
         loss = mean.new_zeros(())
         if c.caps_temporal > 0:
             loss = loss + c.caps_temporal * (self.actor(next_obs) - mean).norm(dim=-1).mean()
@@ -439,17 +444,17 @@ class SAC:
                 return self._critic_only(q_loss, q)
             # actor (critic frozen for this pass)
             self.q.requires_grad_(False)
-            a_pi, logp = self.actor.sample(obs, self.generator)
+            a_pi, logp, mean = self.actor.sample(obs, self.generator, with_mean=True)
             q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
             actor_loss = (alpha * logp - q_pi).mean()
-            smooth = self._caps_loss(obs, next_obs)
+            smooth = self._caps_loss(obs, next_obs, mean)
             if smooth is not None:
                 actor_loss = actor_loss + smooth
             anchor = None
             if self.anchor is not None:
                 with torch.no_grad():
                     a0 = self.anchor(obs)
-                anchor = (self.actor(obs) - a0).pow(2).sum(-1).mean()
+                anchor = (mean - a0).pow(2).sum(-1).mean()
                 actor_loss = actor_loss + c.anchor_weight * anchor
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
@@ -470,7 +475,7 @@ class SAC:
                 self.last_info['loss/anchor'] = anchor.detach()
         else:
             # Algorithm 2.1: J_V, J_Q (each Q), policy, Polyak on V
-            a_pi, logp = self.actor.sample(obs, self.generator)
+            a_pi, logp, mean = self.actor.sample(obs, self.generator, with_mean=True)
             q_pi_all = self.q(torch.cat([obs, a_pi], -1))
             q_pi = q_pi_all.min(0).values
             v = self.v(obs)[0]
@@ -484,7 +489,7 @@ class SAC:
             self.q.requires_grad_(False)
             q_pi = self.q(torch.cat([obs, a_pi], -1)).min(0).values
             actor_loss = (alpha * logp - q_pi).mean()
-            smooth = self._caps_loss(obs, next_obs)
+            smooth = self._caps_loss(obs, next_obs, mean)
             if smooth is not None:
                 actor_loss = actor_loss + smooth
             self._step(self.actor_opt, actor_loss, self.actor.parameters())

@@ -203,7 +203,8 @@ def _train(node: TrainerNode):
                                timeout_s=tc.observation_timeout_s,
                                background=node.params['background_spin'])
         graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
-        if not stepper.wait_for_sim(node.params['startup_timeout_s'], give_up=graph_dead):
+        stepper.give_up = graph_dead          # every wait ends when the graph dies
+        if not stepper.wait_for_sim(node.params['startup_timeout_s']):
             if graph_dead():
                 node.get_logger().error(f'the graph exited (launcher code '
                                         f'{graph_proc.returncode}) before {topics.SRV_RESET} '
@@ -232,7 +233,6 @@ def _train(node: TrainerNode):
         log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
             f'{session.learner.pwm_map.describe()}; run {session.dir}')
 
-        stepper.give_up = graph_dead
         recorder = {'gone_at': None, 'checked': time.monotonic()}
 
         def watch_recorder():

@@ -159,6 +159,7 @@ def _make_node():
             self._published_at = time.monotonic()
             self._pwm = np.zeros(4, dtype=np.float64)
             self._pwm_at_ns = 0
+            self._pwm_stamp = 0           # the sender's stamp of the command held
             self._cut = False
             self.steps = 0
             self._publish_clock(self._world.time_ns)
@@ -212,6 +213,7 @@ def _make_node():
                     return
                 self._pwm = pwm
                 self._pwm_at_ns = self._world.time_ns
+                self._pwm_stamp = stamp
                 self._cut = False
                 return
             if self._state is None or stamp != self._state.stamp_ns:
@@ -252,7 +254,7 @@ def _make_node():
                 self._pwm[:] = 0.0
             self.steps += 1
             self._publish(self._world.step(self._pwm))
-            self._log_clipping(self._pwm_at_ns)
+            self._log_clipping(self._pwm_stamp)
 
         def _watchdog(self):
             if self._state is None:
