@@ -84,7 +84,7 @@ def test_bad_pid_config_is_rejected(tmp_path):
     with pytest.raises(PidConfigError, match='vel_max_xy'):
         PidConfig(vel_max_xy=0.0)
     bad = tmp_path / 'pid.yaml'
-    bad.write_text('pid:\n  kp_pos: 1.0\n')
+    bad.write_text("/**:\n  ros__parameters:\n    gains:\n      kp_pos: 1.0\n")
     with pytest.raises(PidConfigError, match="unknown PID keys \\['kp_pos'\\]"):
         load_pid_config(bad)
 

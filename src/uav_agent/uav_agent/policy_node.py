@@ -2,21 +2,19 @@
 
 Lock-step (default): resets episodes through ``sim/reset`` and answers every observation with a
 command stamped like it, publishing ``agent/episode`` per episode; ``episodes:=N`` stops after
-N. Real-time: on a timer at ``rate_hz`` it acts on the latest complete observation (no resets:
-the sim runs on its own clock). The observation, reward and end of episode are those of the
+N. Real-time (``mode:=realtime``): answers each new odometry of any driver (the sim node in
+real time, or hardware) with the newest complete observation, no resets, no ``/clock`` needed
+(:mod:`uav_agent.ros.realtime`). The observation, reward and end of episode are those of the
 checkpoint's stored config, so the policy sees what it was trained on.
 """
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 import torch
 
-from uav_agent import checkpoint
-from uav_agent.action import PwmMap
 from uav_agent.errors import ObservationTimeout
-from uav_agent.observation import ObservationBuilder
-from uav_agent.task import Task
+from uav_agent.evaluation.protocol import ActorPolicy
+from uav_agent.ros.params import declare_realtime_parameters
 from uav_common import qos, topics
 from uav_common.node_main import reject_unknown_parameters, run_node
 
@@ -31,39 +29,31 @@ class PolicyNode(Node):
         def p(name, default, description, **kw):
             return self.declare_parameter(name, default, ParameterDescriptor(
                 description=description, read_only=True, **kw)).value
-        self.ckpt = p('checkpoint', '', 'actor checkpoint (runs/<run>/actor.pt)')
+        self.ckpt = p('checkpoint', '', 'actor checkpoint: a packaged name (sc0) or a path')
         self.mode = p('mode', 'lockstep', 'lockstep | realtime')
         self.episodes = p('episodes', 0, 'lock-step episodes before exiting (0 = until Ctrl-C)',
                           integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)])
-        self.rate_hz = p('rate_hz', 20.0, 'real-time command rate [Hz]',
-                         floating_point_range=[FloatingPointRange(from_value=0.1,
-                                                                  to_value=1000.0)])
         self.timeout_s = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]',
                            floating_point_range=[FloatingPointRange(from_value=0.01,
                                                                     to_value=600.0)])
+        self.stale_after_s, self.target = declare_realtime_parameters(self, p)
         reject_unknown_parameters(self)
         if self.mode not in (qos.LOCKSTEP, qos.REALTIME):
             raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
         if not self.ckpt:
             raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
         torch.set_num_threads(1)
-        self.actor, self.config, pwm_params, meta = checkpoint.load_actor(self.ckpt)
-        self.pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
-        self.task = Task(self.config.task, ObservationBuilder(self.config.observation,
-                                                              self.pwm_map))
-        self._obs_t = torch.zeros(1, 54)
+        # the one deployable policy object: actor + its checkpoint's PWM map + observation
+        self.policy = ActorPolicy(self.ckpt)
+        self.config = self.policy.config
+        self.task = self.policy.task
         from uav_msgs.msg import EpisodeReport
         self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
                                                 qos.report_qos())
         self._report = EpisodeReport()
-        self.get_logger().info(f'policy {self.ckpt} ({meta.get("env_steps", "?")} training '
-                               f'steps), {self.pwm_map.describe()}, mode {self.mode}')
-
-    def act(self, obs):
-        """Deterministic action (4,) float32 of ``obs`` (54,)."""
-        with torch.inference_mode():
-            self._obs_t[0] = torch.from_numpy(obs)
-            return self.actor(self._obs_t)[0].numpy()
+        self.get_logger().info(f'policy {self.ckpt} ({self.policy.meta.get("env_steps", "?")} '
+                               f'training steps), {self.policy.pwm_map.describe()}, mode '
+                               f'{self.mode}')
 
 
 def _lockstep(node: PolicyNode):
@@ -80,13 +70,12 @@ def _lockstep(node: PolicyNode):
     if stepper.wait_for_recorder_if_present() is False:   # a recorded run: nothing lost
         node.get_logger().warn('the recorder did not subscribe to every step topic within '
                                '30 s: the bag may miss the first messages')
-    pwm = np.zeros(4, dtype=np.float32)
     done = 0
     while node.context.ok() and (node.episodes == 0 or done < node.episodes):
         try:
             obs = node.task.reset(stepper.reset())
             while True:
-                stepper.send(node.pwm_map.to_pwm(node.act(obs), out=pwm))
+                stepper.send(node.policy.pwm_of(obs))
                 obs, _, term, trunc, _ = node.task.step(stepper.receive())
                 if term or trunc:
                     break
@@ -106,36 +95,13 @@ def _lockstep(node: PolicyNode):
 
 
 def _realtime(node: PolicyNode):
-    from uav_common import lockstep
-    from uav_msgs.msg import MotorCommand
-    from uav_agent.trainer_node import required_topics
-    col = lockstep.StepCollector(node, required_topics(node.config.observation.stage),
-                                 qos.sensor_qos(qos.REALTIME))
-    pub = node.create_publisher(MotorCommand, topics.MOTOR_COMMAND, qos.command_qos())
-    cmd = MotorCommand()
-    cmd.header.frame_id = topics.FRAME_BASE
-    state = {'episode': None, 'last': np.zeros(4, np.float32)}
-    pwm = np.zeros(4, dtype=np.float32)
-
-    def tick():
-        s = col.pop_complete(lambda stamp: True, latest=True)
-        if s is None:
-            return
-        s.last_command = state['last'].copy()
-        if s.episode_id != state['episode']:
-            state['episode'] = s.episode_id
-            obs = node.task.reset(s)
-        else:
-            obs, *_ = node.task.step(s)
-        node.pwm_map.to_pwm(node.act(obs), out=pwm)
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = divmod(s.stamp_ns, 1_000_000_000)
-        cmd.pwm[:] = pwm
-        state['last'][:] = pwm
-        pub.publish(cmd)
-    node.create_timer(1.0 / node.rate_hz, tick)
-    import rclpy
-    rclpy.spin(node)
-    return 0
+    from uav_agent.observation import needs_images, STAGES
+    from uav_agent.ros import realtime
+    from uav_common.realtime import realtime_topics
+    stage = node.config.observation.stage
+    required = realtime_topics(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage],
+                               codes=needs_images(stage))
+    return realtime.run(node, node.policy, required, node.stale_after_s, node.target)
 
 
 def main(args=None):

@@ -222,40 +222,64 @@ def image_to_array(msg):
 
 
 def state_from_messages(odom, imu, range_array, status, target, image_front=None,
-                        image_floor=None, codes=None, last_command=None):
+                        image_floor=None, codes=None, last_command=None, same_stamp=True,
+                        default_target=None):
     """Rebuild the :class:`StepState` of one step from its messages (stamp from ``odom``).
 
     ``codes``: uav_msgs/ImageCodes or None. ``last_command``: PWM (4,) the agent applied
-    (float32), default zeros. Raises ValueError if the messages' stamps differ.
+    (float32), default zeros. Raises ValueError if the messages' stamps differ, unless
+    ``same_stamp`` is False (real time: each topic's newest message, whatever its stamp).
+    Real time also allows what a hardware driver need not publish: ``range_array`` None (no
+    rangers: every range +inf), ``status`` None (episode 1, step 0, no collision, inside the
+    arena, distance from odom and target) and ``target`` None (then ``default_target``, (3,)
+    [m, world], is the target).
     """
     stamp = stamp_to_ns(odom.header.stamp)
-    for name, msg in (('imu', imu), ('range', range_array), ('status', status),
-                      ('target', target), ('image_front', image_front),
-                      ('image_floor', image_floor), ('codes', codes)):
-        if msg is not None and stamp_to_ns(msg.header.stamp) != stamp:
-            raise ValueError(f'{name} stamp {stamp_to_ns(msg.header.stamp)} != odom stamp '
-                             f'{stamp}')
+    if same_stamp:
+        for name, msg in (('imu', imu), ('range', range_array), ('status', status),
+                          ('target', target), ('image_front', image_front),
+                          ('image_floor', image_floor), ('codes', codes)):
+            if msg is not None and stamp_to_ns(msg.header.stamp) != stamp:
+                raise ValueError(f'{name} stamp {stamp_to_ns(msg.header.stamp)} != odom stamp '
+                                 f'{stamp}')
     p = odom.pose.pose.position
     q = odom.pose.pose.orientation
     v = odom.twist.twist.linear
     w = imu.angular_velocity
     a = imu.linear_acceleration
-    t = target.point
-    if len(range_array.ranges) != RANGE_COUNT:
+    if target is not None:
+        goal = np.array([target.point.x, target.point.y, target.point.z])
+    elif default_target is not None:
+        goal = np.array(default_target, dtype=np.float64).reshape(3)
+    else:
+        raise ValueError('no target message and no default target')
+    if range_array is None:
+        ranges = np.full(RANGE_COUNT, np.inf, dtype=np.float32)
+    elif len(range_array.ranges) != RANGE_COUNT:
         raise ValueError(f'RangeArray has {len(range_array.ranges)} ranges, expected '
                          f'{RANGE_COUNT}')
+    else:
+        ranges = np.array([r.range for r in range_array.ranges], dtype=np.float32)
+    position = np.array([p.x, p.y, p.z])
     state = StepState(
-        stamp_ns=stamp, episode_id=int(status.episode_id), step=int(status.step),
-        position=np.array([p.x, p.y, p.z]), orientation=np.array([q.x, q.y, q.z, q.w]),
+        stamp_ns=stamp, position=position, orientation=np.array([q.x, q.y, q.z, q.w]),
         linear_velocity=np.array([v.x, v.y, v.z]), angular_velocity=np.array([w.x, w.y, w.z]),
-        linear_acceleration=np.array([a.x, a.y, a.z]),
-        ranges=np.array([r.range for r in range_array.ranges], dtype=np.float32),
-        target=np.array([t.x, t.y, t.z]), collision=bool(status.collision),
-        collision_with=status.collision_with, inside_arena=bool(status.inside_arena),
-        distance_to_target=float(status.distance_to_target), scenario=status.scenario,
-        clipped_commands=int(status.clipped_commands),
+        linear_acceleration=np.array([a.x, a.y, a.z]), ranges=ranges, target=goal,
         last_command=(np.zeros(4, dtype=np.float32) if last_command is None
                       else np.asarray(last_command, dtype=np.float32).copy()))
+    if status is None:
+        state.episode_id = 1
+        state.distance_to_target = float(np.float32(np.linalg.norm(position - goal)))
+        state.scenario = ''
+    else:
+        state.episode_id = int(status.episode_id)
+        state.step = int(status.step)
+        state.collision = bool(status.collision)
+        state.collision_with = status.collision_with
+        state.inside_arena = bool(status.inside_arena)
+        state.distance_to_target = float(status.distance_to_target)
+        state.scenario = status.scenario
+        state.clipped_commands = int(status.clipped_commands)
     if image_front is not None:
         state.image_front = image_to_array(image_front)
     if image_floor is not None:

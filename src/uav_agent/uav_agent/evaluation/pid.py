@@ -115,14 +115,17 @@ class PidConfig:
 
 
 def load_pid_config(path) -> PidConfig:
-    """Read a PidConfig from YAML (a mapping of field -> value, or ``{pid: {...}}``)."""
+    """Read a PidConfig from YAML: the pid node's ROS parameter file (``gains`` under the one
+    node entry's ``ros__parameters``, as ``config/pid.yaml``) or a plain field -> value map."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text(encoding='utf-8')) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise PidConfigError(f'{path}: cannot read PID config: {exc}') from exc
-    if isinstance(data, dict) and set(data) == {'pid'}:
-        data = data['pid']
+    if isinstance(data, dict) and len(data) == 1:
+        entry = next(iter(data.values()))
+        if isinstance(entry, dict) and 'ros__parameters' in entry:
+            data = (entry['ros__parameters'] or {}).get('gains', {})
     if not isinstance(data, dict):
         raise PidConfigError(f'{path}: top level must be a mapping')
     known = {f.name for f in fields(PidConfig)}

@@ -3,8 +3,10 @@
 Flies episodes against the sim node exactly as ``ros2 run uav_agent policy`` flies an actor:
 resets through ``sim/reset`` (the sim's own start sampler, seeded by episode), answers every
 observation with a command stamped like it, and publishes ``agent/episode`` per episode.
-``episodes:=N`` stops after N (0 = until Ctrl-C).
+``episodes:=N`` stops after N (0 = until Ctrl-C). ``mode:=realtime``: flies any driver in real
+time, no resets (:mod:`uav_agent.ros.realtime`), toward ``target`` or the driver's ``target``.
 """
+import dataclasses
 import sys
 
 import numpy as np
@@ -12,36 +14,73 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from uav_agent.ros.params import declare_realtime_parameters
 from uav_common import qos, topics
 from uav_common.node_main import reject_unknown_parameters, run_node
 
 
+#: airframe constants the PID node takes as parameters ``vehicle.<key>`` (uav_sim.airframe)
+VEHICLE_PARAMETERS = {
+    'mass': 'total mass [kg]',
+    'inertia': 'principal moments of inertia Ixx, Iyy, Izz [kg m^2], base_link FLU',
+    'arm_length': 'centre of mass to each rotor axis [m], rotors on the diagonals',
+    'thrust_coeffs': 'a2, a1, a0 of the thrust per rotor T = a2 pwm^2 + a1 pwm + a0 [N]',
+    'yaw_torque_coeff': 'reaction torque per rotor per PWM unit [N m]',
+    'yaw_signs': 'sign of each rotor\'s reaction torque about +z, motors 1 FL, 2 FR, 3 RR, 4 RL',
+}
+
+
+def _param_value(value):
+    """A ROS parameter value of an airframe field (tuples as lists of one type)."""
+    if isinstance(value, (list, tuple)):
+        kind = int if all(isinstance(v, int) for v in value) else float
+        return [kind(v) for v in value]
+    return float(value)
+
+
 class PidNode(Node):
-    """Parameters: airframe, pid_config, episodes, seed, observation_timeout_s."""
+    """Parameters: airframe, vehicle.*, gains.*, episodes, seed, observation_timeout_s,
+    control_hz, mode, stale_after_s, target (``config/pid.yaml`` lists them all)."""
 
     def __init__(self):
         """Declare parameters (read-only) and build the controller."""
         super().__init__('pid')
         from uav_msgs.msg import EpisodeReport
-        from uav_sim.airframe import load_airframe
+        from uav_sim.airframe import load_airframe, parse_airframe
 
-        from uav_agent.evaluation.pid import load_pid_config, PidConfig
+        from uav_agent.evaluation.pid import PidConfig
         from uav_agent.evaluation.protocol import PidPolicy
 
         def p(name, default, description, **kw):
             return self.declare_parameter(name, default, ParameterDescriptor(
                 description=description, read_only=True, **kw)).value
-        self.airframe = p('airframe', 'thesis', 'airframe profile the gains are for')
-        cfg_path = p('pid_config', '', "YAML of PidConfig fields ('' = defaults)")
+        self.airframe = p('airframe', 'thesis', 'airframe profile: the defaults of vehicle.*')
+        base = load_airframe(self.airframe)
+        # the airframe constants the gains act through, as parameters of their own (a driver
+        # author sets those of the real vehicle; the defaults are the named profile's)
+        vehicle = {key: p(f'vehicle.{key}', _param_value(getattr(base, key)), text)
+                   for key, text in VEHICLE_PARAMETERS.items()}
+        gains = {f.name: p(f'gains.{f.name}', float(getattr(PidConfig(), f.name)),
+                           f'PidConfig.{f.name} (uav_agent.evaluation.pid)')
+                 for f in dataclasses.fields(PidConfig)}
         self.episodes = p('episodes', 0, 'episodes before exiting (0 = until Ctrl-C)',
                           integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)])
         self.seed = p('seed', 0, 'seed of episode 0 (episode i resets with seed + i)',
                       integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])
         self.timeout_s = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]')
-        self.control_hz = p('control_hz', 20.0, 'control rate of the sim [Hz]')
+        self.control_hz = p('control_hz', 20.0, 'control rate [Hz] (the driver\'s odometry '
+                            'rate in real time)')
+        self.mode = p('mode', 'lockstep', 'lockstep | realtime')
+        self.stale_after_s, self.target = declare_realtime_parameters(self, p)
         reject_unknown_parameters(self)
-        config = load_pid_config(cfg_path) if cfg_path else PidConfig()
-        self.policy = PidPolicy(load_airframe(self.airframe), 1.0 / self.control_hz, config)
+        if self.mode not in (qos.LOCKSTEP, qos.REALTIME):
+            raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
+        data = {k: getattr(base, k) for k in ('name', 'motor_time_constant',
+                                              'hull_half_extents')}
+        data.update({k: list(v) if isinstance(v, (list, tuple)) else v
+                     for k, v in vehicle.items()})
+        frame = parse_airframe(data, source=f'pid parameters vehicle.* (airframe {self.airframe})')
+        self.policy = PidPolicy(frame, 1.0 / self.control_hz, PidConfig(**gains))
         self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
                                                 qos.report_qos())
         self.report = EpisodeReport()
@@ -96,10 +135,19 @@ def _fly(node: PidNode):
     return 0
 
 
+def _realtime(node: PidNode):
+    from uav_agent.ros import realtime
+    from uav_common.realtime import realtime_topics
+    return realtime.run(node, node.policy, realtime_topics(), node.stale_after_s, node.target)
+
+
 def main(args=None):
     """Entry point of ``ros2 run uav_agent pid``."""
     result = {}
-    code = run_node(PidNode, args=args, spin=lambda n: result.__setitem__('code', _fly(n)))
+
+    def spin(node):
+        result['code'] = _fly(node) if node.mode == qos.LOCKSTEP else _realtime(node)
+    code = run_node(PidNode, args=args, spin=spin)
     return result.get('code', code)
 
 

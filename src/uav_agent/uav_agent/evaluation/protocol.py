@@ -193,6 +193,9 @@ class Policy:
     def reset(self, state):
         """Start of an episode (step-0 state)."""
 
+    def warm_up(self):
+        """Run once before the first real command (first calls of a network are slow)."""
+
     def act(self, state):
         """PWM (4,) float32 [%] in [0, 100] answering ``state``."""
         raise NotImplementedError
@@ -254,6 +257,19 @@ class ActorPolicy(Policy):
         if not self._fresh:
             self._obs[0] = self._torch.from_numpy(self.task.builder.build(state))
         self._fresh = False
+        return self._pwm_of_loaded()
+
+    def warm_up(self):
+        """One forward pass on a zero observation (torch's first call takes ~0.3 s)."""
+        self._obs.zero_()
+        self._pwm_of_loaded()
+
+    def pwm_of(self, obs):
+        """PWM (4,) float32 [%] of an observation (54,) built by ``self.task`` (lock-step)."""
+        self._obs[0] = self._torch.from_numpy(obs)
+        return self._pwm_of_loaded()
+
+    def _pwm_of_loaded(self):
         with self._torch.inference_mode():
             a = self.actor(self._obs)[0].numpy()
         return self.pwm_map.to_pwm(a, out=self._pwm)
