@@ -11,6 +11,7 @@ without a command the motors are off (zero thrust: on hardware PWM 0 is no thrus
 round-trip latencies) and exits 0.
 
 Faults, for the contract kit's tests: ``--sensor-qos reliable``, ``--omit TOPIC``,
+``--command-durability transient_local`` (a command subscription no agent can match),
 ``--imu-stamp-offset S`` (imu stamped S seconds off odom), ``--frame-id NAME`` (odom frame).
 """
 import argparse
@@ -22,7 +23,7 @@ import time
 import numpy as np
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # the thesis airframe's datasheet (what a driver author would have): mass, inertia, geometry,
 # thrust curve T = a2 pwm^2 + a1 pwm + a0 per rotor [N], reaction torque per pwm
@@ -117,7 +118,10 @@ class StandinDriver(Node):
             if name not in opts.omit:
                 self.pub[name] = self.create_publisher(kind, name, sensor)
         cmd_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.BEST_EFFORT)
+                             reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                                         if opts.command_durability == 'transient_local'
+                                         else DurabilityPolicy.VOLATILE))
         self.create_subscription(MotorCommand, 'motors/command', self._on_command, cmd_qos)
         self.msgs = {'odom': Odometry(), 'pose': PoseStamped(), 'imu': Imu()}
         self.pwm = np.zeros(4)
@@ -219,6 +223,8 @@ def main():
     ap.add_argument('--duration', type=float, default=20.0)
     ap.add_argument('--command-timeout', type=float, default=0.5)
     ap.add_argument('--sensor-qos', choices=('best_effort', 'reliable'), default='best_effort')
+    ap.add_argument('--command-durability', choices=('volatile', 'transient_local'),
+                    default='volatile')
     ap.add_argument('--omit', nargs='*', default=())
     ap.add_argument('--imu-stamp-offset', type=float, default=0.0)
     ap.add_argument('--frame-id', default='world')

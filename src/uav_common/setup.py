@@ -27,6 +27,7 @@ setup(
             'recorder = uav_common.bag.recorder_node:main',
             'player = uav_common.bag.player_node:main',
             'bag = uav_common.bag.cli:main',
+            'contract_check = uav_common.contract_check:main',
         ],
     },
 )

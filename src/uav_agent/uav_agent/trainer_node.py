@@ -43,13 +43,9 @@ def required_topics(stage):
 
 def message_types():
     """Topic name -> message class of the step topics the agent can subscribe to."""
-    from geometry_msgs.msg import PointStamped
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu
-    from uav_msgs.msg import ImageCodes, RangeArray, VehicleStatus
-    return {topics.ODOM: Odometry, topics.IMU: Imu, topics.RANGE: RangeArray,
-            topics.STATUS: VehicleStatus, topics.TARGET: PointStamped,
-            topics.ENCODER_CODES: ImageCodes}
+    return {t: topics.message_class(t) for t in (topics.ODOM, topics.IMU, topics.RANGE,
+                                                 topics.STATUS, topics.TARGET,
+                                                 topics.ENCODER_CODES)}
 
 
 class TrainerNode(Node):

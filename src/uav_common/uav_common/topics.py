@@ -35,6 +35,25 @@ STEP_TOPICS = (ODOM, POSE, IMU, RANGE, STATUS, TARGET)
 #: Camera topics, published only when images are enabled.
 CAMERA_TOPICS = (CAMERA_FRONT_IMAGE, CAMERA_FRONT_INFO, CAMERA_FLOOR_IMAGE, CAMERA_FLOOR_INFO)
 
+#: Topic -> ROS type name of every topic of the contract (the one home of this map).
+MESSAGE_TYPES = {
+    CLOCK: 'rosgraph_msgs/msg/Clock', MOTOR_COMMAND: 'uav_msgs/msg/MotorCommand',
+    ODOM: 'nav_msgs/msg/Odometry', POSE: 'geometry_msgs/msg/PoseStamped',
+    IMU: 'sensor_msgs/msg/Imu', RANGE: 'uav_msgs/msg/RangeArray',
+    CAMERA_FRONT_IMAGE: 'sensor_msgs/msg/Image', CAMERA_FLOOR_IMAGE: 'sensor_msgs/msg/Image',
+    CAMERA_FRONT_INFO: 'sensor_msgs/msg/CameraInfo',
+    CAMERA_FLOOR_INFO: 'sensor_msgs/msg/CameraInfo',
+    STATUS: 'uav_msgs/msg/VehicleStatus', TARGET: 'geometry_msgs/msg/PointStamped',
+    ENCODER_CODES: 'uav_msgs/msg/ImageCodes', AGENT_EPISODE: 'uav_msgs/msg/EpisodeReport',
+}
+
+
+def message_class(name: str):
+    """The message class of contract topic ``name`` (imports its message package, not rclpy)."""
+    import importlib
+    package, _, kind = MESSAGE_TYPES[name].split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), kind)
+
 
 def resolve(namespace: str, name: str) -> str:
     """Return the absolute name of ``name`` under ``namespace`` ('uav', 'odom' -> /uav/odom).

@@ -34,17 +34,6 @@ SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                               reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
-def message_types():
-    """Topic name -> message class of every topic a real-time observation can use."""
-    from geometry_msgs.msg import PointStamped
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu
-    from uav_msgs.msg import ImageCodes, RangeArray, VehicleStatus
-    return {topics.ODOM: Odometry, topics.IMU: Imu, topics.RANGE: RangeArray,
-            topics.STATUS: VehicleStatus, topics.TARGET: PointStamped,
-            topics.ENCODER_CODES: ImageCodes}
-
-
 class RealtimeRunner:
     """Subscriptions, watchdog and command publisher around one policy (module doc)."""
 
@@ -64,8 +53,8 @@ class RealtimeRunner:
         self._episode = None
         self._stale_logged = ()
         self._pub = node.create_publisher(MotorCommand, topics.MOTOR_COMMAND, qos.command_qos())
-        types = message_types()
-        self._subs = [node.create_subscription(types[t], t, self._callback(t), SUBSCRIPTION_QOS)
+        self._subs = [node.create_subscription(topics.message_class(t), t, self._callback(t),
+                                               SUBSCRIPTION_QOS)
                       for t in self.latest.topics]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(min(0.1, stale_after_s / 2), self._watchdog, clock=steady)
