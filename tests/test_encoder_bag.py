@@ -2,13 +2,11 @@
 import numpy as np
 import pytest
 
-from uav_common import topics
+from uav_common import bag, topics
 from uav_encoder import cli
 from uav_encoder.bagio import BagImageError, load_bag_images
 from uav_encoder.checkpoint import load_checkpoint
 from uav_encoder.synthetic import synthetic_pair
-
-bag = pytest.importorskip('uav_common.bag', reason='uav_common.bag (recorder) not built yet')
 
 
 def _write_bag(directory, n, namespace='uav', skip_floor_at=None):

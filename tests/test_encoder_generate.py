@@ -1,12 +1,9 @@
 """Image-set generation from the sim core (real PyBullet world with cameras)."""
 import numpy as np
-import pytest
 
 from uav_encoder import cli
 from uav_encoder.dataset import ImageSet
 from uav_encoder.generate import GenerateConfig, generate_images
-
-pytest.importorskip('uav_sim.world', reason='uav_sim.World not built yet')
 
 SMALL = GenerateConfig(episodes_per_scenario=1, frames_per_episode=2, steps_between_frames=2)
 

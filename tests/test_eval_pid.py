@@ -93,3 +93,16 @@ def test_packaged_pid_yaml_loads():
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / 'config' / 'pid.yaml'
     assert load_pid_config(path) == PidConfig()
+
+
+def test_pid_yaml_vehicle_constants_are_the_thesis_airframe():
+    """config/pid.yaml writes the airframe constants out for driver authors; they must stay
+    those of the airframe the gains were tuned on."""
+    from pathlib import Path
+    import yaml
+    from uav_sim.airframe import load_airframe
+    params = yaml.safe_load((Path(__file__).resolve().parents[1] / 'config' / 'pid.yaml')
+                            .read_text())['/**']['ros__parameters']
+    frame = load_airframe(params['airframe'])
+    for key, value in params['vehicle'].items():
+        assert np.allclose(value, getattr(frame, key)), key

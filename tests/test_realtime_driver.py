@@ -45,13 +45,17 @@ def _check_flight(result, output):
 
 @pytest.mark.ros
 def test_pid_flies_a_contract_only_driver_in_real_time(spawn, tmp_path):
-    result, out = _fly(spawn, tmp_path, 'pid')
+    # its config is a ROS parameter file: gains and airframe constants from config/pid.yaml
+    result, out = _fly(spawn, tmp_path, 'pid', extra=[
+        '--params-file', str(ROOT / 'config' / 'pid.yaml'), '-p', 'mode:=realtime'])
     _check_flight(result, out)
 
 
 @pytest.mark.ros
 def test_policy_flies_a_contract_only_driver_in_real_time(spawn, tmp_path):
-    result, out = _fly(spawn, tmp_path, 'policy', extra=['-p', 'checkpoint:=sc0'])
+    result, out = _fly(spawn, tmp_path, 'policy', extra=[
+        '--params-file', str(ROOT / 'config' / 'policy.yaml'), '-p', 'mode:=realtime',
+        '-p', 'use_sim_time:=false', '-p', 'checkpoint:=sc0'])
     _check_flight(result, out)
     assert 'answering each odom when' in out
 

@@ -62,8 +62,10 @@ class Endpoint:
 
 
 def check_topics(endpoints: Dict[str, List[Endpoint]], command_subs: List[Endpoint]):
-    """Required topics published with the contract's type; optional ones typed right; the
-    driver subscribes ``motors/command``."""
+    """Check that the driver publishes the required topics and subscribes the command.
+
+    Optional topics, where published, must have the contract's type too.
+    """
     bad, seen = [], []
     for name in REQUIRED + OPTIONAL:
         pubs = endpoints.get(name, [])
@@ -89,9 +91,12 @@ def check_topics(endpoints: Dict[str, List[Endpoint]], command_subs: List[Endpoi
 
 
 def check_qos(endpoints: Dict[str, List[Endpoint]], command_subs: List[Endpoint], mode: str):
-    """QoS the agent can match: lock-step subscribes RELIABLE (a best-effort publisher never
-    reaches it), real time BEST_EFFORT (matches every publisher); the agent's command publisher
-    is RELIABLE and VOLATILE, so a TRANSIENT_LOCAL command subscription never matches it."""
+    """Check that the agent's QoS matches the driver's.
+
+    Lock-step subscribes RELIABLE (a best-effort publisher never reaches it), real time
+    BEST_EFFORT (matches every publisher); the agent's command publisher is RELIABLE and
+    VOLATILE, so a TRANSIENT_LOCAL command subscription never matches it.
+    """
     bad = []
     for name in REQUIRED + OPTIONAL:
         for p in endpoints.get(name, []):
@@ -127,8 +132,11 @@ def check_rates(records: Dict[str, TopicRecord], min_rate_hz: float):
 
 
 def check_stamps(records: Dict[str, TopicRecord], mode: str):
-    """Stamps strictly increase per topic; all topics share one time base (within two odometry
-    periods of an odometry stamp); in lock-step every step topic carries odom's stamp."""
+    """Check the stamps: increasing per topic, one time base, one stamp per lock-step step.
+
+    One time base: each message is stamped within two odometry periods of the odometry
+    received closest to it. Lock-step: every step topic carries odom's stamps.
+    """
     bad = []
     odom = sorted(records.get(topics.ODOM, TopicRecord()).stamps)
     for name, rec in records.items():

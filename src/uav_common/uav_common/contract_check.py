@@ -1,4 +1,4 @@
-"""``ros2 run uav_common contract_check``: check a live driver (or the sim node) against the contract.
+"""``ros2 run uav_common contract_check``: check a live driver (or the sim) against the contract.
 
 Run it beside the driver, in its namespace: ``ros2 run uav_common contract_check --ros-args -r
 __ns:=/uav [-p mode:=lockstep]``. It records what the driver publishes for ``duration_s``
@@ -86,7 +86,7 @@ class ContractCheck(Node):
         self._pub.publish(self._cmd)
 
     def endpoints(self):
-        """Publishers of the driver topics and subscriptions of motors/command (not ours)."""
+        """Return the publishers of the driver topics and the subscriptions of motors/command."""
         def info(items):
             me = self.get_name()
             return [contract.Endpoint(f'{i.node_namespace.rstrip("/")}/{i.node_name}',

@@ -43,7 +43,7 @@ TRIGGER = topics.ODOM
 
 
 def realtime_topics(rangers=False, codes=False):
-    """Required topics of a real-time observation: odom, imu (+ range, + encoder codes)."""
+    """Return the required topics of a real-time observation: odom, imu (+ range, + codes)."""
     out = list(ALWAYS_REQUIRED)
     if rangers:
         out.append(topics.RANGE)
@@ -56,8 +56,11 @@ class LatestObservation:
     """Newest message per topic; a StepState per new trigger when complete (module doc)."""
 
     def __init__(self, required, stale_after_s, default_target):
-        """``required``: topic names (:func:`realtime_topics`); ``stale_after_s`` [s] > 0;
-        ``default_target``: (3,) [m, world ENU] until a ``target`` message arrives."""
+        """Keep the newest message of each topic of ``required`` (:func:`realtime_topics`).
+
+        ``stale_after_s`` [s] > 0; ``default_target``: (3,) [m, world ENU] until a ``target``
+        message arrives.
+        """
         required = tuple(required)
         bad = [t for t in required if t not in _KWARG]
         if bad:
@@ -86,7 +89,7 @@ class LatestObservation:
         """Trigger messages not newer than the last answered one (reordered or repeated)."""
 
     def stale(self, now):
-        """Required topics missing or received more than ``stale_after_s`` before ``now``."""
+        """Return the required topics missing or received over ``stale_after_s`` before ``now``."""
         return tuple(t for t in self.required
                      if t not in self._at or now - self._at[t] > self.stale_after_s)
 

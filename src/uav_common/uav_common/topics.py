@@ -49,7 +49,7 @@ MESSAGE_TYPES = {
 
 
 def message_class(name: str):
-    """The message class of contract topic ``name`` (imports its message package, not rclpy)."""
+    """Return the message class of topic ``name`` (imports its message package, not rclpy)."""
     import importlib
     package, _, kind = MESSAGE_TYPES[name].split('/')
     return getattr(importlib.import_module(f'{package}.msg'), kind)

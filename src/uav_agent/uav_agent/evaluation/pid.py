@@ -115,8 +115,11 @@ class PidConfig:
 
 
 def load_pid_config(path) -> PidConfig:
-    """Read a PidConfig from YAML: the pid node's ROS parameter file (``gains`` under the one
-    node entry's ``ros__parameters``, as ``config/pid.yaml``) or a plain field -> value map."""
+    """Read a PidConfig from YAML.
+
+    Either the pid node's ROS parameter file (``gains`` under the one node entry's
+    ``ros__parameters``, as ``config/pid.yaml``) or a plain field -> value map.
+    """
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text(encoding='utf-8')) or {}

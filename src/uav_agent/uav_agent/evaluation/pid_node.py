@@ -31,7 +31,7 @@ VEHICLE_PARAMETERS = {
 
 
 def _param_value(value):
-    """A ROS parameter value of an airframe field (tuples as lists of one type)."""
+    """Return the ROS parameter value of an airframe field (tuples as lists of one type)."""
     if isinstance(value, (list, tuple)):
         kind = int if all(isinstance(v, int) for v in value) else float
         return [kind(v) for v in value]
@@ -39,8 +39,11 @@ def _param_value(value):
 
 
 class PidNode(Node):
-    """Parameters: airframe, vehicle.*, gains.*, episodes, seed, observation_timeout_s,
-    control_hz, mode, stale_after_s, target (``config/pid.yaml`` lists them all)."""
+    """The PID baseline node; ``config/pid.yaml`` lists every parameter.
+
+    Parameters: airframe, vehicle.*, gains.*, episodes, seed, observation_timeout_s,
+    control_hz, mode, stale_after_s, target.
+    """
 
     def __init__(self):
         """Declare parameters (read-only) and build the controller."""
