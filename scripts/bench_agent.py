@@ -146,8 +146,8 @@ def main():
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from uav_agent.graph import GraphStepper
-    from uav_agent.trainer_node import required_topics
+    from uav_agent.ros.graph import GraphStepper
+    from uav_agent.ros.contract import required_topics
     sim_exe = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
     sim = subprocess.Popen([str(sim_exe), '--ros-args', '-r', '__ns:=/bench', '-p',
                             'rangers:=false', '-p', 'seed:=0'], stdout=subprocess.DEVNULL,

@@ -68,8 +68,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from uav_agent.graph import GraphStepper, launch_graph, stop_graph
-    from uav_agent.trainer_node import required_topics
+    from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
+    from uav_agent.ros.contract import required_topics
     from uav_common import topics
     from uav_common.bag import bag_info
     from uav_sim.airframe import load_airframe

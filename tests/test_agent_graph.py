@@ -34,11 +34,11 @@ def _rollout(stepper, task, pwm_map, seed, actions):
 def test_graph_and_in_process_give_identical_transitions(spawn, ros_node, background):
     from rclpy.executors import SingleThreadedExecutor
     from uav_agent.config import AgentConfig
-    from uav_agent.graph import GraphStepper
+    from uav_agent.ros.graph import GraphStepper
     from uav_agent.learner import make_pwm_map, make_task
     from uav_agent.loop import WorldStepper
     from uav_agent.session import make_world
-    from uav_agent.trainer_node import required_topics
+    from uav_agent.ros.contract import required_topics
     cfg = AgentConfig(seed=7)
     actions = _actions(400, 11)   # several episodes: random actions crash within ~30 steps
     pwm_map = make_pwm_map(cfg)
@@ -69,7 +69,7 @@ def test_graph_and_in_process_give_identical_transitions(spawn, ros_node, backgr
 def test_missing_observation_names_topic_then_episode_resets(spawn, ros_node):
     from rclpy.executors import SingleThreadedExecutor
     from uav_agent.errors import ObservationTimeout
-    from uav_agent.graph import GraphStepper
+    from uav_agent.ros.graph import GraphStepper
     from uav_common import topics
     from uav_common.lockstep import required_topics
     sim = spawn([SIM, '--ros-args', '-p', 'rangers:=false', '-p', 'seed:=3'])

@@ -23,10 +23,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'trainer = uav_agent.trainer_node:main',
-            'policy = uav_agent.policy_node:main',
+            'trainer = uav_agent.ros.trainer_node:main',
+            'policy = uav_agent.ros.policy_node:main',
             'evaluate = uav_agent.evaluation.cli:main',
-            'pid = uav_agent.evaluation.pid_node:main',
+            'pid = uav_agent.ros.pid_node:main',
         ],
     },
 )

@@ -1,5 +1,5 @@
 """Evaluation of a flight policy: thesis metrics, PID baseline, protocol, plots, report.
 
-Pure core (numpy, matplotlib Agg, the uav_sim World); only :mod:`.pid_node` and the graph runner
-of :mod:`.protocol` import rclpy, and only when used.
+Pure core (numpy, matplotlib Agg, the uav_sim World); no module here imports rclpy. The graph
+runner is :mod:`uav_agent.ros.graph_eval`, which ``evaluate --graph`` loads only when asked.
 """

@@ -129,7 +129,7 @@ def main(argv=None):
             encoder = InProcessEncoder()
         if args.graph:
             from uav_agent.errors import ObservationTimeout
-            from uav_agent.evaluation.graph_eval import run_through_graph
+            from uav_agent.ros.graph_eval import run_through_graph
             try:
                 trajs = run_through_graph(policy, specs, task, scenario=args.scenario,
                                           airframe=args.airframe, namespace=args.namespace,

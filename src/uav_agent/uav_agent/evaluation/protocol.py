@@ -25,7 +25,8 @@ import numpy as np
 from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
 from uav_agent.loop import CONTINUOUS_SEED, continuous_starts, corner_starts
-from uav_agent.task import EndReason, end_reason, reward, TaskConfig
+from uav_agent.task import (EndReason, end_reason, EpisodeStats, reward, TaskConfig,
+                            TERMINAL_REASONS)
 from uav_common.convert import quat_to_rpy
 
 SCENARIOS = ('SC0', 'SC1', 'SC2', 'SC3')
@@ -183,6 +184,26 @@ class TrajectoryRecorder:
             target=self._target.copy(), reward=self._rew[:n].copy(),
             end_reason=REASON_NAMES[EndReason(reason)], scenario=scenario, episode=episode,
             label=label, collision=self._coll[:n + 1].copy())
+
+
+def episode_stats(traj: EpisodeTrajectory, task_config: TaskConfig, episode_id, stamp_ns=0):
+    """Return the :class:`uav_agent.task.EpisodeStats` of a recorded episode.
+
+    Counted as ``Task`` counts it (the return includes the terminal penalty); for
+    ``uav_msgs/EpisodeReport``.
+    """
+    from uav_agent.evaluation import metrics
+    m = metrics.episode_metrics(traj)
+    reason = EndReason[traj.end_reason.upper()]
+    terminated = reason in TERMINAL_REASONS
+    ret = float(np.sum(traj.reward)) - (task_config.terminal_penalty if terminated else 0.0)
+    return EpisodeStats(
+        episode_id=int(episode_id), steps=int(traj.steps), episode_return=ret,
+        end_reason=reason, terminated=terminated, truncated=not terminated,
+        travelled_path=float(m['travelled_path']),
+        shortest_path=float(np.linalg.norm(traj.target - traj.position[0])),
+        final_error=float(m['final_error']), mean_distance=float(m['mean_distance']),
+        scenario=traj.scenario, stamp_ns=int(stamp_ns))
 
 
 class Policy:

@@ -8,13 +8,9 @@ DEFAULT_TARGET = (0.0, 0.0, 1.7)
 def declare_realtime_parameters(node, p=None):
     """Declare ``stale_after_s`` and ``target`` on ``node``; return (stale_after_s, target).
 
-    ``p(name, default, description, **descriptor)``: the node's own declaring function
-    (default: read-only parameters with a description).
+    ``p``: the node's declaring function (default :func:`declarer`).
     """
-    if p is None:
-        def p(name, default, description, **kw):
-            return node.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True, **kw)).value
+    p = p or declarer(node)
     stale = p('stale_after_s', 0.25, 'real-time: a required topic older than this [s] stops '
               'the commands (the driver\'s command timeout then cuts the motors)',
               floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)])
@@ -23,3 +19,27 @@ def declare_realtime_parameters(node, p=None):
     if len(target) != 3:
         raise ValueError(f'parameter target={target}: expected [x, y, z]')
     return float(stale), tuple(float(v) for v in target)
+
+
+def declarer(node):
+    """Return the one way the agent's nodes declare a parameter.
+
+    ``p(name, default, description, **descriptor) -> value``: read-only, with its description
+    (and ranges) for ``ros2 param describe``.
+    """
+    def p(name, default, description, **kw):
+        return node.declare_parameter(name, default, ParameterDescriptor(
+            description=description, read_only=True, **kw)).value
+    return p
+
+
+def declare_lockstep_parameters(node, p, seed_default=0):
+    """Declare ``episodes``, ``seed``, ``observation_timeout_s``; return them."""
+    from rcl_interfaces.msg import IntegerRange
+    episodes = p('episodes', 0, 'lock-step episodes before exiting (0 = until Ctrl-C)',
+                 integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)])
+    seed = p('seed', seed_default, 'lock-step: episode i resets the sim with seed + i',
+             integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])
+    timeout = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=600.0)])
+    return episodes, seed, timeout

@@ -3,7 +3,7 @@
 Same episodes, same :class:`~uav_agent.evaluation.protocol.TrajectoryRecorder`, same metrics as
 :func:`~uav_agent.evaluation.protocol.run_in_process`, but the world is a ``sim_node`` in its
 own process, driven in lock-step through ``sim/reset`` and the contract topics by the agent's
-:class:`~uav_agent.graph.GraphStepper`. So a policy is scored exactly as it flies in the graph.
+:class:`~uav_agent.ros.graph.GraphStepper`. So a policy is scored exactly as it flies in the graph.
 """
 from pathlib import Path
 import tempfile
@@ -16,8 +16,13 @@ from uav_agent.task import EndReason, TaskConfig
 
 
 def fly_episode(stepper, policy, recorder, spec, scenario, episode):
-    """Fly one :class:`EpisodeSpec` through ``stepper``; returns its EpisodeTrajectory."""
+    """Fly one :class:`EpisodeSpec` through ``stepper``; returns its EpisodeTrajectory.
+
+    The one lock-step episode loop over ROS: the graph evaluation and the ``policy`` and ``pid``
+    nodes fly it. ``scenario`` None: the sim's (from its status).
+    """
     state = stepper.reset(seed=spec.seed, start=spec.start, target=spec.target)
+    scenario = state.scenario if scenario is None else scenario
     recorder.start(state)
     policy.reset(state)
     reason = EndReason.NONE
@@ -47,14 +52,14 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from uav_agent.graph import GraphStepper, launch_graph, stop_graph
-    from uav_agent.trainer_node import _share, required_topics
+    from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
+    from uav_agent.ros.contract import config_file, required_topics
 
     proc = None
     if launch:
         run_dir = Path(run_dir or tempfile.mkdtemp(prefix='uav_eval_'))
         run_dir.mkdir(parents=True, exist_ok=True)
-        proc, _, _ = launch_graph(graph_file or _share('config', 'graph_sc0.yaml'), run_dir,
+        proc, _, _ = launch_graph(graph_file or config_file('graph_sc0.yaml'), run_dir,
                                   'evaluate', record=False, seed=0, scenario=scenario,
                                   airframe=airframe, bag_dir=run_dir,
                                   extra_sim_params={'rangers': scenario != 'SC0'})

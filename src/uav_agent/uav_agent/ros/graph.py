@@ -40,7 +40,7 @@ class GraphStepper:
         from uav_common.lockstep import RawStepCollector
         from uav_msgs.msg import MotorCommand
         from uav_msgs.srv import ResetEpisode
-        from uav_agent.trainer_node import message_types
+        from uav_agent.ros.contract import message_types
         self.node = node
         self.executor = executor
         self.timeout_s = float(timeout_s)

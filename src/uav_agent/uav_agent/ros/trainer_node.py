@@ -19,33 +19,9 @@ from rclpy.node import Node
 
 from uav_agent.config import AgentConfig, agent_config_from_dict, load_agent_config
 from uav_agent.observation import needs_images
+from uav_agent.ros.contract import config_file, default_namespace_args, required_topics
 from uav_common import qos, topics
 from uav_common.node_main import reject_unknown_parameters, run_node
-
-
-def _share(*parts):
-    """Find a file under the workspace config/ (UAV_WS) or the package share directory."""
-    ws = os.environ.get('UAV_WS')
-    if ws and (Path(ws) / 'config' / parts[-1]).is_file():
-        return str(Path(ws) / 'config' / parts[-1])
-    from ament_index_python.packages import get_package_share_directory
-    return str(Path(get_package_share_directory('uav_agent')) / 'config' / parts[-1])
-
-
-def required_topics(stage):
-    """Return the step topics the agent waits for at every stamp of a stage.
-
-    ``pose`` repeats ``odom`` and is skipped; encoder codes when the stage needs images.
-    """
-    from uav_common.lockstep import required_topics as contract_topics
-    return contract_topics(images=False, codes=needs_images(stage), pose=False)
-
-
-def message_types():
-    """Topic name -> message class of the step topics the agent can subscribe to."""
-    return {t: topics.message_class(t) for t in (topics.ODOM, topics.IMU, topics.RANGE,
-                                                 topics.STATUS, topics.TARGET,
-                                                 topics.ENCODER_CODES)}
 
 
 class TrainerNode(Node):
@@ -125,7 +101,7 @@ class TrainerNode(Node):
 
     def _config(self) -> AgentConfig:
         pr = self.params
-        path = pr['config'] or _share('config', 'trainer_sc0.yaml')
+        path = pr['config'] or config_file('trainer_sc0.yaml')
         cfg = load_agent_config(path)
         if pr['preset']:
             from uav_agent.config import to_dict
@@ -156,13 +132,13 @@ class TrainerNode(Node):
 
     def publish_report(self, stats):
         """Publish ``agent/episode`` for a finished episode."""
-        from uav_agent.rosconv import fill_episode_report
+        from uav_agent.ros.rosconv import fill_episode_report
         self.report_pub.publish(fill_episode_report(self._report, stats))
 
 
 def _train(node: TrainerNode):
     from uav_agent import session as sess
-    from uav_agent.graph import GraphStepper, launch_graph, stop_graph
+    from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
     from uav_agent.loop import WorldStepper
     cfg = node.config
     log = node.get_logger().info
@@ -187,8 +163,7 @@ def _train(node: TrainerNode):
     executor.add_node(node)
     try:
         if not node.params['attach']:
-            graph = node.params['graph'] or _share('config',
-                                                   f'graph_{cfg.scenario.lower()}.yaml')
+            graph = node.params['graph'] or config_file(f'graph_{cfg.scenario.lower()}.yaml')
             bag_dir = node.params['bag_dir'] or os.path.join(
                 os.environ.get('UAV_WS', os.getcwd()), 'bags')
             graph_proc, bag, graph_file = launch_graph(
@@ -273,19 +248,6 @@ def _train(node: TrainerNode):
         executor.remove_node(node)
         if graph_proc is not None:
             stop_graph(graph_proc)
-
-
-def default_namespace_args(args):
-    """``args`` (default sys.argv) plus ``-r __ns:=/uav`` unless a namespace was given.
-
-    ``ros2 run uav_agent trainer`` then talks to the sim under the contract's default vehicle
-    namespace (topics.DEFAULT_NAMESPACE) without extra arguments.
-    """
-    import sys
-    args = list(sys.argv if args is None else args)
-    if not any(a.startswith('__ns:=') for a in args):
-        args += ['--ros-args', '-r', f'__ns:=/{topics.DEFAULT_NAMESPACE}']
-    return args
 
 
 def main(args=None):

@@ -1,0 +1,73 @@
+"""``ros2 run uav_agent policy``: fly an actor checkpoint (deterministic), lock-step or real-time.
+
+Lock-step (default): resets episodes through ``sim/reset`` (episode i with ``seed + i``) and
+answers every observation with a command stamped like it, publishing ``agent/episode`` per
+episode; ``episodes:=N`` stops after N (:mod:`uav_agent.ros.episodes`, the loop the ``pid``
+node and the graph evaluation fly too). Real-time (``mode:=realtime``): answers each new
+odometry of any driver (the sim node in real time, or hardware) with the newest complete
+observation, no resets, no ``/clock`` needed (:mod:`uav_agent.ros.realtime`). The actor, its
+PWM map and its observation are one :class:`uav_agent.evaluation.protocol.ActorPolicy`; the
+observation, reward and end of episode are those of the checkpoint's stored config, so the
+policy sees what it was trained on.
+"""
+import sys
+
+from rclpy.node import Node
+import torch
+
+from uav_agent.evaluation.protocol import ActorPolicy
+from uav_agent.observation import needs_images, STAGES
+from uav_agent.ros import episodes, realtime
+from uav_agent.ros.contract import default_namespace_args, required_topics
+from uav_agent.ros.params import (declare_lockstep_parameters, declare_realtime_parameters,
+                                  declarer)
+from uav_common import qos
+from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.realtime import realtime_topics
+
+
+class PolicyNode(Node):
+    """Loads the actor and its config; see module doc."""
+
+    def __init__(self):
+        """Declare parameters and load the checkpoint (a bad one fails naming the file)."""
+        super().__init__('policy')
+        p = declarer(self)
+        self.ckpt = p('checkpoint', '', 'actor checkpoint: a packaged name (sc0) or a path')
+        self.mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
+        self.episodes, self.seed, self.timeout_s = declare_lockstep_parameters(self, p)
+        self.stale_after_s, self.target = declare_realtime_parameters(self, p)
+        reject_unknown_parameters(self)
+        if self.mode not in qos.MODES:
+            raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
+        if not self.ckpt:
+            raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
+        torch.set_num_threads(1)
+        # the one deployable policy object: actor + its checkpoint's PWM map + observation
+        self.policy = ActorPolicy(self.ckpt)
+        self.get_logger().info(f'policy {self.ckpt} ({self.policy.meta.get("env_steps", "?")} '
+                               f'training steps), {self.policy.pwm_map.describe()}, mode '
+                               f'{self.mode}')
+
+
+def _spin(node: PolicyNode):
+    config = node.policy.config
+    stage = config.observation.stage
+    if node.mode == qos.LOCKSTEP:
+        return episodes.fly_lockstep(node, node.policy, required_topics(stage), config.task,
+                                     node.episodes, node.seed, node.timeout_s)
+    required = realtime_topics(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage],
+                               codes=needs_images(stage))
+    return realtime.run(node, node.policy, required, node.stale_after_s, node.target)
+
+
+def main(args=None):
+    """Entry point of ``ros2 run uav_agent policy``."""
+    result = {}
+    code = run_node(PolicyNode, args=default_namespace_args(args),
+                    spin=lambda node: result.__setitem__('code', _spin(node)))
+    return result.get('code', code)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
