@@ -7,6 +7,7 @@ import pytest
 
 from uav_agent.evaluation import metrics as M
 from uav_agent.evaluation import plots, protocol as P, report
+from uav_agent.loop import start_state
 from uav_agent.task import TaskConfig
 from uav_sim.airframe import load_airframe
 
@@ -109,7 +110,7 @@ def test_bag_gives_the_same_metrics_as_in_process(tmp_path, flown):
     cmd = MotorCommand()
     task = TaskConfig()
     for spec in specs:
-        state = world.reset(seed=spec.seed, start=P._start_state(spec.start))
+        state = world.reset(seed=spec.seed, start=start_state(spec.start))
         policy.reset(state)
         for k in range(task.max_steps + 1):
             msgs.fill(state)

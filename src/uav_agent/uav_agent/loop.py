@@ -78,6 +78,18 @@ def spread(items, n):
     return [items[i] for i in idx]
 
 
+def start_state(start):
+    """Return the :class:`uav_sim.world.StartState` (at rest) of a (position, rpy) start.
+
+    A StartState and None pass through.
+    """
+    from uav_sim.world import StartState
+    if start is None or isinstance(start, StartState):
+        return start
+    return StartState(position=np.asarray(start[0], float), rpy=np.asarray(start[1], float),
+                      linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+
+
 class WorldStepper:
     """Stepper over an in-process :class:`uav_sim.world.World`.
 
@@ -93,12 +105,8 @@ class WorldStepper:
 
     def reset(self, seed=None, start=None, target=None):
         """Reset the world; ``start`` = (position, rpy) or a StartState, or None to sample."""
-        from uav_sim.world import StartState
-        if start is not None and not isinstance(start, StartState):
-            start = StartState(position=np.asarray(start[0], float),
-                               rpy=np.asarray(start[1], float),
-                               linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
-        return self.encoder(self.world.reset(seed=seed, start=start, target=target))
+        return self.encoder(self.world.reset(seed=seed, start=start_state(start),
+                                             target=target))
 
     def send(self, pwm):
         """Step the world now (in-process there is nothing to overlap)."""

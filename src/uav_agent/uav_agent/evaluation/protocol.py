@@ -22,6 +22,7 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from uav_agent.errors import ObservationTimeout
 from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
 from uav_agent.loop import CONTINUOUS_SEED, continuous_starts, corner_starts
@@ -296,11 +297,30 @@ class ActorPolicy(Policy):
         return self.pwm_map.to_pwm(a, out=self._pwm)
 
 
-def _start_state(start):
-    from uav_sim.world import StartState
-    pos, rpy = start
-    return StartState(position=np.asarray(pos, float), rpy=np.asarray(rpy, float),
-                      linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+def fly_episode(stepper, policy, recorder, spec, scenario, episode):
+    """Fly one :class:`EpisodeSpec` through ``stepper``; returns its EpisodeTrajectory.
+
+    The one episode loop of evaluation and deployment: ``stepper`` is a
+    :class:`uav_agent.loop.WorldStepper` (in-process) or a :class:`uav_agent.ros.graph.
+    GraphStepper` (the graph evaluation, the ``policy`` and ``pid`` nodes). ``scenario`` None:
+    the world's (from the first state).
+    """
+    state = stepper.reset(seed=spec.seed, start=spec.start, target=spec.target)
+    scenario = state.scenario if scenario is None else scenario
+    recorder.start(state)
+    policy.reset(state)
+    reason = EndReason.NONE
+    pwm = np.zeros(4, dtype=np.float32)
+    while reason == EndReason.NONE:
+        np.clip(policy.act(state), 0.0, 100.0, out=pwm)
+        stepper.send(pwm)
+        try:
+            state = stepper.receive()
+        except ObservationTimeout:
+            reason = EndReason.OBSERVATION_TIMEOUT
+            break
+        reason = recorder.add(pwm, state)
+    return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
 
 
 def run_in_process(policy: Policy, specs: Sequence[EpisodeSpec], world,
@@ -313,21 +333,12 @@ def run_in_process(policy: Policy, specs: Sequence[EpisodeSpec], world,
     image codes (:class:`uav_agent.codes.InProcessEncoder`, the encoder in the loop) when the
     policy's stage reads them.
     """
-    encode = encoder or (lambda state: state)
+    from uav_agent.loop import WorldStepper
+    stepper = WorldStepper(world, encoder=encoder)
     recorder = TrajectoryRecorder(task_config)
     out: List[EpisodeTrajectory] = []
-    scenario = world.config.scenario
     for i, spec in enumerate(specs):
-        start = _start_state(spec.start) if spec.start is not None else None
-        state = encode(world.reset(seed=spec.seed, start=start, target=spec.target))
-        recorder.start(state)
-        policy.reset(state)
-        reason = EndReason.NONE
-        while reason == EndReason.NONE:
-            pwm = np.array(policy.act(state), dtype=np.float32)
-            state = encode(world.step(pwm))
-            reason = recorder.add(state.last_command, state)
-        traj = recorder.finish(scenario=scenario, episode=i, label=spec.label)
+        traj = fly_episode(stepper, policy, recorder, spec, world.config.scenario, i)
         out.append(traj)
         if progress is not None:
             progress(i, traj)

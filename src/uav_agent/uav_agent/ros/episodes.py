@@ -1,14 +1,14 @@
 """Lock-step episodes of the ``policy`` and ``pid`` nodes: one loop for both (imports rclpy).
 
 Resets through ``sim/reset`` (episode i with seed ``seed + i``), flies each episode with
-:func:`uav_agent.ros.graph_eval.fly_episode` (the evaluation's loop), publishes
+:func:`uav_agent.evaluation.protocol.fly_episode` (the evaluation's loop), publishes
 ``agent/episode`` and logs one line per episode; ``episodes`` 0 = until Ctrl-C.
 """
 from rclpy.executors import SingleThreadedExecutor
 
-from uav_agent.evaluation.protocol import EpisodeSpec, episode_stats, TrajectoryRecorder
+from uav_agent.evaluation.protocol import (EpisodeSpec, episode_stats, fly_episode,
+                                           TrajectoryRecorder)
 from uav_agent.ros.graph import GraphStepper
-from uav_agent.ros.graph_eval import fly_episode
 from uav_agent.ros.rosconv import fill_episode_report
 from uav_common import qos, topics
 

@@ -8,35 +8,9 @@ own process, driven in lock-step through ``sim/reset`` and the contract topics b
 from pathlib import Path
 import tempfile
 
-import numpy as np
-
 from uav_agent.errors import ObservationTimeout
-from uav_agent.evaluation.protocol import TrajectoryRecorder
-from uav_agent.task import EndReason, TaskConfig
-
-
-def fly_episode(stepper, policy, recorder, spec, scenario, episode):
-    """Fly one :class:`EpisodeSpec` through ``stepper``; returns its EpisodeTrajectory.
-
-    The one lock-step episode loop over ROS: the graph evaluation and the ``policy`` and ``pid``
-    nodes fly it. ``scenario`` None: the sim's (from its status).
-    """
-    state = stepper.reset(seed=spec.seed, start=spec.start, target=spec.target)
-    scenario = state.scenario if scenario is None else scenario
-    recorder.start(state)
-    policy.reset(state)
-    reason = EndReason.NONE
-    pwm = np.zeros(4, dtype=np.float32)
-    while reason == EndReason.NONE:
-        np.clip(policy.act(state), 0.0, 100.0, out=pwm)
-        stepper.send(pwm)
-        try:
-            state = stepper.receive()
-        except ObservationTimeout:
-            reason = EndReason.OBSERVATION_TIMEOUT
-            break
-        reason = recorder.add(pwm, state)
-    return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
+from uav_agent.evaluation.protocol import fly_episode, TrajectoryRecorder
+from uav_agent.task import TaskConfig
 
 
 def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), scenario='SC0',
