@@ -19,6 +19,7 @@
     sampler: discretized_uniform
     imu_noise_std: 0.0
     motor_lag: false
+    command_delay_s: 0.0      # [s] actuation delay: the previous command acts this long
     seed: -1                  # -1 = fresh entropy; the agent reseeds through sim/reset
     real_time_factor: 1.0     # realtime mode only
     command_timeout: 0.5      # [s sim] realtime mode: stale command cut to zero PWM

@@ -32,14 +32,18 @@ def test_core_does_not_import_rclpy():
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
-def test_each_new_odom_answers_with_the_newest_of_every_topic_whatever_its_stamp():
+def test_an_odom_waits_for_same_time_data_then_takes_the_newest_of_every_topic():
     odom, imu, _, _, _ = _msgs()
-    latest = LatestObservation(realtime_topics(), 0.25, (0.0, 0.0, 1.7))
-    # imu at a higher rate than odom, its stamps never equal odom's
-    imu.angular_velocity.x = 0.5
-    assert latest.add(topics.IMU, _stamped(imu, 990), now=0.00) is None
+    latest = LatestObservation(realtime_topics(), 0.25, (0.0, 0.0, 1.7), sync_wait_s=0.005)
+    # a sim: odom first, imu with the same stamp right after; the step is answered at the imu,
+    # with the imu of that stamp (not the one of the step before)
+    imu.angular_velocity.x = 0.1
+    latest.add(topics.IMU, _stamped(imu, 900), now=0.00)
     odom.pose.pose.position.x = 1.0
-    state = latest.add(topics.ODOM, _stamped(odom, 1000), now=0.01, last_command=[50] * 4)
+    assert latest.add(topics.ODOM, _stamped(odom, 1000), now=0.01) is None
+    assert latest.poll(0.012) is None                            # within the sync wait
+    imu.angular_velocity.x = 0.5
+    state = latest.add(topics.IMU, _stamped(imu, 1000), now=0.013, last_command=[50] * 4)
     assert state is not None and state.stamp_ns == 1000       # the command answers odom's stamp
     assert state.angular_velocity[0] == 0.5 and state.position[0] == 1.0
     np.testing.assert_array_equal(state.last_command, np.full(4, 50, np.float32))
@@ -48,24 +52,35 @@ def test_each_new_odom_answers_with_the_newest_of_every_topic_whatever_its_stamp
     np.testing.assert_array_equal(state.target, [0.0, 0.0, 1.7])
     assert np.all(np.isinf(state.ranges))
     assert state.distance_to_target == pytest.approx(np.hypot(1.0, 1.7), rel=1e-6)
+    # a slower imu (stamped before the odometry): answered after the sync wait, newest imu
+    assert latest.add(topics.ODOM, _stamped(odom, 2000), now=0.05) is None
+    assert latest.poll(0.052) is None
+    state = latest.poll(0.056)
+    assert state is not None and state.stamp_ns == 2000 and latest.waited == 1
     # a repeated or older odom is not a new step
-    assert latest.add(topics.ODOM, _stamped(odom, 1000), now=0.02) is None
-    assert latest.add(topics.ODOM, _stamped(odom, 900), now=0.02) is None
-    assert latest.old == 2 and latest.answered == 1
+    assert latest.add(topics.ODOM, _stamped(odom, 2000), now=0.06) is None
+    assert latest.add(topics.ODOM, _stamped(odom, 900), now=0.06) is None
+    assert latest.poll(0.1) is None
+    assert latest.old == 2 and latest.answered == 2
 
 
 def test_a_stale_required_topic_leaves_the_odom_unanswered_and_is_named():
     odom, imu, *_ = _msgs()
     latest = LatestObservation(realtime_topics(), 0.25, (0.0, 0.0, 1.7))
     assert latest.stale(0.0) == (topics.ODOM, topics.IMU)        # nothing yet
-    latest.add(topics.IMU, _stamped(imu, 1), now=0.0)
+    latest.add(topics.IMU, _stamped(imu, 2), now=0.0)
     assert latest.add(topics.ODOM, _stamped(odom, 2), now=0.1) is not None
-    # imu stops: 0.3 s later odom alone is not a complete observation
+    # imu stops: 0.3 s later odom alone is not a complete observation, not even after the wait
     assert latest.add(topics.ODOM, _stamped(odom, 3), now=0.3) is None
-    assert latest.stale(0.3) == (topics.IMU,) and latest.incomplete == 1
-    latest.add(topics.IMU, _stamped(imu, 4), now=0.31)
+    assert latest.poll(0.31) is None
+    assert latest.stale(0.31) == (topics.IMU,) and latest.incomplete == 1
+    latest.add(topics.IMU, _stamped(imu, 5), now=0.31)
     assert latest.add(topics.ODOM, _stamped(odom, 5), now=0.32) is not None
     assert latest.stale(0.32) == ()
+    # an odometry superseded before its data came is counted too
+    latest.add(topics.ODOM, _stamped(odom, 6), now=0.33)
+    latest.add(topics.ODOM, _stamped(odom, 7), now=0.34)
+    assert latest.incomplete == 2
 
 
 def test_status_and_target_are_used_when_published_and_rangers_when_required():
@@ -75,17 +90,18 @@ def test_status_and_target_are_used_when_published_and_rangers_when_required():
     status.episode_id, status.collision, status.inside_arena = 7, True, False
     target.point.x, target.point.y, target.point.z = 3.0, 2.0, 1.0
     for topic, msg in ((topics.IMU, imu), (topics.STATUS, status), (topics.TARGET, target)):
-        latest.add(topic, _stamped(msg, 5), now=0.0)
+        latest.add(topic, _stamped(msg, 7), now=0.0)
     assert latest.add(topics.ODOM, _stamped(odom, 6), now=0.0) is None     # range required
-    latest.add(topics.RANGE, _stamped(rng, 5), now=0.0)
+    assert latest.poll(0.01) is None
+    latest.add(topics.RANGE, _stamped(rng, 7), now=0.0)
     state = latest.add(topics.ODOM, _stamped(odom, 7), now=0.0)
     assert state.episode_id == 7 and state.collision and not state.inside_arena
     np.testing.assert_array_equal(state.target, [3.0, 2.0, 1.0])
     np.testing.assert_allclose(state.ranges, np.arange(10) / 10, rtol=1e-6)
     # a target holds until replaced (a mission source publishes it once); a stale status
     # falls back to "no status"
-    latest.add(topics.IMU, _stamped(imu, 8), now=1.0)
-    latest.add(topics.RANGE, _stamped(rng, 8), now=1.0)
+    latest.add(topics.IMU, _stamped(imu, 9), now=1.0)
+    latest.add(topics.RANGE, _stamped(rng, 9), now=1.0)
     state = latest.add(topics.ODOM, _stamped(odom, 9), now=1.0)
     np.testing.assert_array_equal(state.target, [3.0, 2.0, 1.0])
     assert state.episode_id == 1 and not state.collision
@@ -100,6 +116,8 @@ def test_bad_settings_are_refused_naming_them():
         LatestObservation(realtime_topics(), 0.0, (0, 0, 1))
     with pytest.raises(ValueError, match='default_target'):
         LatestObservation(realtime_topics(), 0.1, (0, 0))
+    with pytest.raises(ValueError, match='sync_wait_s'):
+        LatestObservation(realtime_topics(), 0.1, (0, 0, 1), sync_wait_s=0.2)
 
 
 def test_latency_stats():

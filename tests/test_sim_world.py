@@ -185,3 +185,27 @@ def test_core_import_does_not_import_rclpy():
     code = ('import sys, uav_sim.world, uav_sim.airframe, uav_sim.scene, uav_common.convert, '
             'uav_common.lockstep; assert "rclpy" not in sys.modules, "rclpy imported"')
     subprocess.run([sys.executable, '-c', code], check=True, timeout=60)
+
+
+def test_command_delay_holds_the_previous_command_for_part_of_the_step():
+    """command_delay_s = 0.025 s at 240 Hz: 6 of the 12 substeps still apply the previous
+    command (here the reset's zero), so full thrust gains about half the vertical speed."""
+    up = np.full(4, 100.0)
+    speeds = {}
+    for delay in (0.0, 0.025):
+        with World(WorldConfig(rangers=False, command_delay_s=delay), seed=0) as w:
+            w.reset(start=START)
+            s1 = w.step(up)
+            s2 = w.step(up)
+            speeds[delay] = (s1.linear_velocity[2], s2.linear_velocity[2])
+    g = 9.81
+    a_full = (speeds[0.0][1] - speeds[0.0][0]) / 0.05          # full-thrust acceleration
+    a_zero = 4 * 0.13894 / 0.10 - g                              # T(0) per rotor, mass 0.1
+    expected = 0.025 * a_zero + 0.025 * a_full                   # half a step of each
+    assert speeds[0.025][0] == pytest.approx(expected, rel=0.02)
+    assert speeds[0.0][0] == pytest.approx(0.05 * a_full, rel=0.02)
+    # from the second step on both hold full thrust: the same acceleration
+    assert speeds[0.025][1] - speeds[0.025][0] == pytest.approx(speeds[0.0][1] - speeds[0.0][0],
+                                                                rel=1e-6)
+    with pytest.raises(ValueError, match='command_delay_s'):
+        WorldConfig(command_delay_s=0.05)

@@ -8,10 +8,14 @@ every topic and defines:
 
 - **trigger**: ``odom``. Every new odometry message (stamp newer than the last one answered) is
   one control step; the command answers it and carries its stamp.
-- **complete**: at the trigger, every *required* topic has delivered a message within the last
-  ``stale_after_s`` seconds (receive time, the caller's monotonic clock, so no clock
-  synchronisation is needed). The state is built from the newest message of each topic,
-  whatever its stamp. An incomplete trigger is counted and left unanswered.
+- **complete**: every *required* topic has a message stamped no earlier than the odometry
+  (same-time data: a sim publishes imu right after odom with the same stamp, a fast IMU soon
+  after), or ``sync_wait_s`` (5 ms) passed since the odometry came, whichever is first (a slower
+  topic, e.g. rangers at 10 Hz, then costs that wait); and every required topic delivered
+  within the last ``stale_after_s`` seconds (receive time, the caller's monotonic clock, so no
+  clock synchronisation is needed). The state takes the newest message of each topic. An
+  odometry that stays incomplete is counted (``incomplete``) and left unanswered; a newer one
+  supersedes it.
 - **optional** topics are used when present: ``status`` (sim only: episode, collision, arena;
   fresh within ``stale_after_s``, otherwise episode 1, no collision, inside the arena) and
   ``target`` (from a mission source; the newest one holds until replaced; before any, the
@@ -24,7 +28,7 @@ every topic and defines:
 Example::
 
     latest = LatestObservation(realtime_topics(rangers=False, codes=False), 0.25, (0, 0, 1.7))
-    # in each subscription callback of topic `name`:
+    # in each subscription callback of topic `name`, and from a timer with poll(now):
     state = latest.add(name, msg, time.monotonic(), last_command=pwm)
     if state is not None:
         publish(act(state), stamp=state.stamp_ns)
@@ -55,11 +59,12 @@ def realtime_topics(rangers=False, codes=False):
 class LatestObservation:
     """Newest message per topic; a StepState per new trigger when complete (module doc)."""
 
-    def __init__(self, required, stale_after_s, default_target):
+    def __init__(self, required, stale_after_s, default_target, sync_wait_s=0.005):
         """Keep the newest message of each topic of ``required`` (:func:`realtime_topics`).
 
         ``stale_after_s`` [s] > 0; ``default_target``: (3,) [m, world ENU] until a ``target``
-        message arrives.
+        message arrives; ``sync_wait_s`` [s] >= 0: how long an odometry waits for same-time
+        data of the other required topics.
         """
         required = tuple(required)
         bad = [t for t in required if t not in _KWARG]
@@ -70,6 +75,10 @@ class LatestObservation:
             raise ValueError(f'LatestObservation: required must include {missing}')
         if not stale_after_s > 0:
             raise ValueError(f'stale_after_s={stale_after_s}: must be > 0')
+        if not 0 <= sync_wait_s < stale_after_s:
+            raise ValueError(f'sync_wait_s={sync_wait_s}: must be in [0, stale_after_s)')
+        self.sync_wait_s = float(sync_wait_s)
+        self._pending = None          # (stamp, receive time) of an odometry not yet answered
         self.required = required
         self.topics = tuple(dict.fromkeys(required + OPTIONAL + (topics.RANGE,)))
         """Every topic to subscribe to (required first)."""
@@ -87,16 +96,13 @@ class LatestObservation:
         """Triggers left unanswered because a required topic was missing or stale."""
         self.old = 0
         """Trigger messages not newer than the last answered one (reordered or repeated)."""
+        self.waited = 0
+        """Triggers answered after ``sync_wait_s`` without same-time data of every topic."""
 
     def stale(self, now):
         """Return the required topics missing or received over ``stale_after_s`` before ``now``."""
         return tuple(t for t in self.required
                      if t not in self._at or now - self._at[t] > self.stale_after_s)
-
-    def age(self, now):
-        """Seconds since the newest required message arrived (inf before any)."""
-        times = [self._at[t] for t in self.required if t in self._at]
-        return now - max(times) if times else float('inf')
 
     def add(self, topic, msg, now, last_command=None):
         """Hand in a message received at ``now`` [s]; returns a StepState or None (module doc).
@@ -107,15 +113,37 @@ class LatestObservation:
             return None
         self._msg[topic] = msg
         self._at[topic] = now
-        if topic != TRIGGER:
+        if topic == TRIGGER:
+            stamp = stamp_to_ns(msg.header.stamp)
+            if self.last_stamp_ns is not None and stamp <= self.last_stamp_ns:
+                self.old += 1
+                return None
+            if self._pending is not None:      # superseded before its data came
+                self.incomplete += 1
+            self._pending = (stamp, now)
+        if self._pending is None:
             return None
-        stamp = stamp_to_ns(msg.header.stamp)
-        if self.last_stamp_ns is not None and stamp <= self.last_stamp_ns:
-            self.old += 1
+        return self._answer(now, last_command, force=False)
+
+    def poll(self, now, last_command=None):
+        """Answer a waiting odometry ``sync_wait_s`` after it came (the newest of each topic).
+
+        Call it from a timer faster than ``sync_wait_s``; returns a StepState or None.
+        """
+        if self._pending is None or now - self._pending[1] < self.sync_wait_s:
             return None
+        return self._answer(now, last_command, force=True)
+
+    def _answer(self, now, last_command, force):
+        stamp = self._pending[0]
         if self.stale(now):
-            self.incomplete += 1
+            if force:
+                self.incomplete += 1
+                self._pending = None
             return None
+        if not force and any(stamp_to_ns(self._msg[t].header.stamp) < stamp
+                             for t in self.required if t != TRIGGER):
+            return None                         # same-time data still on its way
         fresh = {t: m for t, m in self._msg.items()
                  if t == topics.TARGET or now - self._at[t] <= self.stale_after_s}
         kwargs = {_KWARG[t]: m for t, m in fresh.items()}
@@ -125,7 +153,10 @@ class LatestObservation:
         state = state_from_messages(**kwargs, last_command=last_command, same_stamp=False,
                                     default_target=self.default_target)
         self.last_stamp_ns = stamp
+        self._pending = None
         self.answered += 1
+        if force:
+            self.waited += 1
         return state
 
     def reset(self):
@@ -133,6 +164,7 @@ class LatestObservation:
         self._msg.clear()
         self._at.clear()
         self.last_stamp_ns = None
+        self._pending = None
 
 
 class LatencyStats:

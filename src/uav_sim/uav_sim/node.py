@@ -83,6 +83,8 @@ PARAMETERS = {
     'imu_noise_std': (0.0, 'IMU white-noise std [rad/s and m/s^2]',
                       dict(float_range=(0.0, 10.0))),
     'motor_lag': (False, 'First-order motor lag (airframe time constant)', {}),
+    'command_delay_s': (0.0, 'Actuation delay [s]: the previous command acts this long into '
+                             'each step', dict(float_range=(0.0, 1.0))),
     'seed': (-1, 'Seed of the world RNG; -1 = fresh entropy', dict(int_range=(-1, 2**31 - 1))),
     'mode': (qos.LOCKSTEP, 'Stepping mode', dict(choices=qos.MODES)),
     'real_time_factor': (1.0, 'realtime mode: sim seconds per wall second',
@@ -130,7 +132,7 @@ def _make_node():
                 cameras=p['cameras'], ray_count=p['ray_count'], ranger_fov=p['ranger_fov'],
                 image_size=p['image_size'], camera_fov_deg=p['camera_fov_deg'],
                 sampler=p['sampler'], imu_noise_std=p['imu_noise_std'],
-                motor_lag=p['motor_lag'])
+                motor_lag=p['motor_lag'], command_delay_s=p['command_delay_s'])
             self._world = World(config, seed=p['seed'] if p['seed'] >= 0 else None)
             self._command_timeout_ns = int(p['command_timeout'] * 1e9)
             self._warn_after = float(p['lockstep_warn_after'])

@@ -74,6 +74,10 @@ class WorldConfig:
     """Std of white noise added to IMU rates [rad/s] and specific force [m/s^2]."""
     motor_lag: bool = False
     """First-order motor lag with the airframe's time constant (off in the thesis)."""
+    command_delay_s: float = 0.0
+    """Actuation delay [s]: a step's command acts this long after the step starts, the previous
+    command until then (transport + ESC delay of real hardware; 0 in the thesis). Rounded to
+    whole physics substeps; must be shorter than one control period."""
 
     def __post_init__(self):
         """Check rates, divisibility and ranges; raise ValueError naming the numbers."""
@@ -99,6 +103,9 @@ class WorldConfig:
             raise ValueError(f'camera_fov_deg={self.camera_fov_deg} must be in (0, 180)')
         if not (self.imu_noise_std >= 0):
             raise ValueError(f'imu_noise_std={self.imu_noise_std} must be >= 0')
+        if not (0 <= self.command_delay_s < 1.0 / self.control_hz):
+            raise ValueError(f'command_delay_s={self.command_delay_s} must be in [0, '
+                             f'{1.0 / self.control_hz}) s (one control period)')
 
 
 @dataclass(frozen=True)
@@ -151,6 +158,7 @@ class World:
         tau = af.motor_time_constant
         lag = cfg.motor_lag and tau > 0
         self._lag_alpha = (1.0 - math.exp(-self._dt_phys / tau)) if lag else 1.0
+        self._delay_substeps = int(round(cfg.command_delay_s * cfg.physics_hz))
         self._gravity = np.array([0.0, 0.0, -GRAVITY])
         self._cid = pb.connect(pb.DIRECT)
         if self._cid < 0:
@@ -357,13 +365,18 @@ class World:
         contacts = pb.getContactPoints
         collision = ''
         lagged = self._lag_alpha < 1.0
+        delay = self._delay_substeps
+        prev = self._pwm
         if not lagged:
-            force, torque = self._wrench(pwm)
+            force, torque = self._wrench(prev if delay else pwm)
         last = self.substeps - 1
         for k in range(self.substeps):
+            held = prev if k < delay else pwm      # the delayed command acts from substep delay
             if lagged:
-                self._pwm_eff += self._lag_alpha * (pwm - self._pwm_eff)
+                self._pwm_eff += self._lag_alpha * (held - self._pwm_eff)
                 force, torque = self._wrench(self._pwm_eff)
+            elif delay and k == delay:
+                force, torque = self._wrench(pwm)
             apply_f(body, -1, force, origin, link, physicsClientId=cid)
             apply_t(body, -1, torque, link, physicsClientId=cid)
             if k == last:

@@ -1,12 +1,26 @@
 """Parameters that several agent nodes declare, declared once here (imports rclpy)."""
+from dataclasses import dataclass
+
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 
 #: the SC0 target of the thesis [m, world ENU]; a real-time target until a ``target`` arrives
 DEFAULT_TARGET = (0.0, 0.0, 1.7)
 
 
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """The real-time parameters of the ``policy`` and ``pid`` nodes."""
+
+    stale_after_s: float
+    """A required topic older than this [s] stops the commands."""
+    target: tuple
+    """Target [m, world ENU] until a ``target`` message arrives, (3,)."""
+    sync_wait_s: float
+    """How long an odometry waits for same-time data of the other required topics [s]."""
+
+
 def declare_realtime_parameters(node, p=None):
-    """Declare ``stale_after_s`` and ``target`` on ``node``; return (stale_after_s, target).
+    """Declare ``stale_after_s``, ``sync_wait_s`` and ``target``; return RealtimeSettings.
 
     ``p``: the node's declaring function (default :func:`declarer`).
     """
@@ -14,11 +28,16 @@ def declare_realtime_parameters(node, p=None):
     stale = p('stale_after_s', 0.25, 'real-time: a required topic older than this [s] stops '
               'the commands (the driver\'s command timeout then cuts the motors)',
               floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)])
+    sync = p('sync_wait_s', 0.005, 'real-time: an odometry waits this long [s] for same-time '
+             'data of the other required topics, then takes the newest',
+             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)])
     target = list(p('target', list(DEFAULT_TARGET), 'real-time: target [m, world ENU] until a '
                     'target message arrives'))
     if len(target) != 3:
         raise ValueError(f'parameter target={target}: expected [x, y, z]')
-    return float(stale), tuple(float(v) for v in target)
+    if not sync < stale:
+        raise ValueError(f'parameter sync_wait_s={sync} must be below stale_after_s={stale}')
+    return RealtimeSettings(float(stale), tuple(float(v) for v in target), float(sync))
 
 
 def declarer(node):

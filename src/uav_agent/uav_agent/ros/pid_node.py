@@ -67,7 +67,7 @@ class PidNode(Node):
                             'rate in real time)')
         self.mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
         self.episodes, self.seed, self.timeout_s = declare_lockstep_parameters(self, p)
-        self.stale_after_s, self.target = declare_realtime_parameters(self, p)
+        self.realtime = declare_realtime_parameters(self, p)
         reject_unknown_parameters(self)
         if self.mode not in qos.MODES:
             raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
@@ -83,7 +83,7 @@ def _spin(node: PidNode):
     if node.mode == qos.LOCKSTEP:
         return episodes.fly_lockstep(node, node.policy, required_topics('SC0'), TaskConfig(),
                                      node.episodes, node.seed, node.timeout_s)
-    return realtime.run(node, node.policy, realtime_topics(), node.stale_after_s, node.target)
+    return realtime.run(node, node.policy, realtime_topics(), node.realtime)
 
 
 def main(args=None):

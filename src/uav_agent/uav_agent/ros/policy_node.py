@@ -36,7 +36,7 @@ class PolicyNode(Node):
         self.ckpt = p('checkpoint', '', 'actor checkpoint: a packaged name (sc0) or a path')
         self.mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
         self.episodes, self.seed, self.timeout_s = declare_lockstep_parameters(self, p)
-        self.stale_after_s, self.target = declare_realtime_parameters(self, p)
+        self.realtime = declare_realtime_parameters(self, p)
         reject_unknown_parameters(self)
         if self.mode not in qos.MODES:
             raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
@@ -58,7 +58,7 @@ def _spin(node: PolicyNode):
                                      node.episodes, node.seed, node.timeout_s)
     required = realtime_topics(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage],
                                codes=needs_images(stage))
-    return realtime.run(node, node.policy, required, node.stale_after_s, node.target)
+    return realtime.run(node, node.policy, required, node.realtime)
 
 
 def main(args=None):

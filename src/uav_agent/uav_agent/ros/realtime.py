@@ -5,8 +5,9 @@ Nothing here waits for the vehicle and nothing resets it (real hardware cannot t
 
 - Subscriptions are best-effort (depth 5), so they match best-effort and reliable publishers
   alike; the command publisher is reliable (it matches both kinds of subscriber).
-- Each new ``odom`` message is a control step; when every required topic is fresh
-  (:class:`uav_common.realtime.LatestObservation`), the policy answers it at once with a
+- Each new ``odom`` message is a control step; as soon as the other required topics brought
+  same-time data (or ``sync_wait_s`` passed) and all are fresh
+  (:class:`uav_common.realtime.LatestObservation`), the policy answers it with a
   ``motors/command`` stamped like it, so the agent commands at the driver's odometry rate.
 - Watchdog: while a required topic is missing or older than ``stale_after_s`` the node
   publishes nothing (it logs once, naming the topics), so the driver's own command timeout cuts
@@ -37,14 +38,18 @@ SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 class RealtimeRunner:
     """Subscriptions, watchdog and command publisher around one policy (module doc)."""
 
-    def __init__(self, node, policy, required, stale_after_s, default_target,
-                 report_every_s=10.0):
-        """``policy``: reset(state) / act(state) -> PWM (4,) (uav_agent.evaluation.protocol)."""
+    def __init__(self, node, policy, required, settings, report_every_s=10.0):
+        """Subscribe, start the watchdog and the sync poll, warm the policy up.
+
+        ``policy``: reset(state) / act(state) -> PWM (4,) (uav_agent.evaluation.protocol);
+        ``settings``: :class:`uav_agent.ros.params.RealtimeSettings`.
+        """
         from uav_msgs.msg import MotorCommand
         self.node = node
         self.policy = policy
         policy.warm_up()
-        self.latest = LatestObservation(required, stale_after_s, default_target)
+        self.latest = LatestObservation(required, settings.stale_after_s, settings.target,
+                                        settings.sync_wait_s)
         self.receive_to_publish = LatencyStats()
         self.stamp_to_publish = LatencyStats()
         self._cmd = MotorCommand()
@@ -57,12 +62,15 @@ class RealtimeRunner:
                                                SUBSCRIPTION_QOS)
                       for t in self.latest.topics]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(min(0.1, stale_after_s / 2), self._watchdog, clock=steady)
+        node.create_timer(min(0.1, settings.stale_after_s / 2), self._watchdog, clock=steady)
+        if settings.sync_wait_s > 0:
+            node.create_timer(max(0.001, settings.sync_wait_s / 2), self._poll, clock=steady)
         if report_every_s > 0:
             node.create_timer(report_every_s, self.report, clock=steady)
         node.get_logger().info(
             f'real-time: answering each odom when {list(required)} are fresh (< '
-            f'{stale_after_s:.2f} s); default target {list(self.latest.default_target)}')
+            f'{settings.stale_after_s:.2f} s), waiting up to {settings.sync_wait_s * 1e3:.1f} '
+            f'ms for same-time data; default target {list(self.latest.default_target)}')
 
     def _callback(self, topic):
         def on_message(msg):
@@ -71,6 +79,12 @@ class RealtimeRunner:
             if state is not None:
                 self._answer(state, now)
         return on_message
+
+    def _poll(self):
+        now = time.monotonic()
+        state = self.latest.poll(now, last_command=self._last)
+        if state is not None:
+            self._answer(state, now)
 
     def _answer(self, state, received):
         episode = state.episode_id
@@ -114,15 +128,15 @@ class RealtimeRunner:
         lat = self.receive_to_publish.describe('latency receive->publish')
         stamp = self.stamp_to_publish.describe('stamp->publish')
         (logger or self.node.get_logger()).info(
-            f'real-time: {self.latest.answered} commands, {self.latest.incomplete} incomplete '
-            f'observations; {lat}; {stamp}')
+            f'real-time: {self.latest.answered} commands ({self.latest.waited} after the sync '
+            f'wait), {self.latest.incomplete} incomplete observations; {lat}; {stamp}')
 
 
-def run(node, policy, required, stale_after_s, default_target):
+def run(node, policy, required, settings):
     """Spin ``node`` with a :class:`RealtimeRunner` until shutdown; log the latencies; 0."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    runner = RealtimeRunner(node, policy, required, stale_after_s, default_target)
+    runner = RealtimeRunner(node, policy, required, settings)
     ex = SingleThreadedExecutor(context=node.context)
     ex.add_node(node)
     try:
