@@ -17,11 +17,11 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 mkdir -p "$STAMP_DIR"
 
-req_hash=$(hash_of requirements.txt)
+req_hash=$(hash_of requirements.txt requirements-dev.txt)
 if [ "$(cat "$STAMP_DIR/requirements" 2>/dev/null)" != "$req_hash" ]; then
-  log "installing requirements.txt (torch is the CPU wheel pinned there)"
+  log "installing requirements-dev.txt (runtime + tests; torch is the CPU wheel pinned there)"
   # (the local wheel mirrors print one warning per package they lack: filtered out)
-  "$VENV/bin/pip" install --disable-pip-version-check -q -r requirements.txt 2>&1 \
+  "$VENV/bin/pip" install --disable-pip-version-check -q -r requirements-dev.txt 2>&1 \
     | { grep -v "^WARNING: Location 'file://" || true; }
   [ "${PIPESTATUS[0]}" -eq 0 ] || { log "pip install failed"; exit 1; }
   echo "$req_hash" > "$STAMP_DIR/requirements"

@@ -156,13 +156,38 @@ def _summary(rows):
                                          or [np.nan]))}
 
 
+def plot(results, policy, starts, path):
+    """Bar chart of the hover error per condition, survival written beside each bar."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    names = list(results)
+    errors = [results[n]['hover_error'] for n in names]
+    ax.barh(names, errors, color='tab:blue')
+    for i, n in enumerate(names):
+        ax.text(errors[i], i, f' {results[n]["survival"] * 100:.0f} % survived', va='center',
+                fontsize=8)
+    ax.set_xlim(0, max(errors) * 1.4)
+    ax.invert_yaxis()
+    ax.set_xlabel('hover error, last 2.5 s [m]')
+    ax.set_title(f'{policy}: lock-step training, real-time flight ({starts} fresh SC0 starts)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main():
     """Run every condition; print the table; write JSON and PNG."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--policy', default='sc0')
     ap.add_argument('--starts', type=int, default=10)
     ap.add_argument('--out', default=str(ROOT / 'docs/figures/sim_to_real'))
+    ap.add_argument('--plot-only', action='store_true', help='redraw <out>.png from <out>.json')
     args = ap.parse_args()
+    if args.plot_only:
+        data = json.loads(Path(args.out + '.json').read_text())
+        plot(data['results'], data['policy'], data['starts'], args.out + '.png')
+        return 0
     from uav_agent.loop import continuous_starts
     starts = continuous_starts(args.starts)
     results = {'lock-step, in-process (trained so)': _summary(_lockstep_reference(args.policy,
@@ -179,21 +204,7 @@ def main():
     Path(args.out + '.json').write_text(json.dumps({'policy': args.policy,
                                                     'starts': args.starts,
                                                     'results': results}, indent=2))
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 3.6))
-    names = list(results)
-    ax.barh(names, [results[n]['hover_error'] for n in names], color='tab:blue')
-    for i, n in enumerate(names):
-        ax.text(results[n]['hover_error'], i, f' {results[n]["survival"] * 100:.0f} % survived',
-                va='center', fontsize=8)
-    ax.invert_yaxis()
-    ax.set_xlabel('hover error, last 2.5 s [m]')
-    ax.set_title(f'{args.policy}: lock-step training, real-time flight ({args.starts} fresh '
-                 f'SC0 starts)')
-    fig.tight_layout()
-    fig.savefig(args.out + '.png', dpi=110)
+    plot(results, args.policy, args.starts, args.out + '.png')
     return 0
 
 

@@ -44,6 +44,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-2000:]
     assert '4 episodes, survival 100.0 %' in res.stdout and 'steady error' in res.stdout
+    assert 'evaluate: 4/4 episodes' in res.stderr and 'ETA 0 s' in res.stderr   # progress
     report = (tmp_path / 'r' / 'report.md').read_text()
     assert '4 continuous' in report and 'sc0' in report
     bad = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy', 'sc9',

@@ -217,3 +217,22 @@ def test_trainer_reports_a_dead_sim_within_5_s_naming_it(spawn, tmp_path):
     assert rc == 1 and 'training finished (the graph exited' in out, out[-3000:]
     assert 'observation timeout' not in out             # not mistaken for a slow step
     assert (tmp_path / 'runs' / 'nosim' / 'trainer.pt').is_file()   # checkpointed on the way
+
+
+@pytest.mark.ros
+def test_trainer_finds_its_configuration_in_share_without_the_workspace(tmp_path):
+    """A real install: UAV_WS unset, run from elsewhere; the trainer's config, its graph and
+    the graph's parameter files (recorder.yaml of uav_common) come from share/<pkg>/config."""
+    import os
+    import subprocess
+    env = {k: v for k, v in os.environ.items() if k != 'UAV_WS'}
+    proc = subprocess.run([TRAINER, '--ros-args', '-p', 'time_budget_s:=20', '-p',
+                           'final_eval_starts:=0', '-p', 'eval_every_steps:=0'],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-4000:]
+    share = 'install/uav_agent/share/uav_agent/config'
+    assert f'{share}/trainer_sc0.yaml' in out and f'{share}/graph_sc0.yaml' in out, out[-3000:]
+    assert 'training finished (time budget)' in out
+    # the recorder found recorder.yaml through uav_common's share (else the launch fails)
+    assert any((tmp_path / 'bags').glob('*/*.mcap'))

@@ -330,3 +330,5 @@ def test_a_recorded_pid_run_has_every_command_in_its_bag(spawn, tmp_path):
     info = bag_info(tmp_path / 'bags' / 'pid')
     assert info.topics['/rec/motors/command'].message_count == sum(steps)
     assert info.topics['/rec/odom'].message_count == sum(steps) + 2     # + the two step-0s
+    # the recorder's helper node is not renamed by the launcher's __node remap
+    assert 'Publisher already registered' not in launch.output, launch.output[-3000:]

@@ -10,6 +10,7 @@ NODES = {
     'policy': ROOT / 'install/uav_agent/lib/uav_agent/policy',
     'pid': ROOT / 'install/uav_agent/lib/uav_agent/pid',
     'encoder': ROOT / 'install/uav_encoder/lib/uav_encoder/encoder_node',
+    'contract_check': ROOT / 'install/uav_common/lib/uav_common/contract_check',
 }
 
 
@@ -18,7 +19,7 @@ NODES = {
 def test_node_exits_naming_an_unknown_parameter(spawn, name, tmp_path):
     # a typo of a real parameter: 'total_step' for the trainer's total_steps, etc.
     typo = {'trainer': 'total_step', 'policy': 'checkpiont', 'pid': 'episode',
-            'encoder': 'code_sise'}[name]
+            'encoder': 'code_sise', 'contract_check': 'duration'}[name]
     proc = spawn([str(NODES[name]), '--ros-args', '-r', '__ns:=/typo', '-p', f'{typo}:=3'],
                  cwd=tmp_path)
     assert proc.wait(60) != 0

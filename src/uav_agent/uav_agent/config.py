@@ -177,6 +177,20 @@ def agent_config_from_dict(data, source='<dict>'):
     return cfg
 
 
+def config_file(name):
+    """Path of ``config/<name>``: the workspace's (``UAV_WS``) if there, else the installed one.
+
+    The installed copy is ``share/uav_agent/config/<name>`` (found through the ament index).
+    """
+    import os
+    from pathlib import Path
+    ws = os.environ.get('UAV_WS')
+    if ws and (Path(ws) / 'config' / name).is_file():
+        return str(Path(ws) / 'config' / name)
+    from ament_index_python.packages import get_package_share_directory
+    return str(Path(get_package_share_directory('uav_agent')) / 'config' / name)
+
+
 def load_agent_config(path):
     """Read a YAML file into an :class:`AgentConfig` (errors name the file and key)."""
     try:

@@ -82,6 +82,23 @@ STAGES = {
 }
 #: groups that need camera images (and the encoder)
 IMAGE_GROUPS = frozenset(_IMAGES)
+
+
+def observation_bounds():
+    """Return (low, high) of the observation, (54,) float32 each.
+
+    Exact where the builder bounds a group (rotation matrix [-1, 1], rangers and the global
+    limit [0, 1]), the float32 range elsewhere.
+    """
+    big = np.finfo(np.float32).max
+    low = np.full(OBS_DIM, -big, dtype=np.float32)
+    high = np.full(OBS_DIM, big, dtype=np.float32)
+    low[SLICES['UAV_Rotation_Matrix']], high[SLICES['UAV_Rotation_Matrix']] = -1.0, 1.0
+    for name in ('UAV_Ultrasonic_Sensors', 'UAV_Global_Limit'):
+        low[SLICES[name]], high[SLICES[name]] = 0.0, 1.0
+    return low, high
+
+
 RANGE_MAX = 3.0
 LAYOUT_VERSION = 1
 

@@ -94,12 +94,29 @@ def _format_value(value):
     raise TypeError(type(value).__name__)
 
 
-def _find_file(path_text, base_dirs):
+def _find_file(path_text, base_dirs, package=None):
+    """Find a parameter file; None if it is nowhere.
+
+    Absolute, else beside the launch file (and the other ``base_dirs``), else, named without a
+    directory, in the node's installed ``share/<package>/config/``.
+    """
     p = Path(os.path.expandvars(os.path.expanduser(path_text)))
     if p.is_absolute():
         return p if p.is_file() else None
     for base in base_dirs:
         cand = Path(base) / p
+        if cand.is_file():
+            return cand.resolve()
+    if package and len(p.parts) == 1:
+        try:
+            from ament_index_python.packages import (get_package_share_directory,
+                                                     PackageNotFoundError)
+        except ImportError:
+            return None
+        try:
+            cand = Path(get_package_share_directory(package)) / 'config' / p
+        except PackageNotFoundError:
+            return None
         if cand.is_file():
             return cand.resolve()
     return None
@@ -157,7 +174,7 @@ def parse_launch(data, source='<string>', base_dirs=()):
         files, pairs = [], [(k, v) for k, v in common.items()]
         for j, entry in enumerate(params_in):
             if isinstance(entry, str):
-                found = _find_file(entry, base_dirs)
+                found = _find_file(entry, base_dirs, package=node.get('package'))
                 if found is None:
                     raise _err(source, f'{where}.parameters[{j}]', f'file not found: {entry}')
                 files.append(str(found))

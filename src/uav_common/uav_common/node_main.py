@@ -53,6 +53,14 @@ def report_bad_input(name, exc, argv=None):
     return EXIT_BAD_INPUT
 
 
+def _is_rcl_error(exc):
+    """Tell rcl's ``RCLError`` (a RuntimeError) by its name.
+
+    Its class lives in rclpy's private pybind11 module, which this project does not import.
+    """
+    return type(exc).__name__ == 'RCLError'
+
+
 def run_node(make_node, args=None, spin=None):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
@@ -67,14 +75,15 @@ def run_node(make_node, args=None, spin=None):
     """
     import os
     import rclpy
-    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
 
     argv = args if args is not None else sys.argv
     prog = os.path.basename(argv[0]) if argv else 'node'
     try:
         rclpy.init(args=argv)
-    except RCLError as exc:   # e.g. a malformed --params-file, a bad remap
+    except RuntimeError as exc:   # rcl's RCLError: e.g. a malformed --params-file, a bad remap
+        if not _is_rcl_error(exc):
+            raise
         return report_bad_input(prog, exc, argv)
     node = None
     try:
@@ -85,10 +94,10 @@ def run_node(make_node, args=None, spin=None):
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except RuntimeError as exc:
         # a node driving its own loop can publish just after SIGINT/SIGTERM shut the context
-        # down ("publisher's context is invalid"): that is a clean stop, not a failure
-        if rclpy.ok():
+        # down ("publisher's context is invalid", an RCLError): a clean stop, not a failure
+        if rclpy.ok() or not _is_rcl_error(exc):
             raise
     except _input_errors() as exc:
         return report_bad_input(node.get_name() if node is not None else prog, exc, argv)

@@ -90,6 +90,8 @@ class LatestObservation:
         self._at = {}                 # topic -> receive time of it [s]
         self.last_stamp_ns = None
         """Stamp of the last answered trigger [ns]."""
+        self.last_trigger_at = None
+        """Receive time of the last answered odometry [s, the caller's clock]."""
         self.answered = 0
         """Triggers turned into a state."""
         self.incomplete = 0
@@ -153,6 +155,7 @@ class LatestObservation:
         state = state_from_messages(**kwargs, last_command=last_command, same_stamp=False,
                                     default_target=self.default_target)
         self.last_stamp_ns = stamp
+        self.last_trigger_at = self._pending[1]
         self._pending = None
         self.answered += 1
         if force:

@@ -55,6 +55,23 @@ def _task_config(args, base=None):
     return dataclasses.replace(base, terminate_outside_arena=arena)
 
 
+def _progress(total, every_s=5.0):
+    """Return a progress callback: 'done/total episodes, elapsed, ETA' on stderr."""
+    t0 = time.monotonic()
+    last = [t0]
+
+    def report(i, _trajectory):
+        now = time.monotonic()
+        done = i + 1
+        if now - last[0] >= every_s or done == total:
+            last[0] = now
+            eta = (now - t0) / done * (total - done)
+            sys.stderr.write(f'evaluate: {done}/{total} episodes, {now - t0:.0f} s, '
+                             f'ETA {eta:.0f} s\n')
+            sys.stderr.flush()
+    return report
+
+
 def main(argv=None):
     """Entry point; returns the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
@@ -133,13 +150,15 @@ def main(argv=None):
             try:
                 trajs = run_through_graph(policy, specs, task, scenario=args.scenario,
                                           airframe=args.airframe, namespace=args.namespace,
-                                          launch=not args.attach)
+                                          launch=not args.attach,
+                                          progress=_progress(len(specs)))
             except ObservationTimeout as exc:
                 sys.stderr.write(f'evaluate: {exc}\n')
                 return 1
             where = 'ROS graph (sim_node in lock-step)'
         else:
-            trajs = protocol.run_in_process(policy, specs, world, task, encoder=encoder)
+            trajs = protocol.run_in_process(policy, specs, world, task, encoder=encoder,
+                                            progress=_progress(len(specs)))
             world.close()
             where = 'in-process World' + (' + encoder' if encoder is not None else '')
         corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''

@@ -2,24 +2,11 @@
 
 A plain module: nodes import it, it imports no node (no executable is a library of another).
 """
-import os
-from pathlib import Path
 import sys
 
+from uav_agent.config import config_file  # noqa: F401  (re-exported for the nodes)
 from uav_agent.observation import needs_images
 from uav_common import topics
-
-
-def config_file(name):
-    """Path of ``config/<name>``: the workspace's (``UAV_WS``) if there, else the installed one.
-
-    The installed copy is ``share/uav_agent/config/<name>`` (found through the ament index).
-    """
-    ws = os.environ.get('UAV_WS')
-    if ws and (Path(ws) / 'config' / name).is_file():
-        return str(Path(ws) / 'config' / name)
-    from ament_index_python.packages import get_package_share_directory
-    return str(Path(get_package_share_directory('uav_agent')) / 'config' / name)
 
 
 def required_topics(stage):

@@ -77,16 +77,16 @@ class RealtimeRunner:
             now = time.monotonic()
             state = self.latest.add(topic, msg, now, last_command=self._last)
             if state is not None:
-                self._answer(state, now)
+                self._answer(state)
         return on_message
 
     def _poll(self):
         now = time.monotonic()
         state = self.latest.poll(now, last_command=self._last)
         if state is not None:
-            self._answer(state, now)
+            self._answer(state)
 
-    def _answer(self, state, received):
+    def _answer(self, state):
         episode = state.episode_id
         if self._episode is None or episode != self._episode:
             self._episode = episode
@@ -103,7 +103,8 @@ class RealtimeRunner:
         fill_command(self._cmd, state.stamp_ns, self._pwm)
         self._pub.publish(self._cmd)
         self._last[:] = self._pwm
-        self.receive_to_publish.add(time.monotonic() - received)
+        # from the odometry's arrival: includes any wait for same-time data
+        self.receive_to_publish.add(time.monotonic() - self.latest.last_trigger_at)
         now_ns = self.node.get_clock().now().nanoseconds
         if now_ns > 0:
             self.stamp_to_publish.add((now_ns - state.stamp_ns) * 1e-9)

@@ -102,6 +102,7 @@ class TrainerNode(Node):
     def _config(self) -> AgentConfig:
         pr = self.params
         path = pr['config'] or config_file('trainer_sc0.yaml')
+        self.config_path = path
         cfg = load_agent_config(path)
         if pr['preset']:
             from uav_agent.config import to_dict
@@ -169,7 +170,7 @@ def _train(node: TrainerNode):
             graph_proc, bag, graph_file = launch_graph(
                 graph, run_dir, run_name, node.params['record'], cfg.seed, cfg.scenario,
                 cfg.airframe, bag_dir, append_bag=resume is not None)
-            log(f'launched the graph {graph_file} (launcher pid {graph_proc.pid})')
+            log(f'launched the graph {graph_file} (from {graph}; launcher pid {graph_proc.pid})')
         stepper = GraphStepper(node, executor, required_topics(cfg.observation.stage),
                                timeout_s=tc.observation_timeout_s,
                                background=node.params['background_spin'])
@@ -202,7 +203,8 @@ def _train(node: TrainerNode):
                                        on_episode=node.publish_report, resume=resume,
                                        run_name=run_name)
         log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
-            f'{session.learner.pwm_map.describe()}; run {session.dir}')
+            f'{session.learner.pwm_map.describe()}; config {node.config_path}; run '
+            f'{session.dir}')
 
         recorder = {'gone_at': None, 'checked': time.monotonic()}
 

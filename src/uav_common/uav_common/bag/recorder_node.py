@@ -99,8 +99,11 @@ class RecorderNode(Node):
         # topics would be discovered only once the run had started (their first messages lost).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if cfg.take_period_s > 0:
+            # without the command line's arguments: a launcher's `-r __node:=recorder` would
+            # rename this helper too ("Publisher already registered for node name")
             self._sub_node = Node(f'{self.get_name()}_subscriptions',
-                                  namespace=self.get_namespace(), context=self.context)
+                                  namespace=self.get_namespace(), context=self.context,
+                                  use_global_arguments=False, enable_rosout=False)
             self.create_timer(cfg.take_period_s, self._take_all, clock=steady)
         self._skipped = set()
         self.create_timer(cfg.discovery_period_s, self._discover, clock=steady)
