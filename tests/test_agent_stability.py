@@ -6,7 +6,8 @@ import torch
 
 from uav_agent import checkpoint
 from uav_agent.errors import AgentConfigError, CheckpointError
-from uav_agent.loop import continuous_starts, CORNER_ANGLES, corner_starts, evaluate
+from uav_agent.evaluation.protocol import evaluate
+from uav_agent.loop import continuous_starts, CORNER_ANGLES, corner_starts
 from uav_agent.sac import EnsembleLayerNorm, preset, SAC
 
 

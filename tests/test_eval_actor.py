@@ -24,7 +24,8 @@ def _actor_checkpoint(tmp_path, seed=5):
 
 def test_protocol_actor_scores_equal_the_trainer_evaluation(tmp_path):
     from uav_agent.evaluation import metrics, protocol
-    from uav_agent.loop import corner_starts, evaluate, WorldStepper
+    from uav_agent.evaluation.protocol import evaluate
+    from uav_agent.loop import corner_starts, WorldStepper
     from uav_agent.learner import make_task
     from uav_agent.session import make_world
     path, learner = _actor_checkpoint(tmp_path)

@@ -1,4 +1,7 @@
-"""The episode loop shared by the in-process path and the trainer node; corner evaluation.
+"""Training episodes, the start sets of the checks, the in-process stepper.
+
+The deterministic evaluation flies :func:`uav_agent.evaluation.protocol.fly_episode` (the one
+episode loop of checks, evaluation and deployment); :class:`EpisodeRunner` drives training.
 
 A *stepper* is the seam between the loop and a world: ``reset(seed, start, target) -> StepState``,
 ``send(pwm)`` (start the step), ``receive() -> StepState`` (the state after it). The in-process
@@ -144,54 +147,6 @@ class EvalResult:
     def success_rate(self):
         """Fraction of successful episodes."""
         return self.success / max(1, self.episodes)
-
-
-def evaluate(act_fn, stepper, task, pwm_map, starts):
-    """Run one deterministic episode per start; ``act_fn(obs) -> action (4,)``.
-
-    ``starts``: (position, rpy) tuples or :class:`SeededStart` (the world draws start and
-    target from the seed). An episode survives when it ends by the time limit (no collision,
-    not too far, in arena).
-    """
-    pwm = np.zeros(4, dtype=np.float32)
-    stats = []
-    steady = []
-    window = np.zeros(STEADY_WINDOW_STEPS)
-    for start in starts:
-        if isinstance(start, SeededStart):
-            state = stepper.reset(seed=start.seed)
-        else:
-            state = stepper.reset(start=start)
-        obs = task.reset(state)
-        n = 0
-        while True:
-            pwm_map.to_pwm(act_fn(obs), out=pwm)
-            stepper.send(pwm)
-            state = stepper.receive()
-            obs, _, terminated, truncated, _ = task.step(state)
-            window[n % STEADY_WINDOW_STEPS] = np.linalg.norm(state.target - state.position)
-            n += 1
-            if terminated or truncated:
-                break
-        steady.append(float(window[:min(n, STEADY_WINDOW_STEPS)].mean()))
-        stats.append(task.stats)
-    survived = sum(1 for s in stats if s.end_reason == EndReason.TIME_LIMIT)
-    reasons = {}
-    for s in stats:
-        reasons[s.end_reason.name] = reasons.get(s.end_reason.name, 0) + 1
-    md = [s.mean_distance for s in stats]
-    eff = [s.shortest_path / max(s.travelled_path, s.shortest_path)
-           if max(s.travelled_path, s.shortest_path) > 1e-9 else 1.0 for s in stats]
-    ok = [s.end_reason == EndReason.TIME_LIMIT and s.final_error <= SUCCESS_RADIUS_M
-          for s in stats]
-    return EvalResult(episodes=len(stats), survived=survived,
-                      survival_rate=survived / max(1, len(stats)),
-                      mean_distance=float(np.mean(md)), worst_mean_distance=float(np.max(md)),
-                      mean_return=float(np.mean([s.episode_return for s in stats])),
-                      end_reasons=reasons, ss_error=float(np.mean(steady)),
-                      success=int(sum(ok)),
-                      spl=float(np.mean([e * k for e, k in zip(eff, ok)])),
-                      path_efficiency=float(np.mean(eff)))
 
 
 class EpisodeRunner:

@@ -22,9 +22,10 @@ import torch
 from uav_agent import checkpoint
 from uav_agent.config import AgentConfig, to_json
 from uav_agent.errors import ObservationTimeout
+from uav_agent.evaluation.protocol import evaluate
 from uav_agent.learner import Learner, make_task
-from uav_agent.loop import (continuous_starts, CORNER_ANGLES, CORNER_XY, CORNER_Z,
-                            corner_starts, EpisodeRunner, evaluate, seeded_starts, spread)
+from uav_agent.loop import (continuous_starts, CORNER_ANGLES, CORNER_XY, CORNER_Z, corner_starts,
+                            EpisodeRunner, seeded_starts, spread)
 
 
 @dataclass

@@ -25,7 +25,8 @@ import numpy as np
 from uav_agent.errors import ObservationTimeout
 from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
-from uav_agent.loop import CONTINUOUS_SEED, continuous_starts, corner_starts
+from uav_agent.loop import (CONTINUOUS_SEED, continuous_starts, corner_starts, EvalResult,
+                            SeededStart, STEADY_WINDOW_STEPS, SUCCESS_RADIUS_M)
 from uav_agent.task import (EndReason, end_reason, EpisodeStats, reward, TaskConfig,
                             TERMINAL_REASONS)
 from uav_common.convert import quat_to_rpy
@@ -190,20 +191,20 @@ class TrajectoryRecorder:
 def episode_stats(traj: EpisodeTrajectory, task_config: TaskConfig, episode_id, stamp_ns=0):
     """Return the :class:`uav_agent.task.EpisodeStats` of a recorded episode.
 
-    Counted as ``Task`` counts it (the return includes the terminal penalty); for
-    ``uav_msgs/EpisodeReport``.
+    Counted as :class:`uav_agent.task.Task` counts it: distances after each step (positions
+    1..n), the path flown, the return with the terminal penalty; for ``uav_msgs/EpisodeReport``
+    and the trainer's checks.
     """
-    from uav_agent.evaluation import metrics
-    m = metrics.episode_metrics(traj)
     reason = EndReason[traj.end_reason.upper()]
     terminated = reason in TERMINAL_REASONS
+    d = np.linalg.norm(traj.target - traj.position, axis=1)
+    after = d[1:] if len(d) > 1 else d
     ret = float(np.sum(traj.reward)) - (task_config.terminal_penalty if terminated else 0.0)
     return EpisodeStats(
         episode_id=int(episode_id), steps=int(traj.steps), episode_return=ret,
         end_reason=reason, terminated=terminated, truncated=not terminated,
-        travelled_path=float(m['travelled_path']),
-        shortest_path=float(np.linalg.norm(traj.target - traj.position[0])),
-        final_error=float(m['final_error']), mean_distance=float(m['mean_distance']),
+        travelled_path=float(np.sum(np.linalg.norm(np.diff(traj.position, axis=0), axis=1))),
+        shortest_path=float(d[0]), final_error=float(d[-1]), mean_distance=float(after.mean()),
         scenario=traj.scenario, stamp_ns=int(stamp_ns))
 
 
@@ -241,8 +242,40 @@ class PidPolicy(Policy):
         return self.controller.act(state)
 
 
-class ActorPolicy(Policy):
-    """A trained SAC actor (uav_agent actor checkpoint), deterministic: a = tanh(mu)."""
+class TaskPolicy(Policy):
+    """A deterministic ``act_fn(obs) -> action (4,)`` over a Task's observations.
+
+    The actions are mapped to PWM by ``pwm_map``; the trainer's checks fly one.
+    """
+
+    name = 'task'
+
+    def __init__(self, act_fn, task, pwm_map):
+        """``task`` builds the observations (its builder is reset per episode)."""
+        self.act_fn = act_fn
+        self.task = task
+        self.pwm_map = pwm_map
+        self._obs = None
+        self._pwm = np.zeros(4, dtype=np.float32)
+
+    def reset(self, state):
+        """Start an episode: reset the observation builder."""
+        self._obs = self.task.reset(state)
+        self._fresh = True
+
+    def act(self, state):
+        """PWM of ``act_fn`` on the observation of ``state``."""
+        if not self._fresh:
+            self._obs = self.task.builder.build(state)
+        self._fresh = False
+        return self.pwm_map.to_pwm(self.act_fn(self._obs), out=self._pwm)
+
+
+class ActorPolicy(TaskPolicy):
+    """A trained SAC actor (uav_agent actor checkpoint), deterministic: a = tanh(mu).
+
+    The one deployable policy object: the actor, its checkpoint's PWM map and observation.
+    """
 
     name = 'sac'
 
@@ -252,49 +285,30 @@ class ActorPolicy(Policy):
 
         import torch
 
+        from uav_agent.action import PwmMap
         from uav_agent.checkpoint import load_actor
         from uav_agent.observation import ObservationBuilder, OBS_DIM
         from uav_agent.task import Task
-
-        from uav_agent.action import PwmMap
         self.actor, self.config, pwm_params, self.meta = load_actor(path)
         obs_cfg = self.config.observation
         if stage is not None:
             obs_cfg = dataclasses.replace(obs_cfg, stage=stage)
         # the checkpoint's own PWM map: the policy acts as it was trained
-        self.pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
-        self.task = Task(self.config.task, ObservationBuilder(obs_cfg, self.pwm_map))
+        pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
+        task = Task(self.config.task, ObservationBuilder(obs_cfg, pwm_map))
+        super().__init__(self._forward, task, pwm_map)
         self._torch = torch
-        self._obs = torch.zeros(1, OBS_DIM)
-        self._pwm = np.zeros(4, dtype=np.float32)
+        self._obs_t = torch.zeros(1, OBS_DIM)
         self.path = str(path)
 
-    def reset(self, state):
-        """Start an episode: reset the observation builder."""
-        self._obs[0] = self._torch.from_numpy(self.task.reset(state))
-        self._fresh = True
-
-    def act(self, state):
-        """Deterministic action of the actor mapped to PWM with the checkpoint's map."""
-        if not self._fresh:
-            self._obs[0] = self._torch.from_numpy(self.task.builder.build(state))
-        self._fresh = False
-        return self._pwm_of_loaded()
+    def _forward(self, obs):
+        self._obs_t[0] = self._torch.from_numpy(obs)
+        with self._torch.inference_mode():
+            return self.actor(self._obs_t)[0].numpy()
 
     def warm_up(self):
         """One forward pass on a zero observation (torch's first call takes ~0.3 s)."""
-        self._obs.zero_()
-        self._pwm_of_loaded()
-
-    def pwm_of(self, obs):
-        """PWM (4,) float32 [%] of an observation (54,) built by ``self.task`` (lock-step)."""
-        self._obs[0] = self._torch.from_numpy(obs)
-        return self._pwm_of_loaded()
-
-    def _pwm_of_loaded(self):
-        with self._torch.inference_mode():
-            a = self.actor(self._obs)[0].numpy()
-        return self.pwm_map.to_pwm(a, out=self._pwm)
+        self._forward(np.zeros(self._obs_t.shape[1], dtype=np.float32))
 
 
 def fly_episode(stepper, policy, recorder, spec, scenario, episode):
@@ -321,6 +335,46 @@ def fly_episode(stepper, policy, recorder, spec, scenario, episode):
             break
         reason = recorder.add(pwm, state)
     return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
+
+
+def evaluate(act_fn, stepper, task, pwm_map, starts):
+    """Fly one deterministic episode per start; returns :class:`uav_agent.loop.EvalResult`.
+
+    ``act_fn(obs) -> action (4,)`` on the observations of ``task``; ``starts``: (position,
+    rpy) tuples or :class:`uav_agent.loop.SeededStart` (the world draws start and target from
+    the seed). An episode survives when it ends by the time limit (no collision, not too far,
+    in arena). The trainer's periodic checks and final test.
+    """
+    policy = TaskPolicy(act_fn, task, pwm_map)
+    recorder = TrajectoryRecorder(task.config)
+    stats, steady = [], []
+    for i, start in enumerate(starts):
+        if isinstance(start, SeededStart):
+            spec = EpisodeSpec(label=f'seed {start.seed}', seed=start.seed, start=None)
+        else:
+            spec = EpisodeSpec(label=f'start {i}', seed=None, start=start)
+        traj = fly_episode(stepper, policy, recorder, spec, None, i)
+        s = episode_stats(traj, task.config, i + 1)
+        d = np.linalg.norm(traj.target - traj.position, axis=1)[1:]   # after each step
+        steady.append(float(d[-STEADY_WINDOW_STEPS:].mean()) if len(d) else s.final_error)
+        stats.append(s)
+    survived = sum(1 for s in stats if s.end_reason == EndReason.TIME_LIMIT)
+    reasons = {}
+    for s in stats:
+        reasons[s.end_reason.name] = reasons.get(s.end_reason.name, 0) + 1
+    md = [s.mean_distance for s in stats]
+    eff = [s.shortest_path / max(s.travelled_path, s.shortest_path)
+           if max(s.travelled_path, s.shortest_path) > 1e-9 else 1.0 for s in stats]
+    ok = [s.end_reason == EndReason.TIME_LIMIT and s.final_error <= SUCCESS_RADIUS_M
+          for s in stats]
+    return EvalResult(episodes=len(stats), survived=survived,
+                      survival_rate=survived / max(1, len(stats)),
+                      mean_distance=float(np.mean(md)), worst_mean_distance=float(np.max(md)),
+                      mean_return=float(np.mean([s.episode_return for s in stats])),
+                      end_reasons=reasons, ss_error=float(np.mean(steady)),
+                      success=int(sum(ok)),
+                      spl=float(np.mean([e * k for e, k in zip(eff, ok)])),
+                      path_efficiency=float(np.mean(eff)))
 
 
 def run_in_process(policy: Policy, specs: Sequence[EpisodeSpec], world,

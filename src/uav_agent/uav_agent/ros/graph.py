@@ -26,6 +26,15 @@ def _stamp_ns(stamp):
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _is_recorder(node_name, recorder_name):
+    """Tell whether a subscription's node is the recorder ``recorder_name``.
+
+    Its own node, or its helper ``<name>_subscriptions`` (which takes the messages when
+    ``take_period_s`` > 0).
+    """
+    return node_name in (recorder_name, f'{recorder_name}_subscriptions')
+
+
 class GraphStepper:
     """Lock-step client of the sim node (see module doc)."""
 
@@ -145,7 +154,7 @@ class GraphStepper:
             names.append(report_topic.topic_name)
 
         def recorded(name):
-            return any(info.node_name == recorder_name
+            return any(_is_recorder(info.node_name, recorder_name)
                        for info in self.node.get_subscriptions_info_by_topic(name))
         if not self._spin_until(lambda: all(recorded(n) for n in names), timeout_s):
             return False
@@ -171,7 +180,7 @@ class GraphStepper:
         """Tell whether the node ``recorder_name`` still subscribes to ``motors/command``."""
         from uav_common.topics import MOTOR_COMMAND
         name = self.node.resolve_topic_name(MOTOR_COMMAND)
-        return any(info.node_name == recorder_name
+        return any(_is_recorder(info.node_name, recorder_name)
                    for info in self.node.get_subscriptions_info_by_topic(name))
 
     def drain(self, publishers, timeout_s=5.0):
