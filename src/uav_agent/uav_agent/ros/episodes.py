@@ -42,6 +42,8 @@ def fly_lockstep(node, policy, required, task_config, episodes, seed, timeout_s)
                 f'episode {i + 1}: {stats.steps} steps, return {stats.episode_return:.1f}, '
                 f'{stats.end_reason.name}, mean distance {stats.mean_distance:.3f} m')
             i += 1
+        if node.context.ok():
+            stepper.drain([stepper._pub, report_pub])    # every command lands in the bag
     finally:
         stepper.close()
         ex.remove_node(node)

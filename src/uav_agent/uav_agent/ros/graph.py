@@ -163,16 +163,21 @@ class GraphStepper:
         self._spin_until(lambda: False, settle_s)
         return True
 
-    def wait_for_recorder_if_present(self, timeout_s=30.0, recorder_name='recorder'):
+    def wait_for_recorder_if_present(self, timeout_s=30.0, recorder_name='recorder',
+                                     discovery_s=2.0):
         """When a node ``recorder_name`` runs in this namespace, wait until it records.
 
         For nodes that start a recorded run (pid, policy): their first commands then land in
-        the bag. Returns None when no recorder runs, else :meth:`wait_for_recorder`'s result.
+        the bag. A recorder launched beside them may take a moment to show in the graph: it is
+        looked for during ``discovery_s``. Returns None when no recorder runs, else
+        :meth:`wait_for_recorder`'s result.
         """
         ns = self.node.get_namespace()
-        present = any(name == recorder_name and space == ns
-                      for name, space in self.node.get_node_names_and_namespaces())
-        if not present:
+
+        def present():
+            return any(name == recorder_name and space == ns
+                       for name, space in self.node.get_node_names_and_namespaces())
+        if not self._spin_until(present, discovery_s):
             return None
         return self.wait_for_recorder(timeout_s, recorder_name=recorder_name)
 
