@@ -182,6 +182,8 @@ def main():
     ap.add_argument('--policy', default='sc0')
     ap.add_argument('--starts', type=int, default=10)
     ap.add_argument('--out', default=str(ROOT / 'docs/figures/sim_to_real'))
+    ap.add_argument('--conditions', type=int, default=len(CONDITIONS),
+                    help='run only the first N real-time conditions')
     ap.add_argument('--plot-only', action='store_true', help='redraw <out>.png from <out>.json')
     args = ap.parse_args()
     if args.plot_only:
@@ -193,7 +195,7 @@ def main():
     results = {'lock-step, in-process (trained so)': _summary(_lockstep_reference(args.policy,
                                                                                   starts))}
     print(f'lock-step reference: {results["lock-step, in-process (trained so)"]}', flush=True)
-    for k, (name, params) in enumerate(CONDITIONS):
+    for k, (name, params) in enumerate(CONDITIONS[:args.conditions]):
         print(f'{name}: {params}', flush=True)
         results[name] = _summary(_realtime_condition(params, args.policy, starts, 60 + k))
         print(f'  -> {results[name]}', flush=True)
