@@ -35,3 +35,15 @@ def default_namespace_args(args):
     if not any(a.startswith('__ns:=') for a in args):
         args += ['--ros-args', '-r', f'__ns:=/{topics.DEFAULT_NAMESPACE}']
     return args
+
+
+def run_agent_node(node_class, spin, args=None):
+    """Run an agent node's entry point: default namespace, ``spin(node) -> exit code``.
+
+    Bad input exits 2 with one line (:func:`uav_common.node_main.run_node`).
+    """
+    from uav_common.node_main import run_node
+    result = {}
+    code = run_node(node_class, args=default_namespace_args(args),
+                    spin=lambda node: result.__setitem__('code', spin(node)))
+    return result.get('code', code)

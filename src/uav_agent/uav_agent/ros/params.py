@@ -62,3 +62,20 @@ def declare_lockstep_parameters(node, p, seed_default=0):
     timeout = p('observation_timeout_s', 5.0, 'lock-step observation timeout [s]',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=600.0)])
     return episodes, seed, timeout
+
+
+def declare_flight_parameters(node, p):
+    """Declare the parameters every flying node has, then refuse undeclared ones; call last.
+
+    ``mode`` (lockstep | realtime), the lock-step and the real-time parameters; returns
+    (mode, episodes, seed, observation_timeout_s, RealtimeSettings).
+    """
+    from uav_common import qos
+    from uav_common.node_main import reject_unknown_parameters
+    mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
+    episodes, seed, timeout = declare_lockstep_parameters(node, p)
+    realtime = declare_realtime_parameters(node, p)
+    reject_unknown_parameters(node)
+    if mode not in qos.MODES:
+        raise ValueError(f'parameter mode={mode!r}: expected lockstep or realtime')
+    return mode, episodes, seed, timeout, realtime

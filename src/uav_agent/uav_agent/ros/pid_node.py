@@ -15,12 +15,10 @@ from rclpy.node import Node
 from uav_agent.evaluation.pid import PidConfig
 from uav_agent.evaluation.protocol import PidPolicy
 from uav_agent.ros import episodes, realtime
-from uav_agent.ros.contract import default_namespace_args, required_topics
-from uav_agent.ros.params import (declare_lockstep_parameters, declare_realtime_parameters,
-                                  declarer)
+from uav_agent.ros.contract import required_topics, run_agent_node
+from uav_agent.ros.params import declare_flight_parameters, declarer
 from uav_agent.task import TaskConfig
 from uav_common import qos
-from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_common.realtime import realtime_topics
 
 #: airframe constants the PID node takes as parameters ``vehicle.<key>`` (uav_sim.airframe)
@@ -65,12 +63,8 @@ class PidNode(Node):
                  for f in dataclasses.fields(PidConfig)}
         self.control_hz = p('control_hz', 20.0, 'control rate [Hz] (the driver\'s odometry '
                             'rate in real time)')
-        self.mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
-        self.episodes, self.seed, self.timeout_s = declare_lockstep_parameters(self, p)
-        self.realtime = declare_realtime_parameters(self, p)
-        reject_unknown_parameters(self)
-        if self.mode not in qos.MODES:
-            raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
+        (self.mode, self.episodes, self.seed, self.timeout_s,
+         self.realtime) = declare_flight_parameters(self, p)
         data = {k: getattr(base, k) for k in ('name', 'motor_time_constant',
                                               'hull_half_extents')}
         data.update({k: list(v) if isinstance(v, (list, tuple)) else v
@@ -88,10 +82,7 @@ def _spin(node: PidNode):
 
 def main(args=None):
     """Entry point of ``ros2 run uav_agent pid``."""
-    result = {}
-    code = run_node(PidNode, args=default_namespace_args(args),
-                    spin=lambda node: result.__setitem__('code', _spin(node)))
-    return result.get('code', code)
+    return run_agent_node(PidNode, _spin, args)
 
 
 if __name__ == '__main__':

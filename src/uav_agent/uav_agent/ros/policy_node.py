@@ -18,11 +18,9 @@ import torch
 from uav_agent.evaluation.protocol import ActorPolicy
 from uav_agent.observation import needs_images, STAGES
 from uav_agent.ros import episodes, realtime
-from uav_agent.ros.contract import default_namespace_args, required_topics
-from uav_agent.ros.params import (declare_lockstep_parameters, declare_realtime_parameters,
-                                  declarer)
+from uav_agent.ros.contract import required_topics, run_agent_node
+from uav_agent.ros.params import declare_flight_parameters, declarer
 from uav_common import qos
-from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_common.realtime import realtime_topics
 
 
@@ -34,12 +32,8 @@ class PolicyNode(Node):
         super().__init__('policy')
         p = declarer(self)
         self.ckpt = p('checkpoint', '', 'actor checkpoint: a packaged name (sc0) or a path')
-        self.mode = p('mode', qos.LOCKSTEP, 'lockstep | realtime')
-        self.episodes, self.seed, self.timeout_s = declare_lockstep_parameters(self, p)
-        self.realtime = declare_realtime_parameters(self, p)
-        reject_unknown_parameters(self)
-        if self.mode not in qos.MODES:
-            raise ValueError(f'parameter mode={self.mode!r}: expected lockstep or realtime')
+        (self.mode, self.episodes, self.seed, self.timeout_s,
+         self.realtime) = declare_flight_parameters(self, p)
         if not self.ckpt:
             raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
         torch.set_num_threads(1)
@@ -63,10 +57,7 @@ def _spin(node: PolicyNode):
 
 def main(args=None):
     """Entry point of ``ros2 run uav_agent policy``."""
-    result = {}
-    code = run_node(PolicyNode, args=default_namespace_args(args),
-                    spin=lambda node: result.__setitem__('code', _spin(node)))
-    return result.get('code', code)
+    return run_agent_node(PolicyNode, _spin, args)
 
 
 if __name__ == '__main__':

@@ -19,9 +19,9 @@ from rclpy.node import Node
 
 from uav_agent.config import AgentConfig, agent_config_from_dict, load_agent_config
 from uav_agent.observation import needs_images
-from uav_agent.ros.contract import config_file, default_namespace_args, required_topics
+from uav_agent.ros.contract import config_file, required_topics, run_agent_node
 from uav_common import qos, topics
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import reject_unknown_parameters
 
 
 class TrainerNode(Node):
@@ -254,7 +254,4 @@ def _train(node: TrainerNode):
 
 def main(args=None):
     """Entry point of ``ros2 run uav_agent trainer``."""
-    result = {}
-    code = run_node(TrainerNode, args=default_namespace_args(args),
-                    spin=lambda node: result.__setitem__('code', _train(node)))
-    return result.get('code', code)
+    return run_agent_node(TrainerNode, _train, args)
