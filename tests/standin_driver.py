@@ -192,13 +192,17 @@ class StandinDriver(Node):
         f = b.rot.T @ (b.acc + [0.0, 0.0, G]) if flying else np.array([0.0, 0.0, G])
         a = imu.linear_acceleration
         a.x, a.y, a.z = f.tolist()
+        # the observation is complete once odom and imu are out: the round trip counts from
+        # there (pose, which no agent needs, goes last)
+        for name in ('odom', 'imu'):
+            if name in self.pub:
+                self.pub[name].publish(self.msgs[name])
         self.sent_at[ns] = time.monotonic()
+        if 'pose' in self.pub:
+            self.pub['pose'].publish(pose)
         if len(self.sent_at) > 2000:
             for old in sorted(self.sent_at)[:1000]:
                 del self.sent_at[old]
-        for name in ('odom', 'pose', 'imu'):
-            if name in self.pub:
-                self.pub[name].publish(self.msgs[name])
         self.published += 1
         if flying:
             self.published_after_first += 1
@@ -210,6 +214,7 @@ class StandinDriver(Node):
                 'answered': len(self.answered), 'refused': self.refused,
                 'latency_p50_ms': float(np.percentile(lat, 50) * 1e3),
                 'latency_p95_ms': float(np.percentile(lat, 95) * 1e3),
+                'latency_ms': [round(x * 1e3, 3) for x in self.latency],
                 'final_position': self.body.p.tolist()}
 
 

@@ -127,6 +127,11 @@ class LatestObservation:
             return None
         return self._answer(now, last_command, force=False)
 
+    @property
+    def waiting(self):
+        """True while an odometry waits for its same-time data."""
+        return self._pending is not None
+
     def poll(self, now, last_command=None):
         """Answer a waiting odometry ``sync_wait_s`` after it came (the newest of each topic).
 

@@ -63,8 +63,12 @@ class RealtimeRunner:
                       for t in self.latest.topics]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(min(0.1, settings.stale_after_s / 2), self._watchdog, clock=steady)
+        # the sync-wait poll runs only while an odometry waits (no 400 Hz timer in between)
+        self._poll_timer = None
         if settings.sync_wait_s > 0:
-            node.create_timer(max(0.001, settings.sync_wait_s / 2), self._poll, clock=steady)
+            self._poll_timer = node.create_timer(max(0.001, settings.sync_wait_s / 2),
+                                                 self._poll, clock=steady)
+            self._poll_timer.cancel()
         if report_every_s > 0:
             node.create_timer(report_every_s, self.report, clock=steady)
         node.get_logger().info(
@@ -78,6 +82,9 @@ class RealtimeRunner:
             state = self.latest.add(topic, msg, now, last_command=self._last)
             if state is not None:
                 self._answer(state)
+            elif self._poll_timer is not None and self.latest.waiting:
+                if self._poll_timer.is_canceled():
+                    self._poll_timer.reset()
         return on_message
 
     def _poll(self):
@@ -85,6 +92,8 @@ class RealtimeRunner:
         state = self.latest.poll(now, last_command=self._last)
         if state is not None:
             self._answer(state)
+        if not self.latest.waiting:
+            self._poll_timer.cancel()
 
     def _answer(self, state):
         episode = state.episode_id
