@@ -4,7 +4,6 @@ A plain module: nodes import it, it imports no node (no executable is a library 
 """
 import sys
 
-from uav_agent.config import config_file  # noqa: F401  (re-exported for the nodes)
 from uav_agent.observation import needs_images
 from uav_common import topics
 

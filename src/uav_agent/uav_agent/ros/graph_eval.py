@@ -27,7 +27,8 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
     from rclpy.executors import SingleThreadedExecutor
 
     from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
-    from uav_agent.ros.contract import config_file, required_topics
+    from uav_agent.config import config_file
+    from uav_agent.ros.contract import required_topics
 
     proc = None
     if launch:

@@ -17,9 +17,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from uav_agent.config import AgentConfig, agent_config_from_dict, load_agent_config
+from uav_agent.config import (AgentConfig, agent_config_from_dict, config_file,
+                              load_agent_config)
 from uav_agent.observation import needs_images
-from uav_agent.ros.contract import config_file, required_topics, run_agent_node
+from uav_agent.ros.contract import required_topics, run_agent_node
 from uav_common import qos, topics
 from uav_common.node_main import reject_unknown_parameters
 
