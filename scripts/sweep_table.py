@@ -28,14 +28,17 @@ def _from_final(run_dir):
             'corners': entry(final), 'continuous': entry(final['continuous'])}
 
 
-def score_run(run_dir, continuous=100, from_final=False):
-    """Dict of the row's numbers for one run directory."""
+def score_run(run_dir, continuous=100, from_final=False, integral_gain=None):
+    """Dict of the row's numbers for one run directory.
+
+    ``integral_gain``: the set-point integrator's gain (None = the checkpoint's, 0 = raw).
+    """
     from uav_agent.evaluation import metrics, protocol
     from uav_sim.world import World, WorldConfig
     run_dir = Path(run_dir)
     if from_final:
         return _evals(run_dir, _from_final(run_dir))
-    policy = protocol.ActorPolicy(run_dir / 'actor.pt')
+    policy = protocol.ActorPolicy(run_dir / 'actor.pt', integral_gain=integral_gain)
     cfg = policy.config
     out = {'run': run_dir.name, 'seed': cfg.seed, 'steps': None}
     world = World(WorldConfig(scenario='SC0', airframe=cfg.airframe, rangers=False))
@@ -90,6 +93,9 @@ def main():
     parser.add_argument('--json', default=None)
     parser.add_argument('--from-final', action='store_true',
                         help="take the last actor's scores from final_eval.json")
+    parser.add_argument('--integral-gain', type=float, default=None,
+                        help="set-point integrator gain [1/s] (default: the checkpoint's; "
+                             '0 = the raw actor)')
     args = parser.parse_args()
     print('| run | seed | steps | corners survived | mean dist [m] | steady err [m] | '
           'worst check, last half [m] (checks) | continuous survived | mean dist [m] | '
@@ -97,7 +103,7 @@ def main():
     print('|---|---|---|---|---|---|---|---|---|---|')
     scored = []
     for run in args.runs:
-        r = score_run(run, from_final=args.from_final)
+        r = score_run(run, from_final=args.from_final, integral_gain=args.integral_gain)
         scored.append(r)
         print(row(r), flush=True)
     if args.json:

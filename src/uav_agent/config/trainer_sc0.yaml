@@ -30,6 +30,10 @@ task:
   # ended SC0 episodes only by distance): leaving the flight limit does not end an SC0 episode.
   terminate_outside_arena: false
   max_steps: 250
+policy:                       # how the deterministic policy is flown (checks, final test,
+  integral_gain: 0.5          # deployment; never in training): a set-point integrator [1/s]
+                              # cancels the actor's learnt hover offset (uav_agent/setpoint.py;
+                              # packaged sc0: steady-state error 0.051 -> 0.001 m, fresh starts)
 trainer:
   total_steps: 150000        # ~18-19 min through the graph on the 2-core machine
                               # (LayerNorm critics cost ~25 % of the update rate)

@@ -11,6 +11,7 @@ YAML layout (every key optional; unknown keys are refused with the key named)::
     task: {max_distance: 19.5}
     pwm_map: {mode: hover}
     trainer: {total_steps: 100000, time_budget_s: 1200}
+    policy: {integral_gain: 0.5}   # how the deterministic policy is flown (uav_agent.setpoint)
 """
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 import json
@@ -23,6 +24,7 @@ from uav_agent.action import PwmMapConfig
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import ObservationConfig
 from uav_agent.sac import preset, SACConfig
+from uav_agent.setpoint import PolicyConfig
 from uav_agent.task import TaskConfig
 
 
@@ -115,10 +117,12 @@ class AgentConfig:
     """Action -> PWM mapping."""
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     """Run-level settings."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """How the deterministic policy is flown (checks, final test, deployment); not training."""
 
 
 _SECTIONS = {'sac': SACConfig, 'observation': ObservationConfig, 'task': TaskConfig,
-             'pwm_map': PwmMapConfig, 'trainer': TrainerConfig}
+             'pwm_map': PwmMapConfig, 'trainer': TrainerConfig, 'policy': PolicyConfig}
 
 
 def _build(cls, base, data, where):

@@ -10,7 +10,7 @@ and best actor), ``tb/``
 (TensorBoard scalars), ``config.json``. No rclpy.
 """
 import csv
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 import json
 import os
 from pathlib import Path
@@ -196,7 +196,8 @@ class TrainingSession:
         return starts
 
     def _run_eval(self, act_fn, starts):
-        res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts)
+        res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts,
+                       self.config.policy)
         # the training episode in flight was interrupted when both share one stepper
         if self.eval_stepper is self.stepper:
             self.runner._obs = None
@@ -285,7 +286,8 @@ class TrainingSession:
             return res, entry
 
         last, entry = test(self.learner.act_deterministic, 'last')
-        out = {'last': dict(entry, env_steps=self.learner.env_steps, actor=self.actor_path)}
+        out = {'last': dict(entry, env_steps=self.learner.env_steps, actor=self.actor_path),
+               'policy': asdict(self.config.policy)}    # how both were flown
         best = None
         if self.best is not None and self.best['env_steps'] != self.learner.env_steps:
             actor, _, _, _ = checkpoint.load_actor(self.best_path)

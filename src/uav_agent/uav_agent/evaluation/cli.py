@@ -3,6 +3,7 @@
     evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE]
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
+             [--integral-gain G]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -42,6 +43,9 @@ def _parser():
                    help='terminate on leaving the flight limit; auto = off in SC0 (the '
                         'original and Table 5.1 have no global limit there), on elsewhere')
     p.add_argument('--stage', default=None, help='observation stage override (actor only)')
+    p.add_argument('--integral-gain', type=float, default=None,
+                   help="actor only: gain of the set-point integrator [1/s] (default: the "
+                        "checkpoint's policy.integral_gain; 0 = the raw actor)")
     p.add_argument('--graph', action='store_true', help='run through the ROS graph')
     p.add_argument('--attach', action='store_true',
                    help='with --graph: use a running sim node instead of launching one')
@@ -122,9 +126,12 @@ def main(argv=None):
                 task = _task_config(args)
                 policy_name = 'PID baseline (cascaded, saturated)'
             else:
-                policy = protocol.ActorPolicy(args.policy, stage=args.stage)
+                policy = protocol.ActorPolicy(args.policy, stage=args.stage,
+                                              integral_gain=args.integral_gain)
                 task = _task_config(args, policy.config.task)
-                policy_name = f'SAC actor {args.policy}'
+                gain = policy.integrator.config.integral_gain
+                policy_name = f'SAC actor {args.policy}' + (
+                    f' + set-point integrator {gain:g}/s' if gain > 0 else '')
         except (ValueError, CheckpointError) as exc:
             sys.stderr.write(f'evaluate: {exc}\n')
             world.close()

@@ -27,6 +27,7 @@ from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
 from uav_agent.loop import (CONTINUOUS_SEED, continuous_starts, corner_starts, EvalResult,
                             SeededStart, STEADY_WINDOW_STEPS, SUCCESS_RADIUS_M)
+from uav_agent.setpoint import NOMINAL_DT_S, PolicyConfig, SetpointIntegrator
 from uav_agent.task import (EndReason, end_reason, EpisodeStats, reward, TaskConfig,
                             TERMINAL_REASONS)
 from uav_common.convert import quat_to_rpy
@@ -245,28 +246,33 @@ class PidPolicy(Policy):
 class TaskPolicy(Policy):
     """A deterministic ``act_fn(obs) -> action (4,)`` over a Task's observations.
 
-    The actions are mapped to PWM by ``pwm_map``; the trainer's checks fly one.
+    The actions are mapped to PWM by ``pwm_map``; the trainer's checks fly one. ``policy``
+    (:class:`uav_agent.setpoint.PolicyConfig`): the set-point integrator it is flown with
+    (off by default); ``dt`` [s]: the nominal control period it integrates over.
     """
 
     name = 'task'
 
-    def __init__(self, act_fn, task, pwm_map):
+    def __init__(self, act_fn, task, pwm_map, policy: PolicyConfig = PolicyConfig(),
+                 dt=NOMINAL_DT_S):
         """``task`` builds the observations (its builder is reset per episode)."""
         self.act_fn = act_fn
         self.task = task
         self.pwm_map = pwm_map
+        self.integrator = SetpointIntegrator(policy, dt)
         self._obs = None
         self._pwm = np.zeros(4, dtype=np.float32)
 
     def reset(self, state):
-        """Start an episode: reset the observation builder."""
-        self._obs = self.task.reset(state)
+        """Start an episode: reset the observation builder and the integrator."""
+        self.integrator.reset()
+        self._obs = self.task.reset(self.integrator.shift(state))
         self._fresh = True
 
     def act(self, state):
         """PWM of ``act_fn`` on the observation of ``state``."""
         if not self._fresh:
-            self._obs = self.task.builder.build(state)
+            self._obs = self.task.builder.build(self.integrator.shift(state))
         self._fresh = False
         return self.pwm_map.to_pwm(self.act_fn(self._obs), out=self._pwm)
 
@@ -274,12 +280,14 @@ class TaskPolicy(Policy):
 class ActorPolicy(TaskPolicy):
     """A trained SAC actor (uav_agent actor checkpoint), deterministic: a = tanh(mu).
 
-    The one deployable policy object: the actor, its checkpoint's PWM map and observation.
+    The one deployable policy object: the actor, its checkpoint's PWM map, observation and
+    set-point integrator (the checkpoint's ``policy`` config; ``integral_gain`` overrides its
+    gain, 0 = the raw actor).
     """
 
     name = 'sac'
 
-    def __init__(self, path, stage=None):
+    def __init__(self, path, stage=None, integral_gain=None):
         """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
         import dataclasses
 
@@ -296,7 +304,10 @@ class ActorPolicy(TaskPolicy):
         # the checkpoint's own PWM map: the policy acts as it was trained
         pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
         task = Task(self.config.task, ObservationBuilder(obs_cfg, pwm_map))
-        super().__init__(self._forward, task, pwm_map)
+        policy = self.config.policy
+        if integral_gain is not None:
+            policy = dataclasses.replace(policy, integral_gain=float(integral_gain))
+        super().__init__(self._forward, task, pwm_map, policy)
         self._torch = torch
         self._obs_t = torch.zeros(1, OBS_DIM)
         self.path = str(path)
@@ -337,15 +348,16 @@ def fly_episode(stepper, policy, recorder, spec, scenario, episode):
     return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
 
 
-def evaluate(act_fn, stepper, task, pwm_map, starts):
+def evaluate(act_fn, stepper, task, pwm_map, starts, policy: PolicyConfig = PolicyConfig()):
     """Fly one deterministic episode per start; returns :class:`uav_agent.loop.EvalResult`.
 
-    ``act_fn(obs) -> action (4,)`` on the observations of ``task``; ``starts``: (position,
+    ``act_fn(obs) -> action (4,)`` on the observations of ``task``, flown with the set-point
+    integrator of ``policy``; ``starts``: (position,
     rpy) tuples or :class:`uav_agent.loop.SeededStart` (the world draws start and target from
     the seed). An episode survives when it ends by the time limit (no collision, not too far,
     in arena). The trainer's periodic checks and final test.
     """
-    policy = TaskPolicy(act_fn, task, pwm_map)
+    flown = TaskPolicy(act_fn, task, pwm_map, policy)
     recorder = TrajectoryRecorder(task.config)
     stats, steady = [], []
     for i, start in enumerate(starts):
@@ -353,7 +365,7 @@ def evaluate(act_fn, stepper, task, pwm_map, starts):
             spec = EpisodeSpec(label=f'seed {start.seed}', seed=start.seed, start=None)
         else:
             spec = EpisodeSpec(label=f'start {i}', seed=None, start=start)
-        traj = fly_episode(stepper, policy, recorder, spec, None, i)
+        traj = fly_episode(stepper, flown, recorder, spec, None, i)
         s = episode_stats(traj, task.config, i + 1)
         d = np.linalg.norm(traj.target - traj.position, axis=1)[1:]   # after each step
         steady.append(float(d[-STEADY_WINDOW_STEPS:].mean()) if len(d) else s.final_error)

@@ -12,6 +12,7 @@ policy sees what it was trained on.
 """
 import sys
 
+from rcl_interfaces.msg import FloatingPointRange
 from rclpy.node import Node
 import torch
 
@@ -32,15 +33,20 @@ class PolicyNode(Node):
         super().__init__('policy')
         p = declarer(self)
         self.ckpt = p('checkpoint', '', 'actor checkpoint: a packaged name (sc0) or a path')
+        gain = p('integral_gain', -1.0, 'set-point integrator gain [1/s] (uav_agent.setpoint); '
+                 "-1 = the checkpoint's policy.integral_gain, 0 = the raw actor",
+                 floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=100.0)])
         (self.mode, self.episodes, self.seed, self.timeout_s,
          self.realtime) = declare_flight_parameters(self, p)
         if not self.ckpt:
             raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
         torch.set_num_threads(1)
         # the one deployable policy object: actor + its checkpoint's PWM map + observation
-        self.policy = ActorPolicy(self.ckpt)
+        self.policy = ActorPolicy(self.ckpt, integral_gain=None if gain < 0 else gain)
+        gain = self.policy.integrator.config.integral_gain
         self.get_logger().info(f'policy {self.ckpt} ({self.policy.meta.get("env_steps", "?")} '
-                               f'training steps), {self.policy.pwm_map.describe()}, mode '
+                               f'training steps), {self.policy.pwm_map.describe()}, set-point '
+                               f'integrator {f"{gain:g}/s" if gain > 0 else "off"}, mode '
                                f'{self.mode}')
 
 
