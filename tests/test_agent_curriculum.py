@@ -11,6 +11,8 @@ import pytest
 import torch
 import yaml
 
+from uav_common.launch_config import load_launch
+
 ROOT = Path(__file__).resolve().parents[1]
 SC1_CONFIG = ROOT / 'config' / 'trainer_sc1.yaml'
 
@@ -172,16 +174,21 @@ def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=24
     return trainer.output
 
 
+def _params(node):
+    """Inline parameters of a launch NodeSpec as text (later entries win)."""
+    return {e[1]: e[2] for e in node.parameters if e[0] == 'param'}
+
+
 @pytest.mark.ros
 def test_trainer_sc1_stage_launches_its_graph_with_rangers_and_records_them(spawn, tmp_path):
     """``-p config:=config/trainer_sc1.yaml`` alone: the SC1 graph (rangers on), the start from
     the packaged sc0, the range topic in the bag, the final test on seeded draws."""
     out = _run_stage(spawn, tmp_path, 'sc1', steps=200, learning_starts=100, final=2)
     assert 'started from sc0 (SC0' in out and 'training SC1' in out
-    graph = yaml.safe_load((tmp_path / 'runs' / 'sc1' / 'graph.yaml').read_text())
-    sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
-    assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()
-    assert {'scenario': 'SC1'}.items() <= sim['parameters'][-1].items()
+    graph = load_launch(tmp_path / 'runs' / 'sc1' / 'graph.yaml')
+    sim, = [n for n in graph.nodes if n.package == 'uav_sim']
+    assert {'rangers': 'true', 'cameras': 'false', 'scenario': 'SC1'}.items() <= \
+        _params(sim).items()
     assert 'final test (last actor): survived' in out and 'sampled starts' in out
     from mcap.reader import make_reader
     counts = {}
@@ -276,8 +283,10 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
     assert 'training SC2' in out and 'in-process checks run the encoder in the loop' in out
     assert 'started from sc1 (SC1' in out        # the curriculum's chain: sc0 -> sc1 -> SC2
     assert 'final test (last actor): survived' in out
-    graph = yaml.safe_load((tmp_path / 'runs' / 'sc2' / 'graph.yaml').read_text())
-    assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'encoder_node', 'recorder'}
+    graph = load_launch(tmp_path / 'runs' / 'sc2' / 'graph.yaml')
+    assert {n.executable for n in graph.nodes} == {'sim_node', 'encoder_node', 'recorder'}
+    enc, = [n for n in graph.nodes if n.executable == 'encoder_node']
+    assert {'mode': 'lockstep', 'online_training': 'false'}.items() <= _params(enc).items()
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     counts, nonzero, by_stamp = {}, 0, {}
@@ -424,10 +433,11 @@ def test_trainer_sc3_stage_starts_from_sc2_folding_the_image_groups(spawn, tmp_p
     out = _run_stage(spawn, tmp_path, 'sc3', steps=150, learning_starts=60, final=1)
     assert 'started from sc2 (SC2' in out and '17 dropped (17 folded into the biases)' in out
     assert 'training SC3' in out and 'final test (last actor): survived' in out
-    graph = yaml.safe_load((tmp_path / 'runs' / 'sc3' / 'graph.yaml').read_text())
-    assert {n['executable'] for n in graph['nodes']} == {'sim_node', 'recorder'}
-    sim, = [n for n in graph['nodes'] if n['package'] == 'uav_sim']
-    assert {'rangers': True, 'cameras': False}.items() <= sim['parameters'][0].items()
+    graph = load_launch(tmp_path / 'runs' / 'sc3' / 'graph.yaml')
+    assert {n.executable for n in graph.nodes} == {'sim_node', 'recorder'}
+    sim, = [n for n in graph.nodes if n.package == 'uav_sim']
+    assert {'rangers': 'true', 'cameras': 'false', 'scenario': 'SC3'}.items() <= \
+        _params(sim).items()
 
 
 @pytest.mark.ros

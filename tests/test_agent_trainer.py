@@ -210,7 +210,7 @@ def test_trainer_reports_a_dead_sim_within_5_s_naming_it(spawn, tmp_path):
     trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
     os.kill(_graph_node(trainer, 'sim_node'), signal.SIGKILL)
     t0 = time.monotonic()
-    trainer.wait_for(lambda out: 'required node sim exited' in out, timeout=5)
+    trainer.wait_for(lambda out: 'node sim (on_exit: shutdown) exited' in out, timeout=5)
     assert time.monotonic() - t0 <= 5.0
     rc = trainer.wait(timeout=60)
     out = trainer.output

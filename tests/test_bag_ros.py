@@ -313,13 +313,17 @@ def test_a_recorded_pid_run_has_every_command_in_its_bag(spawn, tmp_path):
     import yaml
     from conftest import ROOT
     from uav_common.bag import bag_info
-    graph = {'namespace': 'rec', 'parameters': {'use_sim_time': True}, 'nodes': [
-        {'name': 'sim', 'package': 'uav_sim', 'executable': 'sim_node',
-         'parameters': [{'rangers': False}]},
-        {'name': 'recorder', 'package': 'uav_common', 'executable': 'recorder',
-         'parameters': [{'output_dir': str(tmp_path / 'bags'), 'run_name': 'pid'}]},
-        {'name': 'pid', 'package': 'uav_agent', 'executable': 'pid',
-         'parameters': [{'episodes': 2}], 'exit_on_finish': True}]}
+
+    def node(pkg, exe, name, params, **extra):
+        return {'node': dict({'pkg': pkg, 'exec': exe, 'name': name, 'namespace': 'rec',
+                              'param': [{'name': k, 'value': v} for k, v in params.items()]},
+                             **extra)}
+    graph = {'launch': [
+        {'set_parameter': {'name': 'use_sim_time', 'value': 'true'}},
+        node('uav_sim', 'sim_node', 'sim', {'rangers': False}),
+        node('uav_common', 'recorder', 'recorder', {'output_dir': str(tmp_path / 'bags'),
+                                                    'run_name': 'pid'}),
+        node('uav_agent', 'pid', 'pid', {'episodes': 2}, on_exit='shutdown')]}
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(graph))
     launch = spawn([str(ROOT / 'install/uav_common/lib/uav_common/launch'), str(path)],

@@ -8,19 +8,26 @@ import pytest
 from conftest import ROOT
 
 GOOD = """
-namespace: uav
-shutdown_timeout: 5.0
-nodes:
-  - name: talker
-    package: uav_common
-    executable: demo_talker
-  - name: listener
-    package: uav_common
-    executable: demo_listener
-  - name: listener2
-    package: uav_common
-    executable: demo_listener
-    namespace: uav
+launch:
+  - arg: {name: ns, default: uav}
+  - node:
+      pkg: uav_common
+      exec: demo_talker
+      name: talker
+      namespace: $(var ns)
+      on_exit: shutdown
+  - node:
+      pkg: uav_common
+      exec: demo_listener
+      name: listener
+      namespace: $(var ns)
+      on_exit: shutdown
+      sigterm_timeout: '5.0'
+  - node:
+      pkg: uav_common
+      exec: demo_listener
+      name: listener2
+      namespace: uav
 """
 
 
@@ -65,21 +72,34 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
     os.kill(_pid_of(out, 'listener'), signal.SIGKILL)
     rc = proc.wait(timeout=15)
     assert rc == 1
-    assert 'required node listener exited with code -9' in proc.output
+    assert 'node listener (on_exit: shutdown) exited with code -9' in proc.output
     assert '[launch] all nodes exited' in proc.output
 
 
 @pytest.mark.parametrize('text,key', [
-    (GOOD.replace('executable: demo_listener\n    namespace', 'executable: nope\n    namespace'),
-     'nodes[2].executable'),
-    (GOOD.replace('package: uav_common\n    executable: demo_talker',
-                  'package: no_such_pkg\n    executable: demo_talker'), 'nodes[0].package'),
-    (GOOD.replace('  - name: listener2', '  - nme: listener2'), 'nodes[2].nme'),
-    (GOOD.replace('shutdown_timeout: 5.0', 'shutdown_timeout: -1'), 'shutdown_timeout'),
-    (GOOD.replace('namespace: uav\nshutdown', 'namespace: [uav\nshutdown'), 'line'),
-    ('nodes: []\n', 'nodes'),
-    (GOOD.replace('shutdown_timeout: 5.0', 'shutdown_timeout: 5.0\nshutdown_timeout: 1.0'),
-     "duplicate key 'shutdown_timeout'"),
+    (GOOD.replace('exec: demo_listener\n      name: listener2', 'exec: nope\n      name: '
+                  'listener2'), 'node listener2: exec'),
+    (GOOD.replace('pkg: uav_common\n      exec: demo_talker', 'pkg: no_such_pkg\n      exec: '
+                  'demo_talker'), 'node talker: pkg'),
+    (GOOD.replace('      name: listener2', '      nme: listener2'), 'launch[3].node.nme'),
+    (GOOD.replace("sigterm_timeout: '5.0'", "sigterm_timeout: '-1'"),
+     'launch[2].node.sigterm_timeout'),
+    (GOOD.replace('on_exit: shutdown\n      sigterm', 'required: true\n      sigterm'),
+     'launch[2].node.required: unknown key of node'),
+    (GOOD.replace('      name: listener2', '      name: listener2\n      respawn: true'),
+     'launch[3].node.respawn: a ros2 launch attribute'),
+    (GOOD.replace('$(var ns)\n      on_exit: shutdown\n  - node', '$(var nss)\n      on_exit: '
+                  'shutdown\n  - node'), '$(var nss): no arg or let'),
+    (GOOD.replace('  - arg: {name: ns, default: uav}', '  - arg: {name: ns, default: [uav'),
+     'line'),
+    ('nodes: []\n', "expected one root key launch (a list of actions), got ['nodes']"),
+    ('launch: []\n', 'launch: must be a non-empty list'),
+    ("launch:\n  - set_parameter: {name: use_sim_time, value: true}\n"
+     + GOOD.split('launch:\n')[1],
+     'set_parameter.value: expected text'),
+    ("launch:\n  - group: []\n", 'launch[0].group: a ros2 launch action the project'),
+    (GOOD + '      namespace: uav\n',
+     "duplicate key 'namespace'"),
 ])
 def test_bad_launch_files_give_one_line_naming_file_and_key(tmp_path, text, key):
     import subprocess
@@ -106,17 +126,166 @@ def test_parameters_and_remaps_become_ros_arguments(tmp_path):
     (tmp_path / 'p.yaml').write_text('/**:\n  ros__parameters:\n    a: 1\n')
     path = tmp_path / 'g.yaml'
     path.write_text("""
-namespace: /uav
-parameters: {use_sim_time: true}
-nodes:
-  - {name: sim, package: uav_sim, executable: sim_node, parameters: [p.yaml, {rate: 2.5}],
-     remappings: {odom: odom2}, arguments: [--x]}
+launch:
+  - arg: {name: ns, default: /uav}
+  - let: {name: here, value: $(dirname)}
+  - set_parameter: {name: use_sim_time, value: 'true'}
+  - node:
+      pkg: uav_sim
+      exec: sim_node
+      name: sim
+      namespace: $(var ns)
+      param:
+        - {from: $(var here)/p.yaml}
+        - {name: rate, value: 2.5}
+        - {name: gains, param: [{name: kp, value: [1, 2]}]}
+        - {name: share, value: $(find-pkg-share uav_sim)}
+      remap: [{from: odom, to: odom2}]
+      args: --x 'a b'
+      ros_args: --log-level debug
+      exec_name: simproc
+      env: [{name: K, value: $(env NOPE_X v)}]
 """)
-    spec = load_launch(path).nodes[0]
+    spec = load_launch(path, arguments=[('ns', '/v2')]).nodes[0]
     cmd = node_command(spec, '/bin/sim_node')
-    assert cmd == ['/bin/sim_node', '--x', '--ros-args', '-r', '__node:=sim', '-r', '__ns:=/uav',
-                   '--params-file', str(tmp_path / 'p.yaml'), '-p', 'use_sim_time:=true',
-                   '-p', 'rate:=2.5', '-r', 'odom:=odom2']
+    from ament_index_python.packages import get_package_share_directory
+    assert cmd == ['/bin/sim_node', '--x', 'a b', '--ros-args', '-r', '__node:=sim',
+                   '-r', '__ns:=/v2', '-p', 'use_sim_time:=true',
+                   '--params-file', str(tmp_path / 'p.yaml'), '-p', 'rate:=2.5',
+                   '-p', 'gains.kp:=[1, 2]',
+                   '-p', f'share:={get_package_share_directory("uav_sim")}',
+                   '-r', 'odom:=odom2', '--log-level', 'debug']
+    assert spec.label == 'simproc' and spec.env == (('K', 'v'),)
+    assert not spec.shutdown_on_exit and spec.sigterm_timeout == 5.0
+    from uav_common.launch_config import LaunchConfigError
+    with pytest.raises(LaunchConfigError, match=r'nss:= is not a declared arg'):
+        load_launch(path, arguments=[('nss', '/v2')])
+
+
+def _standard_form_errors(data, where='launch'):
+    """Check a launch mapping against the launch / launch_ros frontend YAML form: one root
+    ``launch`` list of one-key actions; the attributes each action's parse() reads (launch
+    Jazzy: arg, let, set_parameter, node; a node's param / remap / env entries); the types
+    ``launch_yaml`` checks (text where it reads text). Independent of the launcher's parser."""
+    node_attrs = {'pkg', 'exec', 'name', 'namespace', 'exec_name', 'args', 'ros_args', 'param',
+                  'remap', 'env', 'output', 'on_exit', 'respawn', 'respawn_delay',
+                  'respawn_max_retries', 'sigterm_timeout', 'sigkill_timeout', 'cwd',
+                  'launch-prefix', 'shell', 'emulate_tty', 'if', 'unless'}
+    tags = {'arg': {'name', 'default', 'description', 'choices'}, 'let': {'name', 'value'},
+            'set_parameter': {'name', 'value'}, 'node': node_attrs}
+    errors = []
+    if not isinstance(data, dict) or list(data) != ['launch'] or not isinstance(
+            data['launch'], list):
+        return ['root: expected exactly one key launch holding a list']
+    for i, action in enumerate(data['launch']):
+        if not isinstance(action, dict) or len(action) != 1:
+            errors.append(f'{where}[{i}]: not a one-key mapping')
+            continue
+        (tag, body), = action.items()
+        if tag not in tags:
+            errors.append(f'{where}[{i}]: tag {tag} not checked here')
+            continue
+        errors += [f'{where}[{i}].{tag}.{k}: not an attribute' for k in set(body) - tags[tag]]
+        for k in ('name', 'value', 'default', 'pkg', 'exec', 'namespace', 'args', 'on_exit',
+                  'sigterm_timeout', 'sigkill_timeout'):
+            if k in body and not isinstance(body[k], str) and not (
+                    tag in ('arg', 'let') and k in ('default', 'value')) and not (
+                    k.endswith('timeout') and isinstance(body[k], float)):
+                errors.append(f'{where}[{i}].{tag}.{k}: launch_yaml reads text, got '
+                              f'{type(body[k]).__name__}')
+        for j, p in enumerate(body.get('param', []) if tag == 'node' else []):
+            if not (set(p) == {'from'} or {'name'} <= set(p) <= {'name', 'value', 'type'}):
+                errors.append(f'{where}[{i}].node.param[{j}]: {sorted(p)}')
+        for j, r in enumerate(body.get('remap', []) if tag == 'node' else []):
+            if set(r) != {'from', 'to'}:
+                errors.append(f'{where}[{i}].node.remap[{j}]: {sorted(r)}')
+        if tag == 'node' and 'exec' not in body:
+            errors.append(f'{where}[{i}].node: no exec')
+    return errors
+
+
+def _launch_files():
+    import glob
+    found = sorted(set(glob.glob(str(ROOT / 'src/*/launch/*.yaml')) +
+                       glob.glob(str(ROOT / 'src/*/config/graph_*.yaml'))))
+    assert len(found) >= 5, found
+    return found
+
+
+def test_every_launch_file_is_in_the_standard_ros2_launch_form_and_loads():
+    """The schema test of the repo's launch files: the form ros2 launch reads (checked
+    independently above) and the launcher's own strict parser (which refuses anything else)."""
+    import yaml
+    from uav_common.launch_config import load_launch
+    for path in _launch_files():
+        data = yaml.safe_load(open(path))
+        assert _standard_form_errors(data) == [], path
+        spec = load_launch(path)
+        assert spec.nodes and all(n.namespace == '/uav' for n in spec.nodes), path
+        sims = [n for n in spec.nodes if n.executable == 'sim_node']
+        assert all(n.shutdown_on_exit for n in sims), path     # the graph ends with its sim
+    # the checker itself rejects the project's former form
+    assert _standard_form_errors({'namespace': 'uav', 'nodes': []})
+
+
+def test_ros2_launch_stand_in_takes_a_package_and_a_file_with_arguments(tmp_path):
+    """``ros2 launch uav_common demo.yaml namespace:=...``: the file found in the package's
+    share directory, as ros2 launch finds it; a bad argument is named."""
+    import subprocess
+    res = subprocess.run([str(ROOT / 'scripts/bin/ros2'), 'launch', 'uav_common', 'demo.yaml',
+                          'nope:=1'], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "nope:= is not a declared arg" in res.stderr
+    assert 'share/uav_common/launch/demo.yaml' in res.stderr
+    res = subprocess.run([str(ROOT / 'scripts/bin/ros2'), 'launch', 'uav_common', 'none.yaml'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "no file 'none.yaml'" in res.stderr
+
+
+@pytest.mark.ros
+def test_demo_runs_in_another_namespace_given_as_a_launch_argument(spawn, tmp_path):
+    path = tmp_path / 'g.yaml'
+    path.write_text(GOOD)
+    proc = spawn([sys.executable, '-m', 'uav_common.launcher', path, 'ns:=other'])
+    out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and 'received' in o,
+                        timeout=40)
+    assert '[other.listener]' in out and '__ns:=/other' in out
+    proc.signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 0
+    assert '[launch] all nodes exited' in proc.output
+
+
+def test_shutdown_escalates_sigint_to_sigterm_then_sigkill_per_node(tmp_path):
+    """As ros2 launch: SIGINT, then SIGTERM after the node's sigterm_timeout, then SIGKILL
+    after its sigkill_timeout (real processes that ignore the first signals)."""
+    import io
+    import subprocess
+    from uav_common.launch_config import LaunchSpec, NodeSpec
+    from uav_common.launcher import _Proc, Launcher
+    ignore_int = 'import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); ' \
+                 'print("up", flush=True); time.sleep(60)'
+    ignore_both = ignore_int.replace('time.sleep', 'signal.signal(signal.SIGTERM, '
+                                     'signal.SIG_IGN); time.sleep')
+    out = io.StringIO()
+    specs = [NodeSpec(name=n, package='p', executable='e', namespace='/', sigterm_timeout=0.5,
+                      sigkill_timeout=0.5) for n in ('soft', 'hard')]
+    launcher = Launcher(LaunchSpec(source='t', nodes=tuple(specs)), out=out)
+    for spec, code in zip(specs, (ignore_int, ignore_both)):
+        popen = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, start_new_session=True)
+        assert popen.stdout.readline().strip() == b'up'
+        proc = _Proc(spec, popen)
+        proc.reader = __import__('threading').Thread(target=launcher._pump, args=(proc,))
+        proc.reader.start()
+        launcher._procs.append(proc)
+    t0 = time.monotonic()
+    launcher.shutdown()
+    took = time.monotonic() - t0
+    text = out.getvalue()
+    assert 'soft did not exit within 0.5 s of SIGINT: sending SIGTERM' in text
+    assert 'hard did not exit within 0.5 s of SIGTERM: sending SIGKILL' in text
+    assert 'soft did not exit within 0.5 s of SIGTERM' not in text
+    codes = [p.popen.returncode for p in launcher._procs]
+    assert codes == [-signal.SIGTERM, -signal.SIGKILL] and took < 5.0
 
 
 def test_ros2_run_stand_in_resolves_through_the_ament_index():

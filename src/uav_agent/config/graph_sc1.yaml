@@ -1,21 +1,28 @@
 # The graph the SC1 trainer brings up (config/trainer_sc1.yaml): the lock-step sim with the ten
-# rangers (Table 5.1 enables UAV_Ultrasonic_Sensors from SC1 on) and the MCAP recorder. The
-# trainer writes a copy per run (runs/<run>/graph.yaml) with the recorder's output set to
-# bags/<run> and the sim's seed, scenario and airframe from the trainer config; record:=false
-# drops the recorder. SC1 reads no images: no cameras, no encoder.
-namespace: uav
-shutdown_timeout: 10.0
-parameters:
-  use_sim_time: true
-nodes:
-  - name: sim
-    package: uav_sim
-    executable: sim_node
-    parameters:
-      - {mode: lockstep, rangers: true, cameras: false}
-  - name: recorder
-    package: uav_common
-    executable: recorder
-    parameters: [recorder.yaml]
-    required: false             # a dead recorder (crash, full disk) does not stop training:
-                                # the trainer warns and its summary names the missing stretch
+# rangers (Table 5.1 enables UAV_Ultrasonic_Sensors from SC1 on) and the MCAP recorder.
+# Standard ros2 launch YAML. The trainer writes a copy per run (runs/<run>/graph.yaml) with the
+# recorder's output set to bags/<run> and the sim's seed, scenario and airframe from the
+# trainer config; record:=false drops the recorder. SC1 reads no images: no cameras, no encoder.
+launch:
+  - arg: {name: namespace, default: uav, description: vehicle namespace}
+  - set_parameter: {name: use_sim_time, value: 'true'}
+  - node:
+      pkg: uav_sim
+      exec: sim_node
+      name: sim
+      namespace: $(var namespace)
+      on_exit: shutdown           # the graph ends with the sim
+      sigterm_timeout: '10.0'
+      param:
+        - {name: mode, value: lockstep}
+        - {name: rangers, value: true}
+        - {name: cameras, value: false}
+  - node:
+      pkg: uav_common
+      exec: recorder
+      name: recorder
+      namespace: $(var namespace)
+      sigterm_timeout: '10.0'     # no on_exit: a dead recorder (crash, full disk) does not stop
+                                  # training; the trainer warns and its summary names the gap
+      param:
+        - from: $(find-pkg-share uav_common)/config/recorder.yaml

@@ -1,10 +1,15 @@
-"""Process launcher: brings up a graph from a launch YAML (see :mod:`uav_common.launch_config`).
+"""Process launcher: runs a launch file of the standard ``ros2 launch`` YAML form.
 
-Each node runs as its own process (own session, so the launcher decides who gets which signal).
-Every line a node prints is prefixed with ``[name]``. SIGINT/SIGTERM to the launcher is forwarded
-as SIGINT to every node; a node still alive after ``shutdown_timeout`` gets SIGKILL. If a required
-node dies the launcher stops the rest and exits 1 naming the node and its exit code; if a node
-marked ``exit_on_finish`` exits 0, the launcher stops the rest and exits 0.
+    launch FILE [name:=value ...]        (ros2 launch FILE ... through scripts/bin/ros2)
+    launch PACKAGE FILE [name:=value ...]
+
+The form and its subset: :mod:`uav_common.launch_config`. Each node runs as its own process
+(own session, so the launcher decides who gets which signal). Every line a node prints is
+prefixed with ``[name]``. SIGINT/SIGTERM to the launcher is forwarded as SIGINT to every node;
+as with ros2 launch, a node still alive ``sigterm_timeout`` later gets SIGTERM, and SIGKILL
+``sigkill_timeout`` after that. When a node marked ``on_exit: shutdown`` exits, the launcher
+stops the rest: exit 0 if it exited 0, else 1 naming the node and its exit code. Another node
+may exit and the graph goes on; the launcher ends when every node has exited.
 
 Executables are resolved as ``ros2 run`` does: ``<prefix>/lib/<package>/<executable>`` with the
 prefix from the ament index on ``AMENT_PREFIX_PATH``, so a launch file runs unchanged on a full
@@ -19,7 +24,7 @@ import sys
 import threading
 import time
 
-from uav_common.launch_config import LaunchConfigError, load_launch
+from uav_common.launch_config import find_launch_file, LaunchConfigError, load_launch
 
 
 def _die_with_parent(sig=signal.SIGTERM):
@@ -61,13 +66,14 @@ def node_command(spec, executable_path):
     """Argv of one node: the executable, its arguments, then the ROS arguments."""
     cmd = [executable_path, *spec.arguments, '--ros-args', '-r', f'__node:={spec.name}',
            '-r', f'__ns:={spec.namespace}']
-    for path in spec.parameter_files:
-        cmd += ['--params-file', path]
-    for name, value in spec.parameters:
-        cmd += ['-p', f'{name}:={value}']
+    for entry in spec.parameters:             # in file order: later ones win
+        if entry[0] == 'file':
+            cmd += ['--params-file', entry[1]]
+        else:
+            cmd += ['-p', f'{entry[1]}:={entry[2]}']
     for src, dst in spec.remappings:
         cmd += ['-r', f'{src}:={dst}']
-    return cmd
+    return cmd + list(spec.ros_arguments)
 
 
 class _Proc:
@@ -94,7 +100,7 @@ class Launcher:
             self._out.flush()
 
     def _pump(self, proc):
-        prefix = f'[{proc.spec.name}] '
+        prefix = f'[{proc.spec.label or proc.spec.name}] '
         for raw in iter(proc.popen.stdout.readline, b''):
             self._print(prefix + raw.decode('utf-8', 'replace').rstrip('\n'))
         proc.popen.stdout.close()
@@ -112,8 +118,9 @@ class Launcher:
             try:
                 exe = find_executable(node.package, node.executable)
             except ExecutableNotFound as exc:
-                key = 'package' if 'not found in the ament index' in str(exc) else 'executable'
-                raise ExecutableNotFound(f'{self.spec.source}: nodes[{i}].{key}: {exc}') from None
+                key = 'pkg' if 'not found in the ament index' in str(exc) else 'exec'
+                raise ExecutableNotFound(f'{self.spec.source}: node {node.name}: {key}: '
+                                         f'{exc}') from None
             commands.append((node, node_command(node, exe)))
         for spec, cmd in commands:
             env = dict(os.environ)
@@ -137,17 +144,33 @@ class Launcher:
                 except ProcessLookupError:
                     pass
 
-    def shutdown(self):
-        """SIGINT to every live node, then SIGKILL after the timeout. Returns when all exited."""
-        self._signal_all(signal.SIGINT)
-        deadline = time.monotonic() + self.spec.shutdown_timeout
-        while time.monotonic() < deadline and any(p.popen.poll() is None for p in self._procs):
+    def _escalate(self, sig, after_s, what):
+        """Wait up to each live node's ``after_s(spec)`` [s], then send ``sig`` to it."""
+        start = time.monotonic()
+        pending = [p for p in self._procs if p.popen.poll() is None]
+        while pending:
+            now = time.monotonic() - start
+            for proc in list(pending):
+                if proc.popen.poll() is not None:
+                    pending.remove(proc)
+                elif now >= after_s(proc.spec):
+                    self._print(f'[launch] {proc.spec.name} did not exit within '
+                                f'{after_s(proc.spec):g} s of {what}: sending {sig.name}')
+                    try:
+                        os.killpg(proc.popen.pid, sig)
+                    except ProcessLookupError:
+                        pass
+                    pending.remove(proc)
             time.sleep(0.02)
-        for proc in self._procs:
-            if proc.popen.poll() is None:
-                self._print(f'[launch] {proc.spec.name} did not exit within '
-                            f'{self.spec.shutdown_timeout:g} s of SIGINT: killing it')
-        self._signal_all(signal.SIGKILL)
+
+    def shutdown(self):
+        """SIGINT every live node, then SIGTERM and SIGKILL those that stay; wait for all.
+
+        The delays are each node's ``sigterm_timeout`` and ``sigkill_timeout`` (ros2 launch's).
+        """
+        self._signal_all(signal.SIGINT)
+        self._escalate(signal.SIGTERM, lambda s: s.sigterm_timeout, 'SIGINT')
+        self._escalate(signal.SIGKILL, lambda s: s.sigkill_timeout, 'SIGTERM')
         for proc in self._procs:
             proc.popen.wait()
             proc.reader.join(timeout=2.0)
@@ -163,17 +186,19 @@ class Launcher:
                 if rc is None or proc.spec.name in reported:
                     continue
                 reported.add(proc.spec.name)
-                if rc == 0 and proc.spec.exit_on_finish:
+                if rc == 0 and proc.spec.shutdown_on_exit:
                     self._print(f'[launch] {proc.spec.name} finished: shutting down the graph')
                     self.request_stop('finished')
-                elif proc.spec.required:
-                    self._print(f'[launch] ERROR: required node {proc.spec.name} exited with '
-                                f'code {rc}: shutting down the graph')
+                elif proc.spec.shutdown_on_exit:
+                    self._print(f'[launch] ERROR: node {proc.spec.name} (on_exit: shutdown) '
+                                f'exited with code {rc}: shutting down the graph')
                     code = 1
                     self.request_stop(f'{proc.spec.name} exited with code {rc}')
                 else:
-                    self._print(f'[launch] {proc.spec.name} exited with code {rc} '
-                                '(not required)')
+                    self._print(f'[launch] {proc.spec.name} exited with code {rc} (the '
+                                'graph goes on)')
+            if len(reported) == len(self._procs):
+                self.request_stop('every node exited')
             self._stop.wait(0.05)
         self.shutdown()
         self._print(f'[launch] all nodes exited ({self._stop_reason})')
@@ -183,14 +208,24 @@ class Launcher:
 def main(argv=None):
     """``launch FILE``: run a launch YAML; exit 0 clean stop, 1 a node died, 2 bad input."""
     parser = argparse.ArgumentParser(prog='launch', description=__doc__.splitlines()[0])
-    parser.add_argument('file', help='launch YAML')
+    parser.add_argument('what', nargs='+', metavar='[PACKAGE] FILE [name:=value ...]',
+                        help='a launch YAML (or a package and a file of its share/launch), '
+                             'then launch arguments')
     args = parser.parse_args(argv)
+    words = [w for w in args.what if ':=' not in w]
+    given = [tuple(w.split(':=', 1)) for w in args.what if ':=' in w]
     parent = os.getppid()
     _die_with_parent()
     if os.getppid() != parent:  # the parent died before prctl took effect
         return 1
     try:
-        spec = load_launch(args.file)
+        if len(words) == 2:
+            path = find_launch_file(*words)
+        elif len(words) == 1:
+            path = words[0]
+        else:
+            raise LaunchConfigError(f'expected FILE or PACKAGE FILE, got {words}')
+        spec = load_launch(path, arguments=given)
         launcher = Launcher(spec)
         signal.signal(signal.SIGINT, lambda *_: launcher.request_stop('SIGINT'))
         signal.signal(signal.SIGTERM, lambda *_: launcher.request_stop('SIGTERM'))

@@ -314,29 +314,30 @@ def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe
     ``bag_dir/run_name`` (``append_bag``: continue the bag there, a resumed run) and the sim's
     seed, scenario and airframe. Returns (Popen, bag path).
     """
+    from uav_common.launch_config import node_entries, read_launch_yaml
     from uav_common.launcher import find_executable
-    data = yaml.safe_load(Path(graph_file).read_text())
-    nodes = []
+    source = Path(graph_file).resolve()
+    # the copy lives in the run folder: $(dirname) keeps meaning the original file's folder
+    data = yaml.safe_load(yaml.safe_dump(read_launch_yaml(source)).replace(
+        '$(dirname)', str(source.parent)))
     bag = None
-    for node in data.get('nodes', []):
-        params = node.get('parameters', [])
-        params = [params] if isinstance(params, (str, dict)) else list(params)
-        # relative parameter files stay relative to the original graph file
-        params = [str((Path(graph_file).parent / p).resolve()) if isinstance(p, str)
-                  and not os.path.isabs(p) and (Path(graph_file).parent / p).is_file() else p
-                  for p in params]
-        if node.get('executable') == 'recorder':
+    for node in node_entries(data):
+        params = node.setdefault('param', [])
+        if node.get('exec') == 'recorder':
             if not record:
                 continue
-            params.append({'output_dir': str(bag_dir), 'run_name': run_name,
-                           'append': bool(append_bag)})
+            params.extend({'name': k, 'value': v} for k, v in (
+                ('output_dir', str(bag_dir)), ('run_name', run_name),
+                ('append', bool(append_bag))))
             bag = str(Path(bag_dir) / run_name)
-        if node.get('package') == 'uav_sim':
-            params.append(dict({'seed': int(seed), 'scenario': scenario,
-                                'airframe': airframe}, **(extra_sim_params or {})))
-        node['parameters'] = params
-        nodes.append(node)
-    data['nodes'] = nodes
+        if node.get('pkg') == 'uav_sim':
+            params.extend({'name': k, 'value': v} for k, v in dict(
+                {'seed': int(seed), 'scenario': scenario, 'airframe': airframe},
+                **(extra_sim_params or {})).items())
+    if not record:
+        data['launch'] = [a for a in data['launch']
+                          if not (isinstance(a, dict) and a.get('node', {}).get('exec')
+                                  == 'recorder')]
     out = Path(run_dir) / 'graph.yaml'
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     exe = find_executable('uav_common', 'launch')
