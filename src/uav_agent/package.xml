@@ -4,7 +4,7 @@
   <name>uav_agent</name>
   <version>0.1.0</version>
   <description>Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, SAC, trainer and policy nodes, evaluation.</description>
-  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
@@ -17,6 +17,12 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>uav_encoder</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-gymnasium</exec_depend>
+  <exec_depend>python3-tensorboard</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

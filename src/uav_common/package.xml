@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>Shared pieces of the uav_rl graph: the topic contract (names, QoS, frames), the
     process launcher, the MCAP recorder and player, node entry helpers.</description>
-  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
@@ -13,6 +13,16 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>uav_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

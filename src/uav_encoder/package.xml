@@ -4,7 +4,7 @@
   <name>uav_encoder</name>
   <version>0.1.0</version>
   <description>Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 codes: model, data generation, training, encoder node.</description>
-  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
@@ -14,6 +14,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>uav_sim</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>Messages and services of the uav_rl topic contract (motor commands, range arrays,
     image codes, vehicle status, episode reports, episode reset).</description>
-  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>

@@ -4,7 +4,7 @@
   <name>uav_sim</name>
   <version>0.1.0</version>
   <description>PyBullet quadrotor world (thesis airframe, ten ultrasonic rangers, two cameras, scenarios SC0-SC3) and the simulator node of the uav_rl topic contract.</description>
-  <maintainer email="uav-rl@example.com">uav_rl maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
@@ -17,6 +17,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -6,16 +6,24 @@ Init, spin, clean shutdown on Ctrl-C or SIGTERM (:func:`run_node`); unknown para
 import sys
 
 
-def reject_unknown_parameters(node) -> None:
+_ARGV = {'argv': None}
+"""The arguments :func:`run_node` gave ``rclpy.init`` (the overrides come from them)."""
+
+
+def reject_unknown_parameters(node, argv=None) -> None:
     """Raise ValueError naming overrides the node never declared (rclpy ignores them silently).
 
     Call it after the node declared all of its parameters: a typo such as ``total_step:=``
     then stops the node instead of running with the default. ``node`` is an rclpy Node
-    (duck-typed: this module does not import rclpy at load time).
+    (duck-typed: this module does not import rclpy at load time); the overrides are read from
+    ``argv`` (default: the arguments of :func:`run_node`, else ``sys.argv``) as rcl reads them
+    (:mod:`uav_common.ros_args`), the declared names through the public ``list_parameters``.
     """
-    overrides = getattr(node, '_parameter_overrides', {}) or {}
-    declared = set(node._parameters) | {'use_sim_time'}
-    unknown = sorted(set(overrides) - declared)
+    from uav_common.ros_args import parameter_override_names
+    argv = argv if argv is not None else (_ARGV['argv'] or sys.argv)
+    overrides = parameter_override_names(argv, node.get_fully_qualified_name())
+    declared = set(node.list_parameters([], 0).names) | {'use_sim_time'}
+    unknown = sorted(overrides - declared)
     if unknown:
         raise ValueError(f'{node.get_name()}: unknown parameters {unknown}; declared: '
                          f'{sorted(declared)}')
@@ -78,6 +86,7 @@ def run_node(make_node, args=None, spin=None):
     from rclpy.executors import ExternalShutdownException
 
     argv = args if args is not None else sys.argv
+    _ARGV['argv'] = list(argv)
     prog = os.path.basename(argv[0]) if argv else 'node'
     try:
         rclpy.init(args=argv)
