@@ -2,7 +2,6 @@
 imports, names a real maintainer, and no source uses private rclpy API; the ROS-argument
 reader that replaced it reads overrides as rcl does."""
 import ast
-from pathlib import Path
 import re
 import sys
 import xml.etree.ElementTree as ET
