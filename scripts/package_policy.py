@@ -49,6 +49,8 @@ def main():
     if cfg.scenario != 'SC0':
         return _stage_card(args, run, out, cfg, meta, date)
     scores = score_run(run)
+    gain = cfg.policy.integral_gain
+    raw = score_run(run, integral_gain=0.0) if gain > 0 else None
     final = json.loads((run / 'final_eval.json').read_text()) \
         if (run / 'final_eval.json').is_file() else {}
     c, k = scores['corners'], scores['continuous']
@@ -65,6 +67,11 @@ def main():
                 f'{sac.lr_end}'),
         ('actor', f'{list(sac.policy_hidden)} {sac.policy_activation}, tanh-squashed '
                   'Gaussian; deterministic action tanh(mu)'),
+        ('flown with', f'set-point integrator, gain {gain:g}/s within '
+                       f'{cfg.policy.integral_radius:g} m, bound {cfg.policy.integral_limit:g} m '
+                       '(`uav_agent/setpoint.py`; stored in the file; `integral_gain:=0` flies '
+                       'the raw actor)' if gain > 0 else 'the raw actor (no set-point '
+                       'integrator)'),
         ('critics', 'stored too (q, q_target, temperature): a next stage starts from them '
                     '(`trainer.init_from`)'),
         ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
@@ -79,7 +86,11 @@ def main():
                   f'`python scripts/sweep_table.py {run}`):', '',
               '| start set | survived | mean distance | steady-state error (last 2.5 s) | '
               'success (final error <= 0.3 m) |', '|---|---|---|---|---|']
-    for label, r in (('216 corner starts', c), ('100 fresh continuous starts', k)):
+    sets = [('216 corner starts', c), ('100 fresh continuous starts', k)]
+    if raw is not None:
+        sets += [('216 corner starts, raw actor (integrator off)', raw['corners']),
+                  ('100 fresh continuous starts, raw actor', raw['continuous'])]
+    for label, r in sets:
         lines.append(f"| {label} | {r['survived']}/{r['episodes']} | "
                      f"{r['mean_distance']:.3f} m | {r['ss_error']:.3f} m | "
                      f"{100 * r['success_rate']:.1f} % |")
