@@ -89,7 +89,7 @@ def main():
     sets = [('216 corner starts', c), ('100 fresh continuous starts', k)]
     if raw is not None:
         sets += [('216 corner starts, raw actor (integrator off)', raw['corners']),
-                  ('100 fresh continuous starts, raw actor', raw['continuous'])]
+                 ('100 fresh continuous starts, raw actor', raw['continuous'])]
     for label, r in sets:
         lines.append(f"| {label} | {r['survived']}/{r['episodes']} | "
                      f"{r['mean_distance']:.3f} m | {r['ss_error']:.3f} m | "

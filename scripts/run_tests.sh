@@ -11,4 +11,9 @@ if [ "$(id -u)" = 0 ] && [ -z "${UAV_IN_NETNS:-}" ] && unshare -n true 2>/dev/nu
   exec unshare -n env UAV_IN_NETNS=1 bash -c 'ip link set lo up && exec "$0" "$@"' \
     "$ROOT/scripts/run_tests.sh" "$@"
 fi
-exec python -m pytest tests "$@"
+# no test path given: the system tests in tests/ and every package's unit tests (src/<pkg>/test,
+# which `colcon test` runs per package)
+for arg in "$@"; do
+  case "$arg" in -*) ;; *) [ -e "${arg%%::*}" ] && exec python -m pytest "$@" ;; esac
+done
+exec python -m pytest tests src/*/test "$@"

@@ -108,3 +108,20 @@ encoder:
     assert parameter_override_names(['x', '--ros-args', '--params-file', str(f)],
                                     '/encoder') == {'use_sim_time', 'gains.kp', 'gains.kd',
                                                     'not_mine_either'}
+
+
+def test_colcon_test_runs_the_unit_tests_beside_each_package(tmp_path):
+    """``colcon test`` (as on a ROS 2 install) finds and passes each package's ``test/``."""
+    import subprocess
+    for pkg in ('uav_common', 'uav_sim', 'uav_encoder', 'uav_agent'):
+        assert list((ROOT / 'src' / pkg / 'test').glob('test_*.py')), pkg
+    res = subprocess.run(['colcon', 'test', '--packages-select', 'uav_common', 'uav_sim',
+                          '--test-result-base', str(tmp_path)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=280)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    summary = subprocess.run(['colcon', 'test-result', '--test-result-base', str(tmp_path),
+                              '--all'], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    found = dict(re.findall(r'(uav_\w+)/pytest.xml: (\d+) tests, 0 errors, 0 failures',
+                            summary.stdout))
+    assert set(found) == {'uav_common', 'uav_sim'}, summary.stdout
+    assert all(int(n) >= 5 for n in found.values()), summary.stdout

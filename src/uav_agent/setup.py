@@ -16,8 +16,10 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=False,
-    maintainer='uav_rl maintainers',
-    maintainer_email='uav-rl@example.com',
+    tests_require=['pytest'],              # colcon test runs test/ with pytest
+    extras_require={'test': ['pytest']},
+    maintainer='Uavrl maintainers',
+    maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('Soft Actor-Critic agent of the uav_rl graph: observation, reward, curriculum, '
                  'SAC, trainer and policy nodes, evaluation.'),
     license='Apache-2.0',

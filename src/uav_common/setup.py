@@ -16,8 +16,10 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='uav_rl maintainers',
-    maintainer_email='uav-rl@example.com',
+    tests_require=['pytest'],              # colcon test runs test/ with pytest
+    extras_require={'test': ['pytest']},
+    maintainer='Uavrl maintainers',
+    maintainer_email='maintainers@users.noreply.uavrl.example',
     description='Topic contract, launcher, MCAP recorder and player of the uav_rl graph.',
     license='Apache-2.0',
     entry_points={

@@ -16,8 +16,10 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=False,
-    maintainer='uav_rl maintainers',
-    maintainer_email='uav-rl@example.com',
+    tests_require=['pytest'],              # colcon test runs test/ with pytest
+    extras_require={'test': ['pytest']},
+    maintainer='Uavrl maintainers',
+    maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 '
                  'codes: model, data generation, training, encoder node.'),
     license='Apache-2.0',

@@ -16,8 +16,10 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=False,
-    maintainer='uav_rl maintainers',
-    maintainer_email='uav-rl@example.com',
+    tests_require=['pytest'],              # colcon test runs test/ with pytest
+    extras_require={'test': ['pytest']},
+    maintainer='Uavrl maintainers',
+    maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('PyBullet quadrotor world (thesis airframe, ten ultrasonic rangers, two '
                  'cameras, scenarios SC0-SC3) and the simulator node of the uav_rl topic '
                  'contract.'),

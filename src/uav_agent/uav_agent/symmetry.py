@@ -18,7 +18,7 @@ both       RR, RL, FL, FR              the 180 deg rotation about z (det +1, ome
 Rewards and terminal flags are unchanged, so each stored transition stands for four. Only
 the groups of the SC0 stage are covered (position error, rotation matrix, body rates,
 velocity in the world or body frame, last command); a stage that enables other groups
-(rangers, images, absolute position) is refused. ``tests/test_agent_symmetry.py`` checks
+(rangers, images, absolute position) is refused. ``test/test_agent_symmetry.py`` checks
 the claim on PyBullet: mirrored starts and mirrored commands give the mirrored trajectory.
 """
 import numpy as np
