@@ -7,8 +7,9 @@ if [ -f "$_uav_root/install/local_setup.bash" ]; then
   # colcon's overlay: AMENT_PREFIX_PATH, PYTHONPATH, LD_LIBRARY_PATH of the workspace packages
   COLCON_CURRENT_PREFIX="$_uav_root/install" source "$_uav_root/install/local_setup.bash"
 fi
-# DDS stays on 127.0.0.1 (plus shared memory): see config/fastdds_loopback.xml
-export FASTRTPS_DEFAULT_PROFILES_FILE="$_uav_root/config/fastdds_loopback.xml"
+# DDS stays on 127.0.0.1 (plus shared memory): see config/fastdds_loopback.xml. A graph split
+# across hosts sets UAV_DDS_PROFILE to a LAN profile first (`ros2 run uav_common dds_profile`).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${UAV_DDS_PROFILE:-$_uav_root/config/fastdds_loopback.xml}"
 export FASTDDS_DEFAULT_PROFILES_FILE="$FASTRTPS_DEFAULT_PROFILES_FILE"
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"

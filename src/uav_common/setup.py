@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'launch = uav_common.launcher:main',
+            'dds_profile = uav_common.dds_profile:main',
             'demo_talker = uav_common.demo:talker_main',
             'demo_listener = uav_common.demo:listener_main',
             'recorder = uav_common.bag.recorder_node:main',
