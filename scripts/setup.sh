@@ -33,13 +33,19 @@ fi
 "$VENV/bin/python" scripts/fix_wheel_cmake.py "$VENV"
 
 # colcon build only when a package's sources changed since the last successful build.
-src_hash=$(find src colcon.meta -type f -not -name '*.pyc' -not -path '*/__pycache__/*' \
+src_hash=$(find src vendor colcon.meta -type f -not -name '*.pyc' -not -path '*/__pycache__/*' \
   -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$STAMP_DIR/colcon" 2>/dev/null)" != "$src_hash" ] || [ ! -f install/setup.bash ]; then
   log "colcon build"
   # shellcheck disable=SC1091
   source "$ROOT/scripts/venv_env.sh" "$VENV"
+  # vendored interfaces (vendor/README.md) only where the underlay lacks them
+  paths=(src/*)
+  if ! "$VENV/bin/python" -c 'import tf2_msgs' 2>/dev/null || [ -d install/tf2_msgs ]; then
+    paths+=(vendor/tf2_msgs)
+  fi
   colcon --log-base log build --symlink-install --build-base build --install-base install \
+    --paths "${paths[@]}" \
     --event-handlers console_cohesion- status- --cmake-args -DBUILD_TESTING=OFF \
     -DPython3_EXECUTABLE="$VENV/bin/python"
   echo "$src_hash" > "$STAMP_DIR/colcon"

@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>uav_common</exec_depend>
   <exec_depend>uav_msgs</exec_depend>
   <exec_depend>pybullet</exec_depend>

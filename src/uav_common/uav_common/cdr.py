@@ -136,11 +136,10 @@ class WireStepMessages:
         self._imu_a = w.put('3d', 0.0, 0.0, 0.0)
         w.put('9d', *([0.0] * 9))
         self._buf[topics.IMU] = w.buf
-        from uav_common.convert import RANGER_FRAMES
         w = CdrWriter()
         stamps = [w.header(topics.FRAME_BASE)]
         self._range_at = []
-        for frame in RANGER_FRAMES:
+        for frame in topics.RANGER_FRAMES:
             stamps.append(w.header(frame))
             w.put('B', 0)                     # sensor_msgs/Range.ULTRASOUND
             w.put('f', float(range_fov))

@@ -25,9 +25,8 @@ from uav_common import topics
 from uav_common.state import RANGE_COUNT, StepState
 
 _NS = 1_000_000_000
-RANGER_FRAMES = ('range_top', 'range_bottom') + tuple(f'range_around_{k * 45:03d}'
-                                                      for k in range(8))
-"""frame_id of each Range in RangeArray, index order (0 top, 1 bottom, 2.. around)."""
+RANGER_FRAMES = topics.RANGER_FRAMES
+"""frame_id of each Range in RangeArray (its one home: :data:`uav_common.topics.RANGER_FRAMES`)."""
 
 
 # ----------------------------------------------------------------------------- stamps
@@ -51,6 +50,25 @@ def quat_to_matrix(q):
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_to_quat(m):
+    """Quaternion (x, y, z, w), (4,) float64, w >= 0, of rotation matrix ``m`` (3, 3)."""
+    m = np.asarray(m, dtype=np.float64)
+    t = m[0, 0] + m[1, 1] + m[2, 2]
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2]]))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i] = s / 4
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+    q = np.array(q)
+    return q if q[3] >= 0 else -q
 
 
 def quat_to_rpy(q):

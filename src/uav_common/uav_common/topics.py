@@ -2,13 +2,16 @@
 
 The one home of every name: publishers and subscribers import these constants; no literal topic
 strings elsewhere. Names are relative (no leading ``/``) so they resolve under the vehicle
-namespace (default :data:`DEFAULT_NAMESPACE`), except ``/clock``, which is global.
+namespace (default :data:`DEFAULT_NAMESPACE`), except ``/clock``, ``/tf`` and ``/tf_static``,
+which are global as in every ROS graph.
 Pure Python: importing this module never imports rclpy.
 """
 
 DEFAULT_NAMESPACE = 'uav'
 
 CLOCK = '/clock'
+TF = '/tf'
+TF_STATIC = '/tf_static'
 MOTOR_COMMAND = 'motors/command'
 ODOM = 'odom'
 POSE = 'pose'
@@ -22,6 +25,7 @@ STATUS = 'status'
 TARGET = 'target'
 ENCODER_CODES = 'encoder/codes'
 AGENT_EPISODE = 'agent/episode'
+SCENE_MARKERS = 'scene/markers'
 
 SRV_RESET = 'sim/reset'
 
@@ -29,6 +33,11 @@ FRAME_WORLD = 'world'
 FRAME_BASE = 'base_link'
 FRAME_CAMERA_FRONT = 'camera_front'
 FRAME_CAMERA_FLOOR = 'camera_floor'
+RANGER_FRAMES = ('range_top', 'range_bottom') + tuple(f'range_around_{k * 45:03d}'
+                                                      for k in range(8))
+"""frame_id of each sensor_msgs/Range in uav_msgs/RangeArray, index order (0 top, 1 bottom,
+2.. around at 0, 45, ..., 315 deg); in ``/tf_static`` each has x along its beam. The camera
+frames are optical (z forward, x right, y down)."""
 
 #: Topics that carry one message per lock-step control step, all with the step's stamp.
 STEP_TOPICS = (ODOM, POSE, IMU, RANGE, STATUS, TARGET)
@@ -45,6 +54,8 @@ MESSAGE_TYPES = {
     CAMERA_FLOOR_INFO: 'sensor_msgs/msg/CameraInfo',
     STATUS: 'uav_msgs/msg/VehicleStatus', TARGET: 'geometry_msgs/msg/PointStamped',
     ENCODER_CODES: 'uav_msgs/msg/ImageCodes', AGENT_EPISODE: 'uav_msgs/msg/EpisodeReport',
+    TF: 'tf2_msgs/msg/TFMessage', TF_STATIC: 'tf2_msgs/msg/TFMessage',
+    SCENE_MARKERS: 'visualization_msgs/msg/MarkerArray',
 }
 
 

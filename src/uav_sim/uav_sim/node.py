@@ -97,6 +97,96 @@ PARAMETERS = {
 }
 
 
+class _TfPublisher:
+    """Publish ``/tf`` (world -> base_link) every step and ``/tf_static`` once.
+
+    ``/tf`` carries the step's stamp; ``/tf_static`` (transient local) the rangers' and
+    cameras' frames of :mod:`uav_sim.frames`.
+    """
+
+    def __init__(self, node, hull_half_extents):
+        from geometry_msgs.msg import TransformStamped
+        from tf2_msgs.msg import TFMessage
+        from uav_sim.frames import static_transforms
+        self._pub = node.create_publisher(TFMessage, topics.TF, qos.tf_qos())
+        self._static_pub = node.create_publisher(TFMessage, topics.TF_STATIC,
+                                                 qos.tf_static_qos())
+        self._msg = TFMessage(transforms=[TransformStamped()])
+        t = self._msg.transforms[0]
+        t.header.frame_id, t.child_frame_id = topics.FRAME_WORLD, topics.FRAME_BASE
+        static = TFMessage()
+        for child, xyz, quat in static_transforms(hull_half_extents):
+            s = TransformStamped()
+            s.header.frame_id, s.child_frame_id = topics.FRAME_BASE, child
+            tr, q = s.transform.translation, s.transform.rotation
+            tr.x, tr.y, tr.z = (float(v) for v in xyz)
+            q.x, q.y, q.z, q.w = (float(v) for v in quat)
+            static.transforms.append(s)
+        self._static = static
+
+    def publish(self, state):
+        """One world -> base_link of ``state``; the static frames with the first state."""
+        if self._static is not None:
+            for s in self._static.transforms:
+                set_stamp(s.header.stamp, state.stamp_ns)
+            self._static_pub.publish(self._static)
+            self._static = None
+        t = self._msg.transforms[0]
+        set_stamp(t.header.stamp, state.stamp_ns)
+        tr, q = t.transform.translation, t.transform.rotation
+        tr.x, tr.y, tr.z = (float(v) for v in state.position)
+        q.x, q.y, q.z, q.w = (float(v) for v in state.orientation)
+        self._pub.publish(self._msg)
+
+
+class _MarkerPublisher:
+    """Publish ``scene/markers`` (:mod:`uav_sim.markers`), the whole scene in one array.
+
+    At every episode start, and every step while people walk; transient local, so a viewer
+    that joins late sees it.
+    """
+
+    def __init__(self, node, world):
+        from visualization_msgs.msg import MarkerArray
+        self._cls = MarkerArray
+        self._world = world
+        self._pub = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, qos.markers_qos())
+        self._scene = None
+        self._static = []
+
+    @staticmethod
+    def _marker(spec, stamp_ns):
+        from geometry_msgs.msg import Point
+        from visualization_msgs.msg import Marker
+        m = Marker()
+        m.header.frame_id = topics.FRAME_WORLD
+        set_stamp(m.header.stamp, stamp_ns)
+        m.ns, m.id, m.type, m.action, m.text = spec.ns, spec.id, spec.type, Marker.ADD, spec.text
+        p, q = m.pose.position, m.pose.orientation
+        p.x, p.y, p.z = (float(v) for v in spec.position)
+        q.x, q.y, q.z, q.w = (float(v) for v in spec.orientation)
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
+        m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in spec.color)
+        m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in spec.points]
+        return m
+
+    def publish(self, state):
+        """Publish when ``state`` starts an episode, or people move."""
+        from uav_sim.markers import moving_markers, static_markers
+        world = self._world
+        if world.scene is not self._scene:          # a reset may load another scenario
+            self._scene = world.scene
+            self._static = [self._marker(m, state.stamp_ns) for m in static_markers(world.scene)]
+        people = world.people_poses()
+        if state.step != 0 and not people:
+            return
+        for m in self._static:
+            set_stamp(m.header.stamp, state.stamp_ns)
+        msg = self._cls(markers=self._static + [self._marker(m, state.stamp_ns)
+                                                for m in moving_markers(people, state.target)])
+        self._pub.publish(msg)
+
+
 def _make_node():
     from rcl_interfaces.msg import SetParametersResult
     from rclpy.clock import Clock, ClockType
@@ -145,6 +235,8 @@ def _make_node():
             self._pubs = [self.create_publisher(msg_type, name, sensor_qos)
                           for name, msg_type in self._wire.topics()]
             self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.clock_qos())
+            self._tf = _TfPublisher(self, self._world.airframe.hull_half_extents)
+            self._markers = _MarkerPublisher(self, self._world)
             # raw: the callback gets the CDR bytes (parsed by uav_common.cdr.command_from_wire)
             self._command_sub = self.create_subscription(
                 MotorCommand, topics.MOTOR_COMMAND, self._on_command, qos.command_qos(),
@@ -195,6 +287,8 @@ def _make_node():
             self._publish_clock(state.stamp_ns)
             for pub, data in zip(self._pubs, payloads):
                 pub.publish(data)
+            self._tf.publish(state)
+            self._markers.publish(state)
             self._published_at = time.monotonic()
 
         # -------------------------------------------------------------- callbacks

@@ -49,6 +49,17 @@ def ranger_origins(hull_half_extents):
     return axes * (exit_dist + RANGER_CLEARANCE)[:, None]
 
 
+def camera_mounts(hull_half_extents):
+    """Return ``{'front' | 'floor': (offset [m], forward, up)}`` of the cameras [base_link].
+
+    The front camera sits 1 cm ahead of the hull looking along +x (up +z); the floor camera 1 cm
+    below it looking down (-z), its image's up towards +x.
+    """
+    hx, _, hz = (float(v) for v in hull_half_extents)
+    return {'front': ((hx + 0.01, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+            'floor': ((0.0, 0.0, -(hz + 0.01)), (0.0, 0.0, -1.0), (1.0, 0.0, 0.0))}
+
+
 def cone_directions(axis, ray_count, fov):
     """``ray_count`` unit ray directions inside a cone of full angle ``fov`` [rad] about ``axis``.
 

@@ -29,7 +29,7 @@ from uav_common.state import StepState
 from uav_sim.airframe import GRAVITY, load_airframe, PWM_MAX, PWM_MIN
 from uav_sim.sampler import sample_pose, sample_target, SAMPLERS
 from uav_sim.scene import ArenaBounds, build_scene, load_scene
-from uav_sim.sensors import Camera, RangerArray, VEHICLE_GROUP
+from uav_sim.sensors import Camera, camera_mounts, RangerArray, VEHICLE_GROUP
 
 __all__ = ['ArenaBounds', 'InvalidCommand', 'StartState', 'World', 'WorldConfig']
 
@@ -188,6 +188,7 @@ class World:
         pb.setTimeStep(self._dt_phys, physicsClientId=cid)
         pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=cid)
         self._names, self._people = build_scene(scene, pb, cid)
+        self._phases = [0.0] * len(self._people)      # drawn at each reset
         self._base_tops = {}
         for uid, name in self._names.items():
             if name in scene.target_bases:
@@ -215,11 +216,9 @@ class World:
                                      cfg.ranger_fov, cfg.ranger_max_range)
                          if cfg.rangers else None)
         if cfg.cameras:
-            hx, _, hz = af.hull_half_extents
-            self._front = Camera(pb, cid, (hx + 0.01, 0.0, 0.0), (1.0, 0.0, 0.0),
-                                 (0.0, 0.0, 1.0), cfg.image_size, cfg.camera_fov_deg)
-            self._floor = Camera(pb, cid, (0.0, 0.0, -(hz + 0.01)), (0.0, 0.0, -1.0),
-                                 (1.0, 0.0, 0.0), cfg.image_size, cfg.camera_fov_deg)
+            mounts = camera_mounts(af.hull_half_extents)
+            self._front, self._floor = (Camera(pb, cid, *mounts[k], cfg.image_size,
+                                               cfg.camera_fov_deg) for k in ('front', 'floor'))
         else:
             self._front = self._floor = None
 
@@ -268,10 +267,14 @@ class World:
         pb.resetBaseVelocity(self._body, lin_vel.tolist(), (rot @ ang_vel_body).tolist(),
                              physicsClientId=self._cid)
 
-    def _move_people(self):
+    def people_poses(self):
+        """Where each walking person is now: ``[(PersonSpec, x [m], y [m], heading [rad])]``."""
         t = self._step * self.dt
-        for (uid, spec, path), phase in zip(self._people, self._phases):
-            x, y, heading = path.at(phase + spec.speed * t)
+        return [(spec, *path.at(phase + spec.speed * t))
+                for (_, spec, path), phase in zip(self._people, self._phases)]
+
+    def _move_people(self):
+        for (uid, _, _), (spec, x, y, heading) in zip(self._people, self.people_poses()):
             pb.resetBasePositionAndOrientation(
                 uid, (x, y, spec.height / 2), pb.getQuaternionFromEuler((0.0, 0.0, heading)),
                 physicsClientId=self._cid)
