@@ -142,3 +142,33 @@ def test_people_markers_walk_with_the_people():
         pos, _ = pb.getBasePositionAndOrientation(names[m.text], physicsClientId=world._cid)
         assert np.allclose(pos, m.position, atol=1e-6)
     world.close()
+
+
+def test_the_foxglove_layout_shows_contract_topics_only_and_places_every_panel():
+    """``share/uav_common/config/foxglove_layout.json``: the 3D scene (tf, markers, odometry),
+    both camera images, the motor commands, the ranges and the status; every topic it names
+    is one of the contract's (under ``/uav``), every panel is placed, every placed panel
+    exists. (Checked here as data; opening it needs Foxglove.)"""
+    import re
+    from uav_common import topics
+    from ament_index_python.packages import get_package_share_directory
+    path = Path(get_package_share_directory('uav_common')) / 'config' / 'foxglove_layout.json'
+    layout = json.loads(path.read_text())
+    known = {topics.resolve('uav', name) for name in topics.MESSAGE_TYPES}
+    named = set()
+    for cfg in layout['configById'].values():
+        named |= set(cfg.get('topics', {}))
+        mode = cfg.get('imageMode', {})
+        named |= {mode[k] for k in ('imageTopic', 'calibrationTopic') if k in mode}
+        named |= {re.match(r'(/[^.]+)', p['value']).group(1) for p in cfg.get('paths', [])}
+        if 'topicPath' in cfg:
+            named.add(cfg['topicPath'])
+    assert named and named <= known, named - known
+    assert {'/uav/scene/markers', '/uav/camera/front/image_raw', '/uav/camera/floor/image_raw',
+            '/uav/motors/command', '/uav/range'} <= named
+
+    def placed(node):
+        return {node} if isinstance(node, str) else placed(node['first']) | placed(
+            node['second'])
+    assert placed(layout['layout']) == set(layout['configById'])
+    assert layout['configById']['3D!uav_scene']['followTf'] == topics.FRAME_BASE
