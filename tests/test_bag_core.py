@@ -220,6 +220,32 @@ def test_cut_file_is_repaired_to_every_complete_chunk(tmp_path):
         assert bag_info(report.output).complete
 
 
+def test_cut_copies_recover_what_the_mcap_stream_reader_recovers(tmp_path):
+    """Copies cut at 35, 60 and 90 %: the scan yields exactly the messages that the mcap
+    library's StreamReader returns before the cut stops it (the files are the library's)."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    bag = tmp_path / 'run_p'
+    _write_bag(bag, per_topic=60, config=WriterConfig(chunk_size=2048))
+    data = (bag / 'run_p.mcap').read_bytes()
+    for frac in (0.35, 0.60, 0.90):
+        part = tmp_path / f'cut_{int(frac * 100)}.mcap'
+        part.write_bytes(data[:int(len(data) * frac)])
+        library = []
+        with open(part, 'rb') as f:
+            try:
+                for rec in StreamReader(f).records:
+                    if isinstance(rec, Message):
+                        library.append((rec.channel_id, rec.log_time, bytes(rec.data)))
+            except Exception:   # noqa: BLE001 - the cut ends the library's reading
+                pass
+        res = ScanResult(str(part))
+        ours = [(m.channel_id, m.log_time, bytes(m.data)) for m in scan(str(part), res)]
+        assert ours == library and len(ours) > 0, frac
+        if not res.complete:      # cut before the data section's end (90 %: in the summary)
+            assert res.trailing_bytes > 0 and 'byte' in res.problem
+
+
 def test_repair_in_place_rewrites_metadata(tmp_path):
     from rosbags.highlevel import AnyReader
     bag = tmp_path / 'run_i'

@@ -68,10 +68,11 @@ def test_package_xml_has_a_real_maintainer_and_format_3(pkg):
 
 
 def test_no_source_uses_private_rclpy_api():
-    """``node._parameter_overrides``, ``node._parameters``, ``rclpy._rclpy_pybind11`` and
-    other underscore names of rclpy objects are not API: they change without notice."""
+    """``node._parameter_overrides``, ``node._parameters``, ``rclpy._rclpy_pybind11``,
+    ``mcap_ros2._dynamic`` and other underscore names are not API: they change without
+    notice."""
     pattern = re.compile(r'rclpy\._\w+|\bnode\._(parameter\w*|get_\w+)\b|'
-                         r'\bself\._parameter_overrides\b|_rclpy_pybind11')
+                         r'\bself\._parameter_overrides\b|_rclpy_pybind11|mcap_ros2\._\w+')
     hits = []
     for pkg in PACKAGES:
         for path in (ROOT / 'src' / pkg).rglob('*.py'):

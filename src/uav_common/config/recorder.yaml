@@ -9,8 +9,7 @@
     discovery_period_s: 0.1   # graph polling for new topics [s]
     queue_depth: 1000         # subscription depth [messages]
     take_period_s: 0.01       # take queued messages this often [s]; 0 = callback per message
-    compression: zstd         # zstd | lz4 | none
-    compression_level: 3
+    compression: zstd         # zstd (level 3) | lz4 | none (the mcap library's writer)
     chunk_size: 786432        # [bytes] rosbag2's default
     chunk_max_age_s: 1.0      # a SIGKILL loses at most this much [s]
     max_file_bytes: 0         # split size [bytes]; 0 = never

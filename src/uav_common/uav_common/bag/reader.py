@@ -324,16 +324,19 @@ def make_decoder(decode: str,
                                       f'deserialize as {raw.type}: {exc}') from None
         return ros
     if decode == 'dynamic':
-        from mcap_ros2._dynamic import generate_dynamic
+        from mcap.records import Schema
+        from mcap_ros2.decoder import DecoderFactory     # the public decoder of mcap_ros2
         if reader is None:
             raise ValueError("decode='dynamic' needs the reader that holds the schemas")
         decoders: Dict[str, Callable] = {}
+        factory = DecoderFactory()
 
         def dynamic(raw: RawMessage):
             fn = decoders.get(raw.type)
             if fn is None:
-                text = reader.schema_text(raw.type)
-                fn = decoders[raw.type] = generate_dynamic(raw.type, text)[raw.type]
+                schema = Schema(id=len(decoders) + 1, name=raw.type, encoding='ros2msg',
+                                data=reader.schema_text(raw.type).encode())
+                fn = decoders[raw.type] = factory.decoder_for('cdr', schema)
             return fn(raw.data)
         return dynamic
     raise ValueError(f"decode {decode!r} is not one of 'ros', 'dynamic', 'raw'")

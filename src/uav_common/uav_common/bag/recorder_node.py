@@ -146,9 +146,7 @@ class RecorderNode(Node):
         )
         writer = WriterConfig(
             compression=self._declare('compression', w.compression,
-                                      "chunk compression: 'zstd', 'lz4' or 'none'"),
-            compression_level=self._declare('compression_level', w.compression_level,
-                                            'zstd level [1, 22]'),
+                                      "chunk compression: 'zstd' (level 3), 'lz4' or 'none'"),
             chunk_size=self._declare('chunk_size', w.chunk_size,
                                      'chunk size before compression [bytes]'),
             chunk_max_age_s=self._declare('chunk_max_age_s', w.chunk_max_age_s,

@@ -27,10 +27,8 @@ LIBRARY = 'uav_common.bag 0.1.0 (rosbag2_storage_mcap layout)'
 class WriterConfig:
     """How bag files are written."""
 
-    #: chunk compression: 'zstd', 'lz4' or 'none'
+    #: chunk compression: 'zstd' (the mcap library's level, 3), 'lz4' or 'none'
     compression: str = 'zstd'
-    #: zstd level (1 fast .. 19 small); ignored by lz4/none
-    compression_level: int = 3
     #: close a chunk when its uncompressed size reaches this [bytes]; rosbag2's default 768 KiB
     chunk_size: int = 786432
     #: close a chunk when it is this old [s, wall clock]: bounds what a SIGKILL loses
@@ -46,8 +44,6 @@ class WriterConfig:
         """Check ranges; a bad value raises ValueError naming the field and value."""
         if self.compression not in COMPRESSIONS:
             raise ValueError(f'compression {self.compression!r} is not one of {COMPRESSIONS}')
-        if not 1 <= self.compression_level <= 22:
-            raise ValueError(f'compression_level {self.compression_level} not in [1, 22]')
         if self.chunk_size < 1024:
             raise ValueError(f'chunk_size {self.chunk_size} B is below 1024 B')
         if self.chunk_max_age_s <= 0:
@@ -305,8 +301,7 @@ class BagWriter:
             path = os.path.join(self.directory, f'{self.run_name}_{index}.mcap')
         cfg = self.config
         self._file = McapFileWriter(path, compression=cfg.compression, chunk_size=cfg.chunk_size,
-                                    chunk_max_age_s=cfg.chunk_max_age_s,
-                                    compression_level=cfg.compression_level, library=LIBRARY,
+                                    chunk_max_age_s=cfg.chunk_max_age_s, library=LIBRARY,
                                     fsync=cfg.fsync)
         self._files.append(FileEntry(path))
         self._file_schema_ids: Dict[str, int] = {}
