@@ -16,56 +16,48 @@ MODES = (LOCKSTEP, REALTIME)
 LOCKSTEP_DEPTH = 500
 
 
+def _keep_last(depth, reliable=True, transient_local=False) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                      else DurabilityPolicy.VOLATILE)
+
+
 def sensor_qos(mode: str) -> QoSProfile:
     """Sensor topics (odom, pose, imu, range, cameras, status, target, codes)."""
     if mode == LOCKSTEP:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+        return _keep_last(LOCKSTEP_DEPTH)
     if mode == REALTIME:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                          reliability=ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.VOLATILE)
+        return _keep_last(1, reliable=False)
     raise ValueError(f'unknown stepping mode {mode!r}; expected one of {MODES}')
 
 
 def command_qos() -> QoSProfile:
     """``motors/command``: reliable in both modes (a command is never silently dropped)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return _keep_last(LOCKSTEP_DEPTH)
 
 
 def clock_qos() -> QoSProfile:
     """``/clock``: reliable publisher, compatible with rclpy's best-effort time source."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return _keep_last(1)
 
 
 def report_qos() -> QoSProfile:
     """``agent/episode``: reliable, the last 100 kept for late joiners."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return _keep_last(100, transient_local=True)
 
 
 def tf_qos() -> QoSProfile:
     """``/tf``: tf2_ros's dynamic broadcaster profile (reliable, volatile, last 100)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return _keep_last(100)
 
 
 def tf_static_qos() -> QoSProfile:
     """``/tf_static``: tf2_ros's static broadcaster profile (reliable, transient local, 1)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return _keep_last(1, transient_local=True)
 
 
 def markers_qos() -> QoSProfile:
     """``scene/markers``: reliable, transient local, the last array (a late viewer sees it)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return _keep_last(1, transient_local=True)
