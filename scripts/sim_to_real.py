@@ -10,8 +10,8 @@ starts in lock-step, in-process. Per condition: survival (no collision, never be
 the hover error (mean distance to the target over the last 2.5 s), mean over the starts.
 
 Usage: ``source env.sh && python scripts/sim_to_real.py [--policy sc0] [--starts 10]
-[--out docs/figures/sim_to_real]`` (writes ``<out>.json`` and ``<out>.png``). About
-``starts x 13 s`` per real-time condition.
+[--out docs/figures/sim_to_real] [--integral-gain G]`` (writes ``<out>.json`` and
+``<out>.png``). About ``starts x 13 s`` per real-time condition.
 """
 import argparse
 import json
@@ -34,10 +34,10 @@ STEPS = 250
 LAST = 50
 
 
-def _lockstep_reference(policy_name, starts):
+def _lockstep_reference(policy_name, starts, integral_gain=None):
     from uav_agent.evaluation import protocol as P
     from uav_sim.world import World, WorldConfig
-    policy = P.ActorPolicy(policy_name)
+    policy = P.ActorPolicy(policy_name, integral_gain=integral_gain)
     specs = [P.EpisodeSpec(label=f'continuous {i}', seed=1000 + i, start=s)
              for i, s in enumerate(starts)]
     with World(WorldConfig(scenario='SC0', rangers=False)) as world:
@@ -107,7 +107,7 @@ class Watcher:
         return {'survived': survived, 'hover_error': float(d[-LAST:].mean())}
 
 
-def _realtime_condition(params, policy_name, starts, domain):
+def _realtime_condition(params, policy_name, starts, domain, integral_gain=None):
     import subprocess
 
     import rclpy
@@ -122,7 +122,8 @@ def _realtime_condition(params, policy_name, starts, domain):
     sim = subprocess.Popen(sim_args, env=env, stdout=log, stderr=subprocess.STDOUT)
     pol = subprocess.Popen([str(ROOT / 'install/uav_agent/lib/uav_agent/policy'), '--ros-args',
                             '-r', '__ns:=/uav', '-p', 'mode:=realtime', '-p',
-                            'use_sim_time:=false', '-p', f'checkpoint:={policy_name}'],
+                            'use_sim_time:=false', '-p', f'checkpoint:={policy_name}', '-p',
+                            f'integral_gain:={-1.0 if integral_gain is None else integral_gain}'],
                            env=env, stdout=log, stderr=subprocess.STDOUT)
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     ctx = Context()
@@ -185,6 +186,8 @@ def main():
     ap.add_argument('--conditions', type=int, default=len(CONDITIONS),
                     help='run only the first N real-time conditions')
     ap.add_argument('--plot-only', action='store_true', help='redraw <out>.png from <out>.json')
+    ap.add_argument('--integral-gain', type=float, default=None,
+                    help="set-point integrator [1/s] (default: the checkpoint's; 0 = raw actor)")
     args = ap.parse_args()
     if args.plot_only:
         data = json.loads(Path(args.out + '.json').read_text())
@@ -192,12 +195,13 @@ def main():
         return 0
     from uav_agent.loop import continuous_starts
     starts = continuous_starts(args.starts)
-    results = {'lock-step, in-process (trained so)': _summary(_lockstep_reference(args.policy,
-                                                                                  starts))}
+    results = {'lock-step, in-process (trained so)': _summary(_lockstep_reference(
+        args.policy, starts, args.integral_gain))}
     print(f'lock-step reference: {results["lock-step, in-process (trained so)"]}', flush=True)
     for k, (name, params) in enumerate(CONDITIONS[:args.conditions]):
         print(f'{name}: {params}', flush=True)
-        results[name] = _summary(_realtime_condition(params, args.policy, starts, 60 + k))
+        results[name] = _summary(_realtime_condition(params, args.policy, starts, 60 + k,
+                                                     args.integral_gain))
         print(f'  -> {results[name]}', flush=True)
     print('\n| condition | survival | hover error (last 2.5 s) |\n|---|---|---|')
     for name, r in results.items():
