@@ -1,1 +1,1 @@
-../src/uav_common/config/recorder.yaml
+../src/uav_bag/config/recorder.yaml

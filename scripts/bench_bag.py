@@ -67,7 +67,7 @@ class Proc:
 
 
 def recorder(out_dir, run, *params):
-    argv = ['ros2', 'run', 'uav_common', 'recorder', '--ros-args', '-p', f'output_dir:={out_dir}',
+    argv = ['ros2', 'run', 'uav_bag', 'recorder', '--ros-args', '-p', f'output_dir:={out_dir}',
             '-p', f'run_name:={run}']
     for p in params:
         argv += ['-p', p]
@@ -89,7 +89,7 @@ def bench_core_writer(tmp):
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Image, Imu
     from uav_msgs.msg import MotorCommand, RangeArray
-    from uav_common.bag import BagWriter, WriterConfig
+    from uav_bag import BagWriter, WriterConfig
     img = Image()
     img.height = img.width = 64
     img.encoding, img.step = 'rgb8', 192
@@ -123,7 +123,7 @@ def bench_recorder_node(tmp):
     from sensor_msgs.msg import Image
     from uav_msgs.msg import MotorCommand
     from rclpy.serialization import serialize_message
-    from uav_common.bag import bag_info, BagReader
+    from uav_bag import bag_info, BagReader
     rclpy.init()
     node = rclpy.create_node('bench_bag_pub')
     img = Image()
@@ -246,7 +246,7 @@ def bench_lockstep(tmp, steps, cameras, rounds, verbose=False):
     """Steps/s without / with / without the recorder; bag size per 1,000 steps."""
     import rclpy
     from uav_common import topics
-    from uav_common.bag import bag_info
+    from uav_bag import bag_info
     sim = Proc(['ros2', 'run', 'uav_sim', 'sim_node', '--ros-args', '-r', f'__ns:=/{NS}',
                 '-p', f'cameras:={"true" if cameras else "false"}', '-p', 'seed:=1'])
     rclpy.init()

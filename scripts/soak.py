@@ -71,7 +71,7 @@ def main(argv=None):
     from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
     from uav_agent.ros.contract import required_topics
     from uav_common import topics
-    from uav_common.bag import bag_info
+    from uav_bag import bag_info
     from uav_sim.airframe import load_airframe
 
     work = Path(args.workdir or tempfile.mkdtemp(prefix='soak_'))

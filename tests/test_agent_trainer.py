@@ -74,7 +74,7 @@ def test_trainer_stops_on_sigterm_and_sigint_with_checkpoint_summary_and_closed_
     print the summary, stop the graph (the bag is closed) and exit 0."""
     from uav_agent.checkpoint import load_actor, load_trainer
     from uav_agent.learner import Learner
-    from uav_common.bag import bag_info
+    from uav_bag import bag_info
     cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0,
                           checkpoint_every_s=600.0)
     trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=stop',
@@ -104,7 +104,7 @@ def test_trainer_resumes_after_kill_9_with_recording_and_continuous_logs(spawn, 
     logged after the checkpoint (the stretch the kill lost), so their steps never go back.
     """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-    from uav_common.bag import bag_info
+    from uav_bag import bag_info
     cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0,
                           checkpoint_every_s=2.0)
     argv = [TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=crash',
@@ -222,7 +222,7 @@ def test_trainer_reports_a_dead_sim_within_5_s_naming_it(spawn, tmp_path):
 @pytest.mark.ros
 def test_trainer_finds_its_configuration_in_share_without_the_workspace(tmp_path):
     """A real install: UAV_WS unset, run from elsewhere; the trainer's config, its graph and
-    the graph's parameter files (recorder.yaml of uav_common) come from share/<pkg>/config."""
+    the graph's parameter files (recorder.yaml of uav_bag) come from share/<pkg>/config."""
     import os
     import subprocess
     env = {k: v for k, v in os.environ.items() if k != 'UAV_WS'}
@@ -234,5 +234,5 @@ def test_trainer_finds_its_configuration_in_share_without_the_workspace(tmp_path
     share = 'install/uav_agent/share/uav_agent/config'
     assert f'{share}/trainer_sc0.yaml' in out and f'{share}/graph_sc0.yaml' in out, out[-3000:]
     assert 'training finished (time budget)' in out
-    # the recorder found recorder.yaml through uav_common's share (else the launch fails)
+    # the recorder found recorder.yaml through uav_bag's share (else the launch fails)
     assert any((tmp_path / 'bags').glob('*/*.mcap'))

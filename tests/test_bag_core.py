@@ -7,14 +7,14 @@ import sys
 
 import pytest
 
-from uav_common.bag import (bag_info, BagError, BagNotFoundError, BagReader, BagWriter,
-                            CorruptBagError, default_definitions, DefinitionNotFoundError,
-                            dump_qos, parse_qos, QosSpec, read_messages, reindex, repair,
-                            WriterConfig)
-from uav_common.bag.config import (parse_remaps, PlaybackClock, PlayerConfig, RecorderConfig,
-                                   TopicFilter)
-from uav_common.bag.mcap_file import McapFileWriter, scan, ScanResult
-from uav_common.bag.qos_yaml import DURATION_INFINITE_NS
+from uav_bag import (bag_info, BagError, BagNotFoundError, BagReader, BagWriter,
+                     CorruptBagError, default_definitions, DefinitionNotFoundError,
+                     dump_qos, parse_qos, QosSpec, read_messages, reindex, repair,
+                     WriterConfig)
+from uav_bag.config import (parse_remaps, PlaybackClock, PlayerConfig, RecorderConfig,
+                            TopicFilter)
+from uav_bag.mcap_file import McapFileWriter, scan, ScanResult
+from uav_bag.qos_yaml import DURATION_INFINITE_NS
 
 DELIM = '=' * 80 + '\n'
 INF = DURATION_INFINITE_NS
@@ -80,8 +80,8 @@ def _write_bag(directory, per_topic=20, config=WriterConfig(), t0=1_000_000_000)
 
 
 def test_core_never_imports_rclpy():
-    code = ('import sys, uav_common.bag, uav_common.bag.cli, uav_common.bag.config;'
-            'from uav_common.bag import repair, read_messages, bag_info;'
+    code = ('import sys, uav_bag, uav_bag.cli, uav_bag.config;'
+            'from uav_bag import repair, read_messages, bag_info;'
             "assert 'rclpy' not in sys.modules, 'rclpy imported'")
     subprocess.run([sys.executable, '-c', code], check=True)
 
@@ -295,7 +295,7 @@ def test_bad_input_names_the_file(tmp_path):
     with pytest.raises(BagNotFoundError, match='empty_dir'):
         BagReader(empty)
     with pytest.raises(BagError, match='not importable'):
-        from uav_common.bag import message_class
+        from uav_bag import message_class
         message_class('nosuch_msgs/msg/Thing')
     bag = tmp_path / 'run_x'
     _write_bag(bag, per_topic=2)
@@ -303,7 +303,7 @@ def test_bad_input_names_the_file(tmp_path):
         BagWriter(str(bag), 'run_x')
     for argv, text in ((['info', str(missing)], 'nope.mcap'),
                        (['repair', str(garbage)], 'garbage.mcap')):
-        proc = subprocess.run([sys.executable, '-m', 'uav_common.bag.cli'] + argv,
+        proc = subprocess.run([sys.executable, '-m', 'uav_bag.cli'] + argv,
                               capture_output=True, text=True)
         assert proc.returncode == 2 and text in proc.stderr, proc.stderr
         assert 'Traceback' not in proc.stderr
@@ -315,7 +315,7 @@ def test_cli_info_and_repair(tmp_path):
     cut = tmp_path / 'cut.mcap'
     data = (bag / 'run_q.mcap').read_bytes()
     cut.write_bytes(data[:len(data) * 2 // 3])
-    cli = [sys.executable, '-m', 'uav_common.bag.cli']
+    cli = [sys.executable, '-m', 'uav_bag.cli']
     out = subprocess.run(cli + ['info', str(bag)], capture_output=True, text=True, check=True)
     assert '/t/MotorCommand' in out.stdout and 'uav_msgs/msg/MotorCommand' in out.stdout
     assert 'Complete:          yes' in out.stdout
@@ -399,9 +399,9 @@ def test_reindex_rebuilds_metadata_from_the_mcap_files_whatever_it_held(tmp_path
     (bag / 'metadata.yaml').unlink()
     reindex(str(bag))
     assert bag_info(bag).message_count == len(written)
-    # the README's command: ros2 run uav_common bag reindex <dir>
+    # the README's command: ros2 run uav_bag bag reindex <dir>
     (bag / 'metadata.yaml').write_text('{not: yaml: [')
-    subprocess.run([sys.executable, '-m', 'uav_common.bag.cli', 'reindex', str(bag)],
+    subprocess.run([sys.executable, '-m', 'uav_bag.cli', 'reindex', str(bag)],
                    capture_output=True, text=True, check=True)
     assert bag_info(bag).message_count == len(written)
     with pytest.raises(CorruptBagError, match='holds no .mcap file'):

@@ -6,8 +6,8 @@ import time
 import pytest
 
 from conftest import Proc, ROOT, spin_until
-from uav_common.bag import bag_info, BagReader, repair
-from uav_common.bag.mcap_file import scan
+from uav_bag import bag_info, BagReader, repair
+from uav_bag.mcap_file import scan
 
 pytestmark = pytest.mark.ros
 
@@ -37,7 +37,7 @@ def _close(ctx, node):
 
 def _recorder(out_dir, run, *extra):
     # the shipped config first (it must load), then this test's overrides
-    return Proc(['ros2', 'run', 'uav_common', 'recorder', '--ros-args',
+    return Proc(['ros2', 'run', 'uav_bag', 'recorder', '--ros-args',
                  '--params-file', str(ROOT / 'config' / 'recorder.yaml'),
                  '-p', f'output_dir:={out_dir}', '-p', f'run_name:={run}', *extra])
 
@@ -121,7 +121,7 @@ def test_rosbags_lists_every_topic_and_decodes_every_message(recorded):
                 stamps.setdefault(conn.topic, []).append(msg.header.stamp.sec)
     # decoded equality: CDR padding bytes are not defined, so bytes may differ
     from rclpy.serialization import deserialize_message
-    from uav_common.bag import message_class
+    from uav_bag import message_class
     for topic, type_name in expected_types.items():
         cls = message_class(type_name)
         assert [deserialize_message(d, cls) for d in by_topic[topic]] == \
@@ -136,7 +136,7 @@ def test_rosbags_lists_every_topic_and_decodes_every_message(recorded):
 
 def test_player_replays_the_run_in_order(recorded):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from uav_common.bag import message_class
+    from uav_bag import message_class
     bag, published = recorded['bag'], recorded['published']
     ctx, node = _context_node('bag_test_sub')
     got = []
@@ -149,7 +149,7 @@ def test_player_replays_the_run_in_order(recorded):
                 lambda data, info, t=topic: got.append((info['source_timestamp'], t, data)),
                 qos, raw=True)
         remaps = [f'{t}:=/replay{t}' for t in sorted({t for t, _, _ in published})]
-        player = Proc(['ros2', 'run', 'uav_common', 'player', '--ros-args',
+        player = Proc(['ros2', 'run', 'uav_bag', 'player', '--ros-args',
                        '-p', f'bag:={bag}', '-p', 'rate:=0.0',
                        '-p', f"include:=['{PREFIX}/.*']",
                        '-p', f'remap:={remaps}'.replace(' ', ''),
@@ -227,7 +227,7 @@ def test_kill9_leaves_every_complete_chunk_and_repair_recovers_it(tmp_path):
 
 def test_missing_bag_and_parameter_typo_are_named(tmp_path):
     missing = tmp_path / 'nothing_here'
-    player = Proc(['ros2', 'run', 'uav_common', 'player', '--ros-args', '-p', f'bag:={missing}'])
+    player = Proc(['ros2', 'run', 'uav_bag', 'player', '--ros-args', '-p', f'bag:={missing}'])
     typo = _recorder(tmp_path, 'typo', '-p', 'chunk_sise:=1000')
     try:
         assert player.wait(30) != 0
@@ -244,7 +244,7 @@ def test_player_loops_and_publishes_clock_from_log_time(tmp_path):
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
     from uav_msgs.msg import MotorCommand
-    from uav_common.bag import BagWriter
+    from uav_bag import BagWriter
     from uav_common.qos import clock_qos
     writer = BagWriter(str(tmp_path / 'loop'), 'loop')
     cmd_h = writer.add_topic(PREFIX + '/cmd', 'uav_msgs/msg/MotorCommand')
@@ -267,7 +267,7 @@ def test_player_loops_and_publishes_clock_from_log_time(tmp_path):
     node.create_subscription(Clock, '/clock',
                              lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
                              clock_qos())
-    player = Proc(['ros2', 'run', 'uav_common', 'player', '--ros-args',
+    player = Proc(['ros2', 'run', 'uav_bag', 'player', '--ros-args',
                    '-p', f'bag:={tmp_path / "loop"}', '-p', 'rate:=2.0', '-p', 'loop:=true',
                    '-p', 'clock_mode:=log_time', '-p', 'wait_timeout_s:=20.0'])
     try:
@@ -312,7 +312,7 @@ def test_a_recorded_pid_run_has_every_command_in_its_bag(spawn, tmp_path):
     import re
     import yaml
     from conftest import ROOT
-    from uav_common.bag import bag_info
+    from uav_bag import bag_info
 
     def node(pkg, exe, name, params, **extra):
         return {'node': dict({'pkg': pkg, 'exec': exe, 'name': name, 'namespace': 'rec',
@@ -321,8 +321,8 @@ def test_a_recorded_pid_run_has_every_command_in_its_bag(spawn, tmp_path):
     graph = {'launch': [
         {'set_parameter': {'name': 'use_sim_time', 'value': 'true'}},
         node('uav_sim', 'sim_node', 'sim', {'rangers': False}),
-        node('uav_common', 'recorder', 'recorder', {'output_dir': str(tmp_path / 'bags'),
-                                                    'run_name': 'pid'}),
+        node('uav_bag', 'recorder', 'recorder', {'output_dir': str(tmp_path / 'bags'),
+                                                 'run_name': 'pid'}),
         node('uav_agent', 'pid', 'pid', {'episodes': 2}, on_exit='shutdown')]}
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(graph))

@@ -82,7 +82,7 @@ class LockstepDriver:
 def test_lockstep_run_recorded_and_read_by_rosbags(spawn, ros_node, tmp_path):
     from rosbags.highlevel import AnyReader
     from rclpy.duration import Duration
-    rec = spawn(['ros2', 'run', 'uav_common', 'recorder', '--ros-args',
+    rec = spawn(['ros2', 'run', 'uav_bag', 'recorder', '--ros-args',
                  '-p', f'output_dir:={tmp_path}', '-p', 'run_name:=sim'])
     rec.wait_line('recording to', 30)
     sim = spawn(['ros2', 'run', 'uav_sim', 'sim_node', '--ros-args', '-r', f'__ns:=/{NS}',

@@ -53,7 +53,7 @@ def test_a_recorded_sc2_flight_resolves_world_base_link_ranger(spawn, tmp_path):
     from uav_common.convert import quat_to_matrix
     from uav_sim.airframe import load_airframe
     from uav_sim.sensors import ranger_origins
-    rec = spawn([ROOT / 'install/uav_common/lib/uav_common/recorder', '--ros-args', '-r',
+    rec = spawn([ROOT / 'install/uav_bag/lib/uav_bag/recorder', '--ros-args', '-r',
                  '__ns:=/uav', '-p', f'output_dir:={tmp_path}', '-p', 'run_name:=tf',
                  '-p', 'include:=[/tf, /tf_static, /uav/odom, /uav/scene/markers, /uav/target]'])
     sim = spawn([ROOT / 'install/uav_sim/lib/uav_sim/sim_node', '--ros-args', '-r',

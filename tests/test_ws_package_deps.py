@@ -10,7 +10,7 @@ import pytest
 
 from conftest import ROOT
 
-PACKAGES = ('uav_common', 'uav_sim', 'uav_encoder', 'uav_agent', 'uav_msgs')
+PACKAGES = ('uav_common', 'uav_bag', 'uav_sim', 'uav_encoder', 'uav_agent', 'uav_msgs')
 #: import name -> the rosdep key a package.xml declares for it
 ROSDEP = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'torch': 'python3-torch',
           'cv2': 'python3-opencv', 'pybullet': 'pybullet', 'mcap': 'python3-mcap',

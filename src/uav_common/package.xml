@@ -3,8 +3,8 @@
 <package format="3">
   <name>uav_common</name>
   <version>0.1.0</version>
-  <description>Shared pieces of the uav_rl graph: the topic contract (names, QoS, frames), the
-    process launcher, the MCAP recorder and player, node entry helpers.</description>
+  <description>The topic contract of the uav_rl graph (names, QoS, frames, conversions), the
+    process launcher, the driver contract check, node entry helpers.</description>
   <maintainer email="maintainers@users.noreply.uavrl.example">Uavrl maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,10 +14,6 @@
   <exec_depend>uav_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
-  <exec_depend>python3-mcap-ros2</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -21,7 +21,8 @@ setup(
     extras_require={'test': ['pytest']},
     maintainer='Uavrl maintainers',
     maintainer_email='maintainers@users.noreply.uavrl.example',
-    description='Topic contract, launcher, MCAP recorder and player of the uav_rl graph.',
+    description=('Topic contract of the uav_rl graph (names, QoS, frames, conversions), the '
+                 'launcher, the driver contract check, node entry helpers.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
@@ -29,9 +30,6 @@ setup(
             'dds_profile = uav_common.dds_profile:main',
             'demo_talker = uav_common.demo:talker_main',
             'demo_listener = uav_common.demo:listener_main',
-            'recorder = uav_common.bag.recorder_node:main',
-            'player = uav_common.bag.player_node:main',
-            'bag = uav_common.bag.cli:main',
             'contract_check = uav_common.contract_check:main',
         ],
     },

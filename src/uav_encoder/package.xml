@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>uav_common</exec_depend>
+  <exec_depend>uav_bag</exec_depend>
   <exec_depend>uav_msgs</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -19,11 +19,11 @@ launch:
         - {name: rangers, value: true}
         - {name: cameras, value: false}
   - node:
-      pkg: uav_common
+      pkg: uav_bag
       exec: recorder
       name: recorder
       namespace: $(var namespace)
       sigterm_timeout: '10.0'     # no on_exit: a dead recorder (crash, full disk) does not stop
                                   # training; the trainer warns and its summary names the gap
       param:
-        - from: $(find-pkg-share uav_common)/config/recorder.yaml
+        - from: $(find-pkg-share uav_bag)/config/recorder.yaml

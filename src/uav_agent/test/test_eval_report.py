@@ -91,7 +91,7 @@ def test_bag_gives_the_same_metrics_as_in_process(tmp_path, flown):
     """Write the flights as the recorder would (CDR, MCAP), rebuild them from the bag."""
     from rclpy.serialization import serialize_message
     from uav_common import convert, topics
-    from uav_common.bag.writer import BagWriter
+    from uav_bag.writer import BagWriter
     from uav_msgs.msg import MotorCommand
     from uav_sim.world import World, WorldConfig
 

@@ -33,12 +33,11 @@ def reject_unknown_parameters(node, argv=None) -> None:
 EXIT_BAD_INPUT = 2
 
 
-def _input_errors():
+def _input_errors(extra=()):
     """Exception types that mean bad input, not a bug: reported in one line, exit 2."""
     from rclpy.exceptions import ParameterException
     import yaml
-    from uav_common.bag.errors import BagError
-    return (ValueError, ParameterException, yaml.YAMLError, BagError, FileNotFoundError)
+    return (ValueError, ParameterException, yaml.YAMLError, FileNotFoundError, *extra)
 
 
 def _debug(argv):
@@ -69,7 +68,7 @@ def _is_rcl_error(exc):
     return type(exc).__name__ == 'RCLError'
 
 
-def run_node(make_node, args=None, spin=None):
+def run_node(make_node, args=None, spin=None, input_errors=()):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
@@ -78,7 +77,8 @@ def run_node(make_node, args=None, spin=None):
     An rcl error raised after the context was shut down counts as a shutdown too. Bad input (a
     malformed parameter file, a wrong parameter type, a config or checkpoint that cannot be
     used: ValueError and its kind) is one line on stderr and exit code 2 (:data:`EXIT_BAD_INPUT`;
-    ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback). Other exceptions propagate
+    ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback; ``input_errors``: more such
+    types, e.g. the bag package's ``BagError``). Other exceptions propagate
     after cleanup so the process exits non-zero with a traceback.
     """
     import os
@@ -108,7 +108,7 @@ def run_node(make_node, args=None, spin=None):
         # down ("publisher's context is invalid", an RCLError): a clean stop, not a failure
         if rclpy.ok() or not _is_rcl_error(exc):
             raise
-    except _input_errors() as exc:
+    except _input_errors(input_errors) as exc:
         return report_bad_input(node.get_name() if node is not None else prog, exc, argv)
     finally:
         if node is not None:

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from uav_common import bag, topics
+import uav_bag as bag
+from uav_common import topics
 from uav_encoder import cli
 from uav_encoder.bagio import BagImageError, load_bag_images
 from uav_encoder.checkpoint import load_checkpoint

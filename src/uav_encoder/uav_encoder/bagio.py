@@ -3,7 +3,7 @@
 Reads ``sensor_msgs/msg/Image`` on ``<ns>/camera/front/image_raw`` and
 ``<ns>/camera/floor/image_raw`` (names from :mod:`uav_common.topics`), pairs front and floor by
 ``header.stamp`` and labels each pair with the ``<ns>/pose`` of the same stamp when the bag has
-it. Files are read with :mod:`uav_common.bag` (which also reads a file cut short by a crash)
+it. Files are read with :mod:`uav_bag` (which also reads a file cut short by a crash)
 and decoded from the schemas stored in the file (``decode='dynamic'``), so no rclpy is imported.
 """
 import numpy as np
@@ -55,7 +55,7 @@ def load_bag_images(paths, namespace=None) -> ImageSet:
     bags that hold cameras of more than one. Unpaired images are skipped (and counted in the
     metadata).
     """
-    from uav_common.bag import bag_info, BagError, read_messages
+    from uav_bag import bag_info, BagError, read_messages
 
     paths = [str(p) for p in ([paths] if isinstance(paths, str) else paths)]
     fronts, floors, poses, names, files = {}, {}, {}, set(), []

@@ -425,7 +425,7 @@ def trajectories_from_bag(path, namespace='uav', task_config: TaskConfig = TaskC
     ProtocolError if the bag holds no complete step.
     """
     from uav_common import topics
-    from uav_common.bag import reader
+    from uav_bag import reader
     from uav_common.state import StepState
 
     names = {topics.resolve(namespace, n): n for n in

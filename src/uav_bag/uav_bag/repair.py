@@ -10,10 +10,10 @@ import glob
 import os
 from typing import Dict, Optional
 
-from uav_common.bag.errors import BagWriteError, CorruptBagError
-from uav_common.bag.mcap_file import McapFileWriter, scan, ScanResult
-from uav_common.bag.writer import (bag_metadata, BagWriter, FileEntry, LIBRARY, TopicEntry,
-                                   write_metadata_yaml)
+from uav_bag.errors import BagWriteError, CorruptBagError
+from uav_bag.mcap_file import McapFileWriter, scan, ScanResult
+from uav_bag.writer import (bag_metadata, BagWriter, FileEntry, LIBRARY, TopicEntry,
+                            write_metadata_yaml)
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,7 @@ def scan_directory(directory: str):
     Returns (file entries, topic entries, run metadata), files in recording order (``<run>.mcap``,
     ``<run>_1.mcap``, ...); unfinished files (a crash) are scanned record by record.
     """
-    from uav_common.bag.reader import _FileView, _natural_key
+    from uav_bag.reader import _FileView, _natural_key
     if not os.path.isdir(directory):
         raise CorruptBagError(f'{directory} is not a bag directory')
     paths = sorted(glob.glob(os.path.join(directory, '*.mcap')), key=_natural_key)

@@ -27,12 +27,12 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from uav_common.bag.config import (default_output_dir, default_run_name, RecorderConfig,
-                                   TopicFilter)
-from uav_common.bag.errors import BagError
-from uav_common.bag.qos_yaml import dump_qos, QosSpec
-from uav_common.bag.reader import message_class
-from uav_common.bag.writer import BagWriter, WriterConfig
+from uav_bag.config import (default_output_dir, default_run_name, RecorderConfig,
+                            TopicFilter)
+from uav_bag.errors import BagError
+from uav_bag.qos_yaml import dump_qos, QosSpec
+from uav_bag.reader import message_class
+from uav_bag.writer import BagWriter, WriterConfig
 from uav_common.node_main import reject_unknown_parameters, run_node
 
 _POLICY_ENUMS = (('history', HistoryPolicy), ('reliability', ReliabilityPolicy),
@@ -270,4 +270,4 @@ class RecorderNode(Node):
 
 def main(args=None):
     """Entry point of ``recorder``."""
-    sys.exit(run_node(RecorderNode, args))
+    sys.exit(run_node(RecorderNode, args, input_errors=(BagError,)))

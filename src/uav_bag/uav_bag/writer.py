@@ -13,14 +13,14 @@ from dataclasses import dataclass, field
 import os
 from typing import Dict, List, Optional
 
-from uav_common.bag.errors import BagWriteError
-from uav_common.bag.mcap_file import COMPRESSIONS, McapFileWriter
-from uav_common.bag.msgdef import default_definitions, MessageDefinitions
+from uav_bag.errors import BagWriteError
+from uav_bag.mcap_file import COMPRESSIONS, McapFileWriter
+from uav_bag.msgdef import default_definitions, MessageDefinitions
 
 #: rosbag2 metadata version written (Jazzy)
 METADATA_VERSION = 9
 ROS_DISTRO = 'jazzy'
-LIBRARY = 'uav_common.bag 0.1.0 (rosbag2_storage_mcap layout)'
+LIBRARY = 'uav_bag 0.1.0 (rosbag2_storage_mcap layout)'
 
 
 @dataclass(frozen=True)
@@ -282,7 +282,7 @@ class BagWriter:
         return bag_metadata(self._files, self._topics, self.run_metadata)
 
     def _adopt(self) -> None:
-        from uav_common.bag.repair import scan_directory
+        from uav_bag.repair import scan_directory
         files, topics, _ = scan_directory(self.directory)
         self._files = files
         self.appended_files = len(files)

@@ -15,8 +15,8 @@ import os
 import re
 from typing import Callable, Dict, Iterable, Iterator, List, Optional, Tuple
 
-from uav_common.bag.errors import BagError, BagNotFoundError, CorruptBagError
-from uav_common.bag.mcap_file import has_footer, open_for_read, scan, ScanResult
+from uav_bag.errors import BagError, BagNotFoundError, CorruptBagError
+from uav_bag.mcap_file import has_footer, open_for_read, scan, ScanResult
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-# Recorder node parameters (ros2 run uav_common recorder --ros-args --params-file config/recorder.yaml)
+# Recorder node parameters (ros2 run uav_bag recorder --ros-args --params-file config/recorder.yaml)
 /**:
   ros__parameters:
     output_dir: ''            # '' = $UAV_WS/bags

@@ -9,7 +9,7 @@ import re
 import time
 from typing import Dict, Optional, Sequence, Tuple
 
-from uav_common.bag.writer import WriterConfig
+from uav_bag.writer import WriterConfig
 
 
 class TopicFilter:

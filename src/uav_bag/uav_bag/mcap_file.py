@@ -7,7 +7,7 @@ which finishes the chunk and writes it to the file; the file is then flushed to 
 optionally fsynced), so a process killed with SIGKILL leaves every closed chunk readable.
 The library's own size trigger is switched off (it would close a chunk without flushing the
 file). Reading a finished file goes through the library's indexed reader
-(:mod:`uav_common.bag.reader`); a file cut short is read record by record with the library's
+(:mod:`uav_bag.reader`); a file cut short is read record by record with the library's
 :class:`mcap.stream_reader.StreamReader` up to its last complete record (:func:`scan`).
 
 Pure Python; never imports rclpy.
@@ -21,7 +21,7 @@ from typing import BinaryIO, Dict, Iterator, List, Optional, Tuple
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from uav_common.bag.errors import BagNotFoundError, BagWriteError, CorruptBagError
+from uav_bag.errors import BagNotFoundError, BagWriteError, CorruptBagError
 
 MAGIC = b'\x89MCAP0\r\n'
 COMPRESSIONS = ('zstd', 'lz4', 'none')
@@ -41,7 +41,7 @@ class McapFileWriter:
 
     def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 1 << 20,
                  chunk_max_age_s: float = 1.0, profile: str = 'ros2',
-                 library: str = 'uav_common.bag', fsync: bool = False):
+                 library: str = 'uav_bag', fsync: bool = False):
         if compression not in COMPRESSIONS:
             raise ValueError(
                 f'unknown chunk compression {compression!r}; expected one of {COMPRESSIONS}')

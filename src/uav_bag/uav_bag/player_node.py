@@ -16,10 +16,11 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from uav_bag.config import parse_remaps, PlaybackClock, PlayerConfig, TopicFilter
+from uav_bag.errors import BagError
+from uav_bag.qos_yaml import parse_qos
+from uav_bag.reader import BagReader, message_class
 from uav_common import topics
-from uav_common.bag.config import parse_remaps, PlaybackClock, PlayerConfig, TopicFilter
-from uav_common.bag.qos_yaml import parse_qos
-from uav_common.bag.reader import BagReader, message_class
 from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_common.qos import clock_qos
 
@@ -172,4 +173,5 @@ class PlayerNode(Node):
 
 def main(args=None):
     """Entry point of ``player``."""
-    sys.exit(run_node(PlayerNode, args, spin=lambda node: node.play()))
+    sys.exit(run_node(PlayerNode, args, spin=lambda node: node.play(),
+                      input_errors=(BagError,)))

@@ -5,9 +5,9 @@ Pure Python (no rclpy). Errors print one line naming the file and exit with stat
 import argparse
 import sys
 
-from uav_common.bag.errors import BagError
-from uav_common.bag.reader import bag_info, BagInfo
-from uav_common.bag.repair import reindex, repair
+from uav_bag.errors import BagError
+from uav_bag.reader import bag_info, BagInfo
+from uav_bag.repair import reindex, repair
 
 
 def format_info(info: BagInfo) -> str:

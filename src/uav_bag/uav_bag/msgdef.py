@@ -11,7 +11,7 @@ import os
 import re
 from typing import Dict, Optional, Set, Tuple
 
-from uav_common.bag.errors import DefinitionNotFoundError
+from uav_bag.errors import DefinitionNotFoundError
 
 #: ``pkg/Type`` or ``pkg/msg/Type`` (the forms rosbag2 accepts)
 _TYPENAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')

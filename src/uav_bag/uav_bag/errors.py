@@ -2,7 +2,7 @@
 
 
 class BagError(Exception):
-    """Base class of every error raised by :mod:`uav_common.bag`."""
+    """Base class of every error raised by :mod:`uav_bag`."""
 
 
 class BagNotFoundError(BagError, FileNotFoundError):
