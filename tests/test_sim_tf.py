@@ -88,6 +88,18 @@ def test_a_recorded_sc2_flight_resolves_world_base_link_ranger(spawn, tmp_path):
                 odom[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg.pose.pose
     meta = (tmp_path / 'tf' / 'metadata.yaml').read_text()
     assert STANDARD_TF_HASH in meta                     # the bag's type hash for /tf
+    # every topic's type hash in the bag is what rosbags' own Jazzy type store computes
+    import yaml
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    info = yaml.safe_load(meta)['rosbag2_bagfile_information']['topics_with_message_count']
+    hashes = {t['topic_metadata']['name']: (t['topic_metadata']['type'],
+                                            t['topic_metadata']['type_description_hash'])
+              for t in info}
+    assert set(hashes) == {'/tf', '/tf_static', '/uav/odom', '/uav/scene/markers',
+                           '/uav/target'}
+    for topic, (type_name, digest) in hashes.items():
+        assert digest == store.hash_rihs01(type_name), topic
     frames = set(RANGER_FRAMES) | {'camera_front', 'camera_floor'}
     assert set(static) == frames
     assert all(t.header.frame_id == 'base_link' for t in static.values())
