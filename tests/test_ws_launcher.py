@@ -98,6 +98,8 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
      + GOOD.split('launch:\n')[1],
      'set_parameter.value: expected text'),
     ("launch:\n  - group: []\n", 'launch[0].group: a ros2 launch action the project'),
+    ("launch:\n  - set_parameter: {name: x, value: 'null'}\n" + GOOD.split('launch:\n')[1],
+     'is not a parameter value'),
     (GOOD + '      namespace: uav\n',
      "duplicate key 'namespace'"),
 ])

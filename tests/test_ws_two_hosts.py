@@ -83,6 +83,12 @@ def test_lan_profile_refuses_bad_addresses(tmp_path):
     text = lan_profile('10.0.0.1', ['10.0.0.2', '10.0.0.3'])
     assert '<type>SHM</type>' not in text and text.count('<locator>') == 5   # meta, 3 peers, data
     assert main(['--address', 'x', '--peer', '10.0.0.2', '--out', str(tmp_path / 'p')]) == 2
+    import subprocess      # the README's command, through the installed executable
+    res = subprocess.run([str(ROOT / 'install/uav_common/lib/uav_common/dds_profile'),
+                          '--address', '192.168.1.10', '--peer', '192.168.1.20', '--out',
+                          str(tmp_path / 'lan.xml')], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and 'UAV_DDS_PROFILE=' in res.stdout, res.stderr
+    assert '<address>192.168.1.20</address>' in (tmp_path / 'lan.xml').read_text()
 
 
 @needs_netns

@@ -344,9 +344,13 @@ def parse_launch(data, source='<string>', path=None, arguments=()):
                 raise _err(source, f'{w}.value', 'expected text (ros2 launch reads the value '
                            f"as a YAML string, e.g. 'true'), got {body['value']!r}")
             value = ctx.text(body['value'], f'{w}.value')
-            parsed = yaml.safe_load(value) if value else ''
-            common.append(('param', _string(source, f'{w}.name', body['name'], ctx),
-                           format_value(parsed if not isinstance(parsed, dict) else value)))
+            try:
+                parsed = yaml.safe_load(value) if value else ''
+                text = format_value(parsed if not isinstance(parsed, dict) else value)
+            except (yaml.YAMLError, TypeError):
+                raise _err(source, f'{w}.value', f'{value!r} is not a parameter value (bool, '
+                           'number, text or list)') from None
+            common.append(('param', _string(source, f'{w}.name', body['name'], ctx), text))
         else:
             spec = _node(source, w, body, ctx, common)
             key = (spec.namespace, spec.name)
