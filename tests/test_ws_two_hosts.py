@@ -145,3 +145,19 @@ def test_sim_on_one_host_trainer_on_the_other_every_step_arrives(two_hosts, spaw
     rows = (tmp_path / 'runs' / 'lan' / 'episodes.csv').read_text().splitlines()[1:]
     assert rows and all(int(r.split(',')[0]) <= 2000 for r in rows)
     assert sim.popen.poll() is None        # the sim on host A is still serving
+
+
+def test_env_sh_takes_the_lan_profile_from_uav_dds_profile(tmp_path):
+    """``export UAV_DDS_PROFILE=...`` before ``source env.sh`` (the README's step); without
+    it the loopback profile."""
+    import subprocess
+    script = ('source "$1/env.sh" >/dev/null 2>&1; echo "$FASTRTPS_DEFAULT_PROFILES_FILE|'
+              '$FASTDDS_DEFAULT_PROFILES_FILE"')
+    env = dict(os.environ, UAV_DDS_PROFILE=str(tmp_path / 'lan.xml'))
+    out = subprocess.run(['bash', '-c', script, '_', str(ROOT)], env=env, capture_output=True,
+                         text=True, timeout=60).stdout.strip()
+    assert out == f'{tmp_path / "lan.xml"}|{tmp_path / "lan.xml"}'
+    env.pop('UAV_DDS_PROFILE')
+    out = subprocess.run(['bash', '-c', script, '_', str(ROOT)], env=env, capture_output=True,
+                         text=True, timeout=60).stdout.strip()
+    assert out.split('|')[0].endswith('config/fastdds_loopback.xml')
