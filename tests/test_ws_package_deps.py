@@ -114,7 +114,7 @@ encoder:
 def test_colcon_test_runs_the_unit_tests_beside_each_package(tmp_path):
     """``colcon test`` (as on a ROS 2 install) finds and passes each package's ``test/``."""
     import subprocess
-    for pkg in ('uav_common', 'uav_sim', 'uav_encoder', 'uav_agent'):
+    for pkg in ('uav_common', 'uav_bag', 'uav_sim', 'uav_encoder', 'uav_agent'):
         assert list((ROOT / 'src' / pkg / 'test').glob('test_*.py')), pkg
     res = subprocess.run(['colcon', 'test', '--packages-select', 'uav_common', 'uav_sim',
                           '--test-result-base', str(tmp_path)], cwd=ROOT, capture_output=True,
