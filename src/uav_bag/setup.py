@@ -15,8 +15,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    tests_require=['pytest'],
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest']},   # colcon test runs test/ with pytest
     maintainer='Uavrl maintainers',
     maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('rosbag2-layout MCAP bags of the uav_rl graph through the mcap library: '

@@ -17,8 +17,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    tests_require=['pytest'],              # colcon test runs test/ with pytest
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest']},   # colcon test runs test/ with pytest
     maintainer='Uavrl maintainers',
     maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('Topic contract of the uav_rl graph (names, QoS, frames, conversions), the '

@@ -16,8 +16,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=False,
-    tests_require=['pytest'],              # colcon test runs test/ with pytest
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest']},   # colcon test runs test/ with pytest
     maintainer='Uavrl maintainers',
     maintainer_email='maintainers@users.noreply.uavrl.example',
     description=('Convolutional autoencoder that compresses the two 64x64 camera images to 2x2 '
