@@ -352,3 +352,14 @@ def test_run_node_counts_a_publish_after_shutdown_as_a_clean_stop():
                          timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ['0', 'raised'], out.stdout + out.stderr[-2000:]
+
+
+@pytest.mark.ros
+def test_make_demo_runs_the_demo_launch_file_and_stops_cleanly():
+    """The README's ``make demo``: the standard-form demo.yaml for 8 s, then SIGINT, exit 0."""
+    import subprocess
+    res = subprocess.run(['make', '-s', 'demo'], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert '[listener]' in res.stdout and 'received' in res.stdout
+    assert '[launch] all nodes exited (SIGINT)' in res.stdout
