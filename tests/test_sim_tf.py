@@ -133,17 +133,53 @@ def test_a_recorded_sc2_flight_resolves_world_base_link_ranger(spawn, tmp_path):
     assert np.allclose(vec(goal.pose.position), vec(target))
 
 
+@pytest.mark.ros
+def test_the_sim_publishes_the_walking_people_at_5_hz_of_sim_time(spawn, tmp_path):
+    """SC3 through the sim node in real time: ``scene/people`` every 0.2 s, one marker per
+    person, each where the scene's path puts it (on the path's polyline, at half height)."""
+    from rosbags.highlevel import AnyReader
+    from uav_sim.scene import load_scene
+    rec = spawn([ROOT / 'install/uav_bag/lib/uav_bag/recorder', '--ros-args', '-r',
+                 '__ns:=/uav', '-p', f'output_dir:={tmp_path}', '-p', 'run_name:=people',
+                 '-p', 'include:=[/uav/scene/people, /clock]'])
+    sim = spawn([ROOT / 'install/uav_sim/lib/uav_sim/sim_node', '--ros-args', '-r',
+                 '__ns:=/uav', '-p', 'mode:=realtime', '-p', 'scenario:=SC3',
+                 '-p', 'rangers:=false'])
+    sim.wait_line('sim ready', timeout=60)
+    rec.wait_for(lambda o: 'recording /uav/scene/people ' in o, timeout=30)
+    time.sleep(3.0)
+    sim.signal()
+    sim.wait(30)
+    rec.signal()
+    assert rec.wait(30) == 0, rec.output[-2000:]
+    scene = load_scene('SC3')
+    stamps = []
+    with AnyReader([tmp_path / 'people']) as reader:
+        conn, = [c for c in reader.connections if c.topic == '/uav/scene/people']
+        for c, _, raw in reader.messages(connections=[conn]):
+            msg = reader.deserialize(raw, c.msgtype)
+            assert sorted(m.text for m in msg.markers) == sorted(p.name for p in scene.people)
+            by_name = {p.name: p for p in scene.people}
+            for m in msg.markers:
+                person = by_name[m.text]
+                assert m.pose.position.z == pytest.approx(person.height / 2)
+            stamps.append(msg.markers[0].header.stamp.sec * 10 ** 9
+                          + msg.markers[0].header.stamp.nanosec)
+    gaps = np.diff(stamps)
+    assert len(stamps) >= 5 and np.all(gaps >= 2 * 10 ** 8 - 1), gaps
+
+
 def test_people_markers_walk_with_the_people():
     """SC3: a person's marker is where its capsule is in PyBullet, step after step."""
     import pybullet as pb
-    from uav_sim.markers import moving_markers
+    from uav_sim.markers import people_markers
     from uav_sim.world import World, WorldConfig
     world = World(WorldConfig(scenario='SC3', rangers=False))
-    state = world.reset(seed=3)
-    first = moving_markers(world.people_poses(), state.target)
+    world.reset(seed=3)
+    first = people_markers(world.people_poses())
     for _ in range(20):
-        state = world.step([9.0] * 4)
-    later = moving_markers(world.people_poses(), state.target)
+        world.step([9.0] * 4)
+    later = people_markers(world.people_poses())
     people = [m for m in later if m.ns == 'people']
     assert people and len(people) == len(world.scene.people)
     moved = [np.linalg.norm(np.subtract(a.position, b.position)) for a, b in zip(first, later)

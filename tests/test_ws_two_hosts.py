@@ -104,6 +104,7 @@ def test_loopback_profile_alone_does_not_connect_the_hosts_the_lan_profile_does(
     talker = spawn(a.enter(talker_argv), env=_env(loop))
     listener = spawn(b.enter(listener_argv), env=_env(loop))
     time.sleep(8.0)
+    assert 'published' in talker.output, talker.output[-2000:]    # it did talk, unheard
     assert 'received' not in listener.output, listener.output[-2000:]
     talker.kill()
     listener.kill()

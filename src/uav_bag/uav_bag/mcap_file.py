@@ -18,7 +18,9 @@ import os
 import time
 from typing import BinaryIO, Dict, Iterator, List, Optional, Tuple
 
-from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk, StreamReader
 from mcap.writer import CompressionType, Writer
 
 from uav_bag.errors import BagNotFoundError, BagWriteError, CorruptBagError
@@ -218,9 +220,6 @@ def scan(path: str, result: Optional[ScanResult] = None) -> Iterator[Message]:
     was reached, the bytes after the last complete record). A file that does not start with
     the MCAP magic raises :class:`CorruptBagError` naming it; a file cut short does not raise.
     """
-    from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-    from mcap.records import Chunk, DataEnd, Footer
-    from mcap.stream_reader import StreamReader
     res = result if result is not None else ScanResult(path)
     res.path = path
     with open_for_read(path) as f:
@@ -248,7 +247,7 @@ def scan(path: str, result: Optional[ScanResult] = None) -> Iterator[Message]:
                 break
             if isinstance(rec, Chunk):
                 try:
-                    inner = list(_chunk_records(rec))
+                    inner = breakup_chunk(rec, validate_crc=False)
                 except Exception as exc:   # noqa: BLE001 - damaged compressed data
                     res.problem = f'chunk at byte {good} does not decompress ({exc})'
                     break
@@ -272,11 +271,6 @@ def scan(path: str, result: Optional[ScanResult] = None) -> Iterator[Message]:
             else:
                 _note(res, rec)
         res.trailing_bytes = 0 if res.complete else max(0, size - good)
-
-
-def _chunk_records(chunk):
-    from mcap.stream_reader import breakup_chunk
-    return breakup_chunk(chunk, validate_crc=False)
 
 
 def _note(res: ScanResult, rec) -> None:

@@ -135,6 +135,16 @@ class _FileView:
         else:
             self._scan_summary()
 
+    def _adopt(self, schemas, channels) -> None:
+        """Take the mcap Schema and Channel records (summary or scan: the same types)."""
+        for schema in schemas.values():
+            self.schemas.setdefault(schema.name, schema.data.decode('utf-8', 'replace'))
+        for cid, ch in channels.items():
+            schema = schemas.get(ch.schema_id)
+            self.channels[cid] = (ch.topic, schema.name if schema else '',
+                                  ch.metadata.get('offered_qos_profiles', ''),
+                                  ch.metadata.get('topic_type_hash', ''))
+
     def _read_summary(self) -> None:
         from mcap.reader import make_reader
         try:
@@ -143,13 +153,7 @@ class _FileView:
                 summary = reader.get_summary()
                 if summary is None:
                     raise CorruptBagError(f'{self.path} has a footer but no summary')
-                for schema in summary.schemas.values():
-                    self.schemas.setdefault(schema.name, schema.data.decode('utf-8', 'replace'))
-                for cid, ch in summary.channels.items():
-                    schema = summary.schemas.get(ch.schema_id)
-                    self.channels[cid] = (ch.topic, schema.name if schema else '',
-                                          ch.metadata.get('offered_qos_profiles', ''),
-                                          ch.metadata.get('topic_type_hash', ''))
+                self._adopt(summary.schemas, summary.channels)
                 stats = summary.statistics
                 if stats is not None:
                     self.counts = dict(stats.channel_message_counts)
@@ -179,13 +183,7 @@ class _FileView:
             self.message_count += 1
         self.problem = res.problem
         self.compression = res.compression
-        for schema in res.schemas.values():
-            self.schemas.setdefault(schema.name, schema.data.decode('utf-8', 'replace'))
-        for cid, ch in res.channels.items():
-            schema = res.schemas.get(ch.schema_id)
-            self.channels[cid] = (ch.topic, schema.name if schema else '',
-                                  ch.metadata.get('offered_qos_profiles', ''),
-                                  ch.metadata.get('topic_type_hash', ''))
+        self._adopt(res.schemas, res.channels)
         for name, data in res.metadata:
             self.metadata[name] = data
 

@@ -266,6 +266,29 @@ class WireStepMessages:
         return out
 
 
+class TfWire:
+    """``/tf`` of a step as CDR bytes: tf2_msgs/TFMessage holding world -> base_link.
+
+    A template like :class:`WireStepMessages` (the sim publishes it every step); ``fill``
+    writes the stamp and the pose (position [m, world], quaternion xyzw) and returns bytes.
+    """
+
+    def __init__(self):
+        """Build the template (one TransformStamped)."""
+        w = CdrWriter()
+        w.put('I', 1)                              # sequence<TransformStamped> of one
+        self._stamp = w.header(topics.FRAME_WORLD)
+        w.string(topics.FRAME_BASE)                # child_frame_id
+        self._pose = w.put('7d', 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        self._buf = w.buf
+
+    def fill(self, stamp_ns, position, orientation):
+        """Bytes of the transform at ``stamp_ns`` [ns] to ``position``, ``orientation``."""
+        _STAMP.pack_into(self._buf, self._stamp, *divmod(int(stamp_ns), _NS))
+        _7D.pack_into(self._buf, self._pose, *position.tolist(), *orientation.tolist())
+        return bytes(self._buf)
+
+
 # ----------------------------------------------------------------------------- agent side
 
 def _check(data):

@@ -7,9 +7,8 @@ r"""Fast DDS profiles for a graph split across hosts (the LAN profile). Pure Pyt
 The default stays ``config/fastdds_loopback.xml`` (nothing leaves the machine). The LAN profile:
 
 - UDPv4 only, bound to this host's ``address`` (one interface of the LAN; nothing else is
-  used), and **no shared memory**: Fast DDS would pick shared memory for participants it
-  believes local, and across hosts (or network namespaces with their own ``/dev/shm``) such
-  data never arrives;
+  used), and **no shared memory**: only UDP reaches another host, so the profile offers Fast
+  DDS no shared-memory locator to prefer for a peer it might take for local;
 - unicast discovery: metatraffic on ``address``, initial peers = ``address`` itself (the
   other processes of this host) and every ``--peer`` (the other hosts), probed on the ports of
   participant ids 0..31; no multicast (it needs routes and switches that forward it);

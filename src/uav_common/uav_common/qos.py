@@ -59,5 +59,5 @@ def tf_static_qos() -> QoSProfile:
 
 
 def markers_qos() -> QoSProfile:
-    """``scene/markers``: reliable, transient local, the last array (a late viewer sees it)."""
+    """``scene/markers``, ``scene/people``: reliable, transient local, the last array."""
     return _keep_last(1, transient_local=True)

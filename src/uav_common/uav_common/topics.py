@@ -26,6 +26,7 @@ TARGET = 'target'
 ENCODER_CODES = 'encoder/codes'
 AGENT_EPISODE = 'agent/episode'
 SCENE_MARKERS = 'scene/markers'
+SCENE_PEOPLE = 'scene/people'
 
 SRV_RESET = 'sim/reset'
 
@@ -56,6 +57,7 @@ MESSAGE_TYPES = {
     ENCODER_CODES: 'uav_msgs/msg/ImageCodes', AGENT_EPISODE: 'uav_msgs/msg/EpisodeReport',
     TF: 'tf2_msgs/msg/TFMessage', TF_STATIC: 'tf2_msgs/msg/TFMessage',
     SCENE_MARKERS: 'visualization_msgs/msg/MarkerArray',
+    SCENE_PEOPLE: 'visualization_msgs/msg/MarkerArray',
 }
 
 

@@ -1,9 +1,10 @@
-"""Scene markers for RViz / Foxglove (``scene/markers``): pure description, no rclpy.
+"""Scene markers for RViz / Foxglove (``scene/markers``, ``scene/people``): pure, no rclpy.
 
 One :class:`MarkerSpec` per static body (box, cylinder, sphere; the floor plane as a thin
-box), per walking person (a cylinder of its capsule's radius and height), for the target (a
-sphere of the success radius, 0.3 m) and for the flight limit (the box's 12 edges as a line
-list), all in ``world``. The node turns them into a visualization_msgs/MarkerArray.
+box), for the target (a sphere of the success radius, 0.3 m) and for the flight limit (the
+box's 12 edges as a line list): the scene of an episode; and one per walking person (a
+cylinder of its capsule's radius and height), which moves. All in ``world``; the node turns
+them into visualization_msgs/MarkerArray messages.
 """
 from dataclasses import dataclass
 import math
@@ -78,14 +79,16 @@ def static_markers(scene):
     return out
 
 
-def moving_markers(people_poses, target):
-    """Markers of the people (``World.people_poses()``) and of the episode's ``target``."""
-    out = [MarkerSpec('people', i, CYLINDER, (x, y, spec.height / 2),
-                      tuple(rpy_to_quat((0.0, 0.0, heading))),
-                      (2 * spec.radius, 2 * spec.radius, spec.height), (0.9, 0.4, 0.3, 1.0),
-                      text=spec.name)
-           for i, (spec, x, y, heading) in enumerate(people_poses)]
-    out.append(MarkerSpec('target', 0, SPHERE, tuple(float(v) for v in target),
-                          (0.0, 0.0, 0.0, 1.0), (2 * TARGET_RADIUS_M,) * 3,
-                          (0.1, 0.9, 0.2, 0.5)))
-    return out
+def target_marker(target):
+    """Return the marker of the episode's ``target`` [m, world]."""
+    return MarkerSpec('target', 0, SPHERE, tuple(float(v) for v in target), (0.0, 0.0, 0.0, 1.0),
+                      (2 * TARGET_RADIUS_M,) * 3, (0.1, 0.9, 0.2, 0.5))
+
+
+def people_markers(people_poses):
+    """Markers of the walking people, from ``World.people_poses()``."""
+    return [MarkerSpec('people', i, CYLINDER, (x, y, spec.height / 2),
+                       tuple(rpy_to_quat((0.0, 0.0, heading))),
+                       (2 * spec.radius, 2 * spec.radius, spec.height), (0.9, 0.4, 0.3, 1.0),
+                       text=spec.name)
+            for i, (spec, x, y, heading) in enumerate(people_poses)]

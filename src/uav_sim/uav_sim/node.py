@@ -36,12 +36,16 @@ import time
 import numpy as np
 
 from uav_common import qos, topics
-from uav_common.cdr import clock_bytes, command_from_wire, WireStepMessages
+from uav_common.cdr import clock_bytes, command_from_wire, TfWire, WireStepMessages
 from uav_common.convert import set_stamp, start_from_request
 from uav_common.node_main import reject_unknown_parameters, run_node
 
 #: lock-step mode: period [s, wall] at which the executor serves everything but the hot path
 HOUSEKEEPING_PERIOD = 0.02
+#: ``scene/people`` is published this often while people walk [s of sim time] (5 Hz: a viewer
+#: sees them move; the per-step cost stays off the lock-step loop)
+PEOPLE_PERIOD_S = 0.2
+PEOPLE_PERIOD_NS = int(PEOPLE_PERIOD_S * 1e9)
 
 
 def _descriptor(description, read_only=True, int_range=None, float_range=None,
@@ -100,7 +104,8 @@ PARAMETERS = {
 class _TfPublisher:
     """Publish ``/tf`` (world -> base_link) every step and ``/tf_static`` once.
 
-    ``/tf`` carries the step's stamp; ``/tf_static`` (transient local) the rangers' and
+    ``/tf`` carries the step's stamp and goes out as preserialized CDR like the step topics
+    (:class:`uav_common.cdr.TfWire`); ``/tf_static`` (transient local) holds the rangers' and
     cameras' frames of :mod:`uav_sim.frames`.
     """
 
@@ -111,9 +116,7 @@ class _TfPublisher:
         self._pub = node.create_publisher(TFMessage, topics.TF, qos.tf_qos())
         self._static_pub = node.create_publisher(TFMessage, topics.TF_STATIC,
                                                  qos.tf_static_qos())
-        self._msg = TFMessage(transforms=[TransformStamped()])
-        t = self._msg.transforms[0]
-        t.header.frame_id, t.child_frame_id = topics.FRAME_WORLD, topics.FRAME_BASE
+        self._wire = TfWire()
         static = TFMessage()
         for child, xyz, quat in static_transforms(hull_half_extents):
             s = TransformStamped()
@@ -131,60 +134,75 @@ class _TfPublisher:
                 set_stamp(s.header.stamp, state.stamp_ns)
             self._static_pub.publish(self._static)
             self._static = None
-        t = self._msg.transforms[0]
-        set_stamp(t.header.stamp, state.stamp_ns)
-        tr, q = t.transform.translation, t.transform.rotation
-        tr.x, tr.y, tr.z = (float(v) for v in state.position)
-        q.x, q.y, q.z, q.w = (float(v) for v in state.orientation)
-        self._pub.publish(self._msg)
+        self._pub.publish(self._wire.fill(state.stamp_ns, state.position, state.orientation))
+
+
+def _marker(spec, stamp_ns):
+    """visualization_msgs/Marker of a :class:`uav_sim.markers.MarkerSpec`."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker
+    m = Marker()
+    m.header.frame_id = topics.FRAME_WORLD
+    set_stamp(m.header.stamp, stamp_ns)
+    m.ns, m.id, m.type, m.action, m.text = spec.ns, spec.id, spec.type, Marker.ADD, spec.text
+    _set_pose(m, spec)
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in spec.color)
+    m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in spec.points]
+    return m
+
+
+def _set_pose(m, spec):
+    p, q = m.pose.position, m.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in spec.position)
+    q.x, q.y, q.z, q.w = (float(v) for v in spec.orientation)
 
 
 class _MarkerPublisher:
-    """Publish ``scene/markers`` (:mod:`uav_sim.markers`), the whole scene in one array.
+    """Publish the scene for viewers (:mod:`uav_sim.markers`).
 
-    At every episode start, and every step while people walk; transient local, so a viewer
-    that joins late sees it.
+    ``scene/markers`` (transient local, so a viewer that joins late sees it): bodies, flight
+    limit and target, at every episode start. ``scene/people``: the walking people, at every
+    episode start and then every :data:`PEOPLE_PERIOD_S` of sim time while they walk; their
+    messages are built once per scene and only moved (serializing markers costs ~20 us each).
     """
 
     def __init__(self, node, world):
         from visualization_msgs.msg import MarkerArray
-        self._cls = MarkerArray
         self._world = world
-        self._pub = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, qos.markers_qos())
+        self._scene_pub = node.create_publisher(MarkerArray, topics.SCENE_MARKERS,
+                                                qos.markers_qos())
+        self._people_pub = node.create_publisher(MarkerArray, topics.SCENE_PEOPLE,
+                                                 qos.markers_qos())
+        self._scene_msg = MarkerArray()
+        self._people_msg = MarkerArray()
         self._scene = None
         self._static = []
-
-    @staticmethod
-    def _marker(spec, stamp_ns):
-        from geometry_msgs.msg import Point
-        from visualization_msgs.msg import Marker
-        m = Marker()
-        m.header.frame_id = topics.FRAME_WORLD
-        set_stamp(m.header.stamp, stamp_ns)
-        m.ns, m.id, m.type, m.action, m.text = spec.ns, spec.id, spec.type, Marker.ADD, spec.text
-        p, q = m.pose.position, m.pose.orientation
-        p.x, p.y, p.z = (float(v) for v in spec.position)
-        q.x, q.y, q.z, q.w = (float(v) for v in spec.orientation)
-        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
-        m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in spec.color)
-        m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in spec.points]
-        return m
+        self._people_at_ns = 0
 
     def publish(self, state):
-        """Publish when ``state`` starts an episode, or people move."""
-        from uav_sim.markers import moving_markers, static_markers
+        """Publish when ``state`` starts an episode, or when the people are due."""
+        from uav_sim.markers import people_markers, static_markers, target_marker
         world = self._world
         if world.scene is not self._scene:          # a reset may load another scenario
             self._scene = world.scene
-            self._static = [self._marker(m, state.stamp_ns) for m in static_markers(world.scene)]
-        people = world.people_poses()
-        if state.step != 0 and not people:
-            return
-        for m in self._static:
-            set_stamp(m.header.stamp, state.stamp_ns)
-        msg = self._cls(markers=self._static + [self._marker(m, state.stamp_ns)
-                                                for m in moving_markers(people, state.target)])
-        self._pub.publish(msg)
+            self._static = [_marker(m, 0) for m in static_markers(world.scene)]
+            self._people_msg.markers = [_marker(m, 0)
+                                        for m in people_markers(world.people_poses())]
+        start = state.step == 0
+        if start:
+            for m in self._static:
+                set_stamp(m.header.stamp, state.stamp_ns)
+            self._scene_msg.markers = self._static + [_marker(target_marker(state.target),
+                                                              state.stamp_ns)]
+            self._scene_pub.publish(self._scene_msg)
+        people = self._people_msg.markers
+        if people and (start or state.stamp_ns - self._people_at_ns >= PEOPLE_PERIOD_NS):
+            for m, spec in zip(people, people_markers(world.people_poses())):
+                set_stamp(m.header.stamp, state.stamp_ns)
+                _set_pose(m, spec)
+            self._people_pub.publish(self._people_msg)
+            self._people_at_ns = state.stamp_ns
 
 
 def _make_node():
