@@ -363,3 +363,15 @@ def test_make_demo_runs_the_demo_launch_file_and_stops_cleanly():
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert '[listener]' in res.stdout and 'received' in res.stdout
     assert '[launch] all nodes exited (SIGINT)' in res.stdout
+
+
+def test_a_training_graph_is_found_by_package_and_takes_another_namespace():
+    """The README's ``ros2 launch uav_agent graph_sc0.yaml namespace:=uav2``: found in the
+    package's share as ros2 launch finds it, every node moved to /uav2."""
+    from uav_common.launch_config import find_launch_file, load_launch
+    path = find_launch_file('uav_agent', 'graph_sc0.yaml')
+    assert path.name == 'graph_sc0.yaml' and 'share/uav_agent' in str(path)
+    spec = load_launch(path, arguments=[('namespace', 'uav2')])
+    assert {n.executable for n in spec.nodes} == {'sim_node', 'recorder'}
+    assert all(n.namespace == '/uav2' for n in spec.nodes)
+    assert [n.package for n in spec.nodes if n.executable == 'recorder'] == ['uav_bag']
