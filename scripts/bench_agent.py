@@ -13,8 +13,13 @@ Prints, from one run on this machine (torch on 1 thread, as the trainer runs):
   - the trainer checkpoint: save time and size with 150,000 transitions in the replay (the cost
     of ``trainer.checkpoint_every_s``); ``--checkpoint-only`` prints this figure alone.
 
+``--fleet``: instead, N vehicles into one learner through the graph (N sim processes in
+namespaces uav0.., the trainer's GraphSteppers and FleetRunner, the main job's learner) for
+N = 1, 2, 4 at update-to-data ratios 1, 0.25 and 0 (stepping only): env steps/s (all vehicles),
+updates/s, the trainer's CPU and each sim's CPU [% of one core].
+
 Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]
-[--checkpoint-only]``. Must run where DDS is
+[--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0]]``. Must run where DDS is
 confined to loopback (env.sh sets the profile).
 """
 import argparse
@@ -71,22 +76,96 @@ def _config(learn):
     from uav_agent.config import agent_config_from_dict
     cfg = agent_config_from_dict({'seed': 0})
     return dataclasses.replace(cfg, sac=dataclasses.replace(
-        _main_sac(), learning_starts=300, updates_per_step=1.0 if learn else 0.0))
+        _main_sac(), learning_starts=300, updates_per_step=float(learn)))
 
 
-def bench_steps(stepper, learn, seconds, warmup=600):
+def bench_steps(stepper, learn, seconds, warmup=600, fleet=False):
+    """Training steps/s of one stepper (``fleet``: a list, all vehicles' transitions/s).
+
+    ``learn``: a bool (one update per step or none) or an update-to-data ratio. With
+    ``fleet`` returns (steps/s, updates/s, trainer CPU seconds per wall second).
+    """
     from uav_agent.learner import Learner, make_task
-    from uav_agent.loop import EpisodeRunner
+    from uav_agent.loop import EpisodeRunner, FleetRunner, vehicle_seed
     cfg = _config(learn)
     learner = Learner(cfg)
-    runner = EpisodeRunner(learner, stepper, make_task(cfg, learner.pwm_map), seed=0)
-    for _ in range(warmup):
+    steppers = stepper if fleet else [stepper]
+    runners = [EpisodeRunner(learner, st, make_task(cfg, learner.pwm_map),
+                             seed=vehicle_seed(0, k), vehicle=k) for k, st in enumerate(steppers)]
+    runner = FleetRunner(runners) if fleet else runners[0]
+    for _ in range(max(1, warmup // len(steppers))):
         runner.step()
-    n, t0 = 0, time.perf_counter()
+    steps0, updates0 = learner.env_steps, learner.sac.updates
+    cpu0, t0 = time.process_time(), time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         runner.step()
-        n += 1
-    return n / (time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    rate = (learner.env_steps - steps0) / wall
+    if not fleet:
+        return rate
+    return rate, (learner.sac.updates - updates0) / wall, (time.process_time() - cpu0) / wall
+
+
+def _cpu_s(pid):
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def bench_fleet(vehicle_counts, ratios, seconds):
+    """Print the N vehicles x update-to-data ratio table (see the module doc)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from uav_agent.loop import vehicle_seed
+    from uav_agent.ros.contract import required_topics
+    from uav_agent.ros.graph import GraphStepper
+    from uav_common import topics
+    sim_exe = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
+    print('| vehicles | updates per transition | env steps/s (all) | updates/s | trainer CPU '
+          '| CPU per sim |')
+    print('|---|---|---|---|---|---|')
+    rclpy.init()
+    try:
+        for n in vehicle_counts:
+            names = [f'bench{k}' for k in range(n)]
+            sims = []
+            for k, ns in enumerate(names):
+                remaps = [a for src, dst in topics.fleet_remaps(ns) for a in
+                          ('-r', f'{src}:={dst}')]
+                sims.append(subprocess.Popen(
+                    [str(sim_exe), '--ros-args', '-r', f'__ns:=/{ns}', *remaps, '-p',
+                     'rangers:=false', '-p', f'seed:={vehicle_seed(0, k)}'],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                    start_new_session=True))
+            node = rclpy.create_node(f'bench_fleet{n}', namespace='/bench')
+            ex = SingleThreadedExecutor()
+            ex.add_node(node)
+            try:
+                steppers = [GraphStepper(node, ex, required_topics('SC0'), timeout_s=10.0,
+                                         namespace=ns) for ns in names]
+                if not all(st.wait_for_sim(60.0) for st in steppers):
+                    sys.exit('bench_agent: a sim_node did not come up within 60 s')
+                for utd in ratios:
+                    cpu0 = [_cpu_s(p.pid) for p in sims]
+                    t0 = time.perf_counter()
+                    rate, updates, trainer_cpu = bench_steps(steppers, utd, seconds, fleet=True)
+                    wall = time.perf_counter() - t0      # warm-up included, as in cpu0
+                    sim_cpu = [(_cpu_s(p.pid) - c) / wall for p, c in zip(sims, cpu0)]
+                    print(f'| {n} | {utd:g} | {rate:.1f} | {updates:.1f} | '
+                          f'{100 * trainer_cpu:.0f} % | '
+                          f'{100 * sum(sim_cpu) / len(sim_cpu):.0f} % |', flush=True)
+            finally:
+                ex.remove_node(node)
+                node.destroy_node()
+                for p in sims:
+                    p.send_signal(2)
+                for p in sims:
+                    try:
+                        p.wait(10)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+    finally:
+        rclpy.shutdown()
 
 
 def bench_checkpoint(transitions=150_000, repeats=3):
@@ -124,8 +203,19 @@ def main():
     parser.add_argument('--seconds', type=float, default=10.0, help='per measurement [s]')
     parser.add_argument('--checkpoint-only', action='store_true',
                         help='print the checkpoint figure alone')
+    parser.add_argument('--fleet', action='store_true',
+                        help='N vehicles into one learner through the graph (table)')
+    parser.add_argument('--vehicles', type=int, nargs='+', default=[1, 2, 4])
+    parser.add_argument('--utd', type=float, nargs='+', default=[1.0, 0.25, 0.0],
+                        help='update-to-data ratios of --fleet')
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.fleet:
+        print(f'# bench_agent --fleet on {os.cpu_count()} CPUs, torch {torch.__version__}, '
+              f'1 thread, {args.seconds:g} s per figure; load average '
+              f'{os.getloadavg()[0]:.2f}')
+        bench_fleet(args.vehicles, args.utd, args.seconds)
+        return
     if args.checkpoint_only:
         _print_checkpoint()
         return

@@ -155,8 +155,12 @@ class EpisodeRunner:
     ``on_episode(stats)`` is called at every episode end (including cut episodes).
     """
 
-    def __init__(self, learner, stepper, task, on_episode=None, seed=None, retry_failed=0.0):
+    def __init__(self, learner, stepper, task, on_episode=None, seed=None, retry_failed=0.0,
+                 vehicle=0):
         """``seed`` is passed to the first reset only (the world's stream continues after).
+
+        ``vehicle``: index of the vehicle this runner drives in a fleet (:class:`FleetRunner`;
+        counted in :attr:`steps`, passed to nothing else).
 
         ``retry_failed``: probability that an episode ended by a terminal state (collision,
         too far, outside the arena) is followed by one from the same start and target, drawn
@@ -169,6 +173,9 @@ class EpisodeRunner:
         self.task = task
         self.on_episode = on_episode
         self.retry_failed = float(retry_failed)
+        self.vehicle = int(vehicle)
+        self.steps = 0
+        """Transitions this runner recorded (its vehicle's share of the learner's)."""
         self._seed = seed
         self._obs = None
         self._pwm = np.zeros(4, dtype=np.float32)
@@ -194,13 +201,24 @@ class EpisodeRunner:
 
     def step(self):
         """Act, send, learn (overlapping the step), receive, record. Returns updates done."""
+        self.begin()
+        n = self.learner.learn()
+        self.end()
+        return n
+
+    def begin(self):
+        """Reset when no episode is in flight; act on the observation and send the command."""
         if self._obs is None:
             self._reset()
-        learner = self.learner
-        action = learner.act(self._obs)
-        learner.pwm_map.to_pwm(action, out=self._pwm)
+        action = self._action = self.learner.act(self._obs)
+        self.learner.pwm_map.to_pwm(action, out=self._pwm)
         self.stepper.send(self._pwm)
-        n = learner.learn()
+
+    def end(self):
+        """Receive the state after the command of :meth:`begin`; record the transition.
+
+        Raises :class:`ObservationTimeout` (the episode is cut and ends) when it does not come.
+        """
         try:
             state = self.stepper.receive()
         except ObservationTimeout:
@@ -208,14 +226,20 @@ class EpisodeRunner:
             self._finish(stats)
             raise
         next_obs, r, terminated, truncated, _ = self.task.step(state)
-        learner.record(self._obs, action, r, next_obs, terminated, truncated)
+        self.learner.record(self._obs, self._action, r, next_obs, terminated, truncated)
+        self.steps += 1
         if terminated or truncated:
             self._finish(self.task.stats)
         else:
             self._obs = next_obs
-        return n
+
+    def interrupt(self, stepper=None):
+        """Abandon the episode in flight (its stepper, or ``stepper``, served something else)."""
+        if stepper is None or stepper is self.stepper:
+            self._obs = None
 
     def _finish(self, stats):
+        stats.vehicle = self.vehicle
         self.learner.episodes += 1
         self.last_stats = stats
         self._obs = None
@@ -224,3 +248,62 @@ class EpisodeRunner:
             self._retry = self._start
         if self.on_episode is not None:
             self.on_episode(stats)
+
+
+VEHICLE_SEED_STRIDE = 1000
+"""Vehicle k of a fleet run with seed s draws its worlds from seed s + 1000 k (vehicle 0 is the
+one-vehicle run's stream)."""
+
+
+def vehicle_seed(seed, vehicle):
+    """Seed of vehicle ``vehicle``'s world in a run seeded ``seed`` (None stays None)."""
+    return None if seed is None else int(seed) + VEHICLE_SEED_STRIDE * int(vehicle)
+
+
+class FleetRunner:
+    """Drives N vehicles into one learner: one call to :meth:`step` = one step of each.
+
+    Every vehicle's command goes out first (their sims step concurrently, each in its own
+    process), then the learner runs the updates that are due (``sac.updates_per_step`` per
+    transition recorded, so the update-to-data ratio does not depend on N), then each vehicle's
+    state is received and its transition recorded, vehicle 0 first. A vehicle whose state does
+    not come has its episode cut and starts a new one at its next step; the others go on (the
+    first :class:`ObservationTimeout` is raised after all were received).
+    """
+
+    def __init__(self, runners):
+        """``runners``: one :class:`EpisodeRunner` per vehicle, sharing one learner."""
+        if not runners or any(r.learner is not runners[0].learner for r in runners):
+            raise ValueError('FleetRunner: one or more EpisodeRunners sharing one learner')
+        self.runners = list(runners)
+        self.learner = runners[0].learner
+
+    @property
+    def retries(self):
+        """Episodes started again from a failed start, all vehicles."""
+        return sum(r.retries for r in self.runners)
+
+    @property
+    def steps(self):
+        """Transitions recorded per vehicle (list)."""
+        return [r.steps for r in self.runners]
+
+    def step(self):
+        """One step of every vehicle; returns the updates done."""
+        for r in self.runners:
+            r.begin()
+        n = self.learner.learn()
+        timeout = None
+        for r in self.runners:
+            try:
+                r.end()
+            except ObservationTimeout as exc:
+                timeout = timeout or exc
+        if timeout is not None:
+            raise timeout
+        return n
+
+    def interrupt(self, stepper=None):
+        """Abandon the episode in flight of the vehicle driven by ``stepper`` (None: all)."""
+        for r in self.runners:
+            r.interrupt(stepper)

@@ -25,7 +25,8 @@ from uav_agent.errors import ObservationTimeout
 from uav_agent.evaluation.protocol import evaluate
 from uav_agent.learner import Learner, make_task
 from uav_agent.loop import (continuous_starts, CORNER_ANGLES, CORNER_XY, CORNER_Z, corner_starts,
-                            EpisodeRunner, seeded_starts, spread)
+                            EpisodeRunner, FleetRunner, seeded_starts, spread,
+                            vehicle_seed)
 
 
 @dataclass
@@ -47,6 +48,8 @@ class Summary:
     """``actor_best.pt`` when a periodic evaluation selected one, else empty."""
     final_eval_best: dict = None
     """Final test of the kept best actor when it is a different actor than the last."""
+    vehicle_steps: list = None
+    """Transitions recorded per vehicle (one entry without a fleet)."""
 
 
 FINAL_SEED = 7
@@ -92,8 +95,12 @@ class TrainingSession:
                  on_episode=None, resume=None, run_name=None):
         """``resume``: a trainer checkpoint path to continue from (or None for a fresh start).
 
-        ``eval_stepper``: the stepper evaluations use (default: ``stepper``). ``log(text)``
-        receives progress lines; ``on_episode(stats)`` every finished episode.
+        ``stepper``: one stepper, or a list of them, one per vehicle of a fleet (vehicle k
+        draws its worlds from :func:`uav_agent.loop.vehicle_seed`; one learner and one replay
+        take every vehicle's transitions: :class:`uav_agent.loop.FleetRunner`).
+        ``eval_stepper``: the stepper evaluations use (default: ``stepper``, the first
+        vehicle's of a fleet). ``log(text)`` receives progress lines; ``on_episode(stats)``
+        every finished episode (``stats.vehicle``: which vehicle flew it).
         """
         torch.set_num_threads(max(1, config.trainer.torch_threads))
         self.log = log or (lambda text: None)
@@ -121,14 +128,21 @@ class TrainingSession:
         (self.dir / 'config.json').write_text(to_json(self.config))
         self.trainer_path = str(self.dir / 'trainer.pt')
         self.actor_path = str(self.dir / 'actor.pt')
-        self.stepper = stepper
-        self.eval_stepper = eval_stepper or stepper
-        self.task = make_task(self.config, self.learner.pwm_map)
+        steppers = list(stepper) if isinstance(stepper, (list, tuple)) else [stepper]
+        self.vehicles = len(steppers)
+        self.stepper = steppers[0]
+        self.eval_stepper = eval_stepper or self.stepper
         self.eval_task = make_task(self.config, self.learner.pwm_map)
         self._user_on_episode = on_episode
-        self.runner = EpisodeRunner(self.learner, stepper, self.task, self._on_episode,
-                                    seed=self.config.seed if resume is None else None,
-                                    retry_failed=tc.retry_failed)
+        runners = [EpisodeRunner(self.learner, st, make_task(self.config, self.learner.pwm_map),
+                                 self._on_episode,
+                                 seed=vehicle_seed(self.config.seed, k) if resume is None
+                                 else None, retry_failed=tc.retry_failed, vehicle=k)
+                   for k, st in enumerate(steppers)]
+        for r, n in zip(runners, (resume_extra or {}).get('vehicle_steps') or []):
+            r.steps = int(n)
+        self.task = runners[0].task
+        self.runner = runners[0] if self.vehicles == 1 else FleetRunner(runners)
         from torch.utils.tensorboard import SummaryWriter
         self.tb_dir = str(self.dir / 'tb')
         self.dropped_rows = 0
@@ -148,7 +162,8 @@ class TrainingSession:
         self._ep_csv = csv.writer(self._ep_file)
         if new:
             self._ep_csv.writerow(['env_steps', 'wall_s', 'episode', 'return', 'steps',
-                                   'end_reason', 'mean_distance', 'final_error'])
+                                   'end_reason', 'mean_distance', 'final_error',
+                                   'vehicle'])
         self._recent = []
         self.timeouts = 0
         self.last_eval = None
@@ -162,7 +177,8 @@ class TrainingSession:
         lr = self.learner
         self._ep_csv.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', lr.episodes,
                                f'{stats.episode_return:.3f}', stats.steps, stats.end_reason.name,
-                               f'{stats.mean_distance:.4f}', f'{stats.final_error:.4f}'])
+                               f'{stats.mean_distance:.4f}', f'{stats.final_error:.4f}',
+                               stats.vehicle])
         self._recent.append(stats.episode_return)
         self.tb.add_scalar('episode/return', stats.episode_return, lr.env_steps)
         self.tb.add_scalar('episode/mean_distance', stats.mean_distance, lr.env_steps)
@@ -200,7 +216,7 @@ class TrainingSession:
                        self.config.policy)
         # the training episode in flight was interrupted when both share one stepper
         if self.eval_stepper is self.stepper:
-            self.runner._obs = None
+            self.runner.interrupt(self.stepper)
         return res
 
     def periodic_eval(self):
@@ -310,13 +326,18 @@ class TrainingSession:
         """Write the trainer and actor checkpoints (atomic)."""
         lr = self.learner
         self._ep_file.flush()
-        checkpoint.save_trainer(self.trainer_path, lr, extra={'run_name': self.run_name,
-                                                              'best': self.best})
+        checkpoint.save_trainer(self.trainer_path, lr, extra={
+            'run_name': self.run_name, 'best': self.best, 'vehicle_steps': self.vehicle_steps})
         checkpoint.save_actor(self.actor_path, lr.sac.policy, self.config, lr.pwm_map.params,
                               meta={'env_steps': lr.env_steps, 'run_name': self.run_name,
                                     'obs_mean': [round(float(v), 6)
                                                  for v in lr.buffer.obs_mean()]},
                               sac=lr.sac)
+
+    @property
+    def vehicle_steps(self):
+        """Transitions recorded per vehicle (list of ``vehicles`` ints)."""
+        return self.runner.steps if self.vehicles > 1 else [self.runner.steps]
 
     def _budget_left(self, t_start):
         tc = self.config.trainer
@@ -384,7 +405,8 @@ class TrainingSession:
                        stop_reason=stop, tensorboard_dir=self.tb_dir,
                        final_eval=self.final['last'] if final is not None else {},
                        best_actor_checkpoint=self.best_path if self.best else '',
-                       final_eval_best=self.final['best'] if final_best is not None else None)
+                       final_eval_best=self.final['best'] if final_best is not None else None,
+                       vehicle_steps=self.vehicle_steps)
 
     def _progress(self, rate):
         lr = self.learner
@@ -405,7 +427,9 @@ class TrainingSession:
         self.tb.add_scalar('train/target_entropy', lr.sac.target_entropy, lr.env_steps)
         self.tb.add_scalar('train/retried_starts', self.runner.retries, lr.env_steps)
         self._recent = self._recent[-20:]
-        self.log(f'steps {lr.env_steps} | {rate:.0f} steps/s | episodes {lr.episodes} | '
+        fleet = (f' ({self.vehicles} vehicles: ' + '/'.join(map(str, self.vehicle_steps))
+                 + ')') if self.vehicles > 1 else ''
+        self.log(f'steps {lr.env_steps}{fleet} | {rate:.0f} steps/s | episodes {lr.episodes} | '
                  f'return(last 20) {ret:.1f} | alpha {lr.sac.alpha:.3f} | updates '
                  f'{lr.sac.updates} | wall {lr.elapsed_s():.0f} s | ETA {eta}')
 
@@ -418,6 +442,9 @@ def summary_text(summary: Summary, bag=None):
              f'  actor checkpoint:   {summary.actor_checkpoint} (last)',
              f'  tensorboard logs:   {summary.tensorboard_dir}',
              f'  episode log:        {os.path.join(summary.run_dir, "episodes.csv")}']
+    if summary.vehicle_steps and len(summary.vehicle_steps) > 1:
+        lines.append(f'  vehicles:           {len(summary.vehicle_steps)}, steps '
+                     + ' + '.join(map(str, summary.vehicle_steps)) + ' (one replay, one learner)')
     if summary.best_actor_checkpoint:
         lines.append(f'  best actor:         {summary.best_actor_checkpoint} (kept by the '
                      'periodic check)')

@@ -121,6 +121,9 @@ class EpisodeStats:
     mean_distance: float = 0.0
     scenario: str = 'SC0'
     stamp_ns: int = 0
+    vehicle: int = 0
+    """Index of the fleet vehicle that flew it (0 without a fleet; not in the message: a fleet
+    publishes each vehicle's reports under its own namespace)."""
 
 
 class Task:

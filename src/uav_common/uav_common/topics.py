@@ -77,3 +77,31 @@ def resolve(namespace: str, name: str) -> str:
         return name
     ns = namespace.strip('/')
     return f'/{ns}/{name}' if ns else f'/{name}'
+
+
+GLOBAL_TOPICS = (CLOCK, TF, TF_STATIC)
+"""The contract's global topics. In a fleet graph (several vehicles, one per namespace) each
+vehicle's nodes have them remapped under the vehicle's namespace (``/uav1/clock``, ...): every
+sim keeps its own sim time and its own ``world -> base_link`` (:func:`fleet_remaps`)."""
+
+
+def fleet_namespaces(vehicles: int):
+    """Namespaces of a run with ``vehicles`` vehicles: ``uav`` for one, ``uav0``.. for more."""
+    n = int(vehicles)
+    if n < 1:
+        raise ValueError(f'vehicles:={n}: at least one vehicle')
+    return [DEFAULT_NAMESPACE] if n == 1 else [f'{DEFAULT_NAMESPACE}{k}' for k in range(n)]
+
+
+def fleet_name(namespace: str, name: str) -> str:
+    """Absolute name of contract topic ``name`` of the fleet vehicle ``namespace``.
+
+    Relative names resolve under the namespace; the global topics move under it
+    (``uav1``, ``/clock`` -> ``/uav1/clock``).
+    """
+    return resolve(namespace, name.lstrip('/') if name in GLOBAL_TOPICS else name)
+
+
+def fleet_remaps(namespace: str):
+    """(from, to) remappings of a fleet vehicle's nodes: its global topics under ``namespace``."""
+    return [(name, fleet_name(namespace, name)) for name in GLOBAL_TOPICS]

@@ -8,6 +8,7 @@ with the observation's stamp and returns at once (the caller learns while the si
 topics. Also: :func:`launch_graph`, which brings up the nodes the trainer needs.
 """
 import collections
+import copy
 import os
 from pathlib import Path
 import signal
@@ -39,8 +40,12 @@ class GraphStepper:
     """Lock-step client of the sim node (see module doc)."""
 
     def __init__(self, node, executor, required_topics, timeout_s=5.0, reset_timeout_s=None,
-                 background=False):
+                 background=False, namespace=None):
         """Subscribe to ``required_topics`` (names of :mod:`uav_common.topics`).
+
+        ``namespace``: the vehicle whose sim this stepper drives, e.g. ``uav1`` of a fleet
+        (its topics, service and clock are taken under ``/<namespace>``,
+        :func:`uav_common.topics.fleet_name`); None = the node's own namespace.
 
         ``background``: spin ``executor`` in a thread of its own, so messages are taken and
         deserialised while the caller runs its gradient update (torch releases the GIL in its
@@ -51,6 +56,7 @@ class GraphStepper:
         from uav_msgs.srv import ResetEpisode
         from uav_agent.ros.contract import message_types
         self.node = node
+        self.namespace = namespace
         self.executor = executor
         self.timeout_s = float(timeout_s)
         self.reset_timeout_s = float(reset_timeout_s or max(10.0, timeout_s))
@@ -61,11 +67,12 @@ class GraphStepper:
         self._last_cmd = np.zeros(4, dtype=np.float32)
         self._cv = threading.Condition()
         sensor_qos = qos.sensor_qos(qos.LOCKSTEP)
-        self._subs = [node.create_subscription(message_types()[name], name,
+        self._subs = [node.create_subscription(message_types()[name], self.topic(name),
                                                self._callback(name), sensor_qos, raw=True)
                       for name in required_topics]
-        self._pub = node.create_publisher(MotorCommand, topics.MOTOR_COMMAND, qos.command_qos())
-        self._client = node.create_client(ResetEpisode, topics.SRV_RESET)
+        self._pub = node.create_publisher(MotorCommand, self.topic(topics.MOTOR_COMMAND),
+                                          qos.command_qos())
+        self._client = node.create_client(ResetEpisode, self.topic(topics.SRV_RESET))
         self._srv_type = ResetEpisode
         self._cmd = MotorCommand()
         self._cmd.header.frame_id = topics.FRAME_BASE
@@ -80,6 +87,13 @@ class GraphStepper:
             self._thread = threading.Thread(target=self._spin_forever, daemon=True,
                                             name='graph_stepper_spin')
             self._thread.start()
+
+    def topic(self, name):
+        """Name of contract topic ``name`` for this stepper's vehicle (as given without one)."""
+        return name if self.namespace is None else topics.fleet_name(self.namespace, name)
+
+    def _of(self):
+        return '' if self.namespace is None else f' of {self.namespace}'
 
     def _spin_forever(self):
         while not self._closed and self.node.context.ok():
@@ -148,7 +162,7 @@ class GraphStepper:
         ``agent/episode`` publisher, optional); False on timeout.
         """
         from uav_common.topics import CLOCK, MOTOR_COMMAND, POSE
-        names = [self.node.resolve_topic_name(n) for n in
+        names = [self.node.resolve_topic_name(self.topic(n)) for n in
                  (*self.collector.required, POSE, CLOCK, MOTOR_COMMAND)]
         if report_topic is not None:
             names.append(report_topic.topic_name)
@@ -184,7 +198,7 @@ class GraphStepper:
     def recorder_alive(self, recorder_name='recorder'):
         """Tell whether the node ``recorder_name`` still subscribes to ``motors/command``."""
         from uav_common.topics import MOTOR_COMMAND
-        name = self.node.resolve_topic_name(MOTOR_COMMAND)
+        name = self.node.resolve_topic_name(self.topic(MOTOR_COMMAND))
         return any(_is_recorder(info.node_name, recorder_name)
                    for info in self.node.get_subscriptions_info_by_topic(name))
 
@@ -210,8 +224,8 @@ class GraphStepper:
         req = fill_reset_request(self._srv_type.Request(), seed=seed, start=start,
                                  target=target)
         if not self._client.service_is_ready() and not self.wait_for_sim(self.reset_timeout_s):
-            raise ObservationTimeout(f'service {topics.SRV_RESET} not available within '
-                                     f'{self.reset_timeout_s:g} s', (topics.SRV_RESET,))
+            raise ObservationTimeout(f'service {self.topic(topics.SRV_RESET)} not available '
+                                     f'within {self.reset_timeout_s:g} s', (topics.SRV_RESET,))
         self._last_cmd[:] = 0.0
         prev = self._stamp_ns
         # The sim publishes the episode's first observation (step 0) before it answers. That
@@ -232,7 +246,7 @@ class GraphStepper:
         future = self._client.call_async(req)
         if not self._spin_until(started, self.reset_timeout_s):
             self._client.remove_pending_request(future)
-            raise ObservationTimeout(f'no answer from {topics.SRV_RESET} and no first '
+            raise ObservationTimeout(f'no answer from {self.topic(topics.SRV_RESET)} and no first '
                                      f'observation within {self.reset_timeout_s:g} s; missing '
                                      f'topic(s): {", ".join(self.collector.missing())}',
                                      self.collector.missing())
@@ -244,7 +258,7 @@ class GraphStepper:
             return first[0]
         resp = future.result()
         if not resp.success:
-            raise RuntimeError(f'{topics.SRV_RESET} refused the reset: {resp.message}')
+            raise RuntimeError(f'{self.topic(topics.SRV_RESET)} refused the reset: {resp.message}')
         stamp = stamp_to_ns(resp.stamp)
         return self._wait(lambda s: s == stamp, f'stamp {stamp} ns (first of the episode)')
 
@@ -282,8 +296,8 @@ class GraphStepper:
         if not self._spin_until(ready, self.timeout_s):
             missing = self.collector.missing()
             raise ObservationTimeout(
-                f'observation for {what} incomplete after {self.timeout_s:g} s; missing '
-                f'topic(s): {", ".join(missing) or "none"}', missing)
+                f'observation for {what}{self._of()} incomplete after {self.timeout_s:g} s; '
+                f'missing topic(s): {", ".join(missing) or "none"}', missing)
         self._stamp_ns = found[0].stamp_ns
         return found[0]
 
@@ -307,37 +321,57 @@ def _die_with_parent():
 
 
 def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe,
-                 bag_dir, extra_sim_params=None, append_bag=False):
+                 bag_dir, extra_sim_params=None, append_bag=False, vehicles=None):
     """Write the run's launch YAML (from ``graph_file``) and start the launcher process.
 
     Drops the recorder when ``record`` is false; sets the recorder's output to
     ``bag_dir/run_name`` (``append_bag``: continue the bag there, a resumed run) and the sim's
-    seed, scenario and airframe. Returns (Popen, bag path).
+    seed, scenario and airframe. ``vehicles``: namespaces of a fleet (``uav0``, ``uav1``, ...;
+    :func:`uav_common.topics.fleet_namespaces`): every node of the file runs once per vehicle in
+    its namespace with the global topics remapped under it, vehicle k's sim seeded
+    :func:`uav_agent.loop.vehicle_seed`, and each vehicle's recorder writing its own topics to
+    ``bag_dir/run_name/<namespace>``. Returns (Popen, bag path, path of the written YAML).
     """
+    from uav_agent.loop import vehicle_seed
     from uav_common.launch_config import node_entries, read_launch_yaml
     from uav_common.launcher import find_executable
     source = Path(graph_file).resolve()
     # the copy lives in the run folder: $(dirname) keeps meaning the original file's folder
     data = yaml.safe_load(yaml.safe_dump(read_launch_yaml(source)).replace(
         '$(dirname)', str(source.parent)))
-    bag = None
-    for node in node_entries(data):
-        params = node.setdefault('param', [])
-        if node.get('exec') == 'recorder':
-            if not record:
-                continue
-            params.extend({'name': k, 'value': v} for k, v in (
-                ('output_dir', str(bag_dir)), ('run_name', run_name),
-                ('append', bool(append_bag))))
-            bag = str(Path(bag_dir) / run_name)
-        if node.get('pkg') == 'uav_sim':
-            params.extend({'name': k, 'value': v} for k, v in dict(
-                {'seed': int(seed), 'scenario': scenario, 'airframe': airframe},
-                **(extra_sim_params or {})).items())
     if not record:
         data['launch'] = [a for a in data['launch']
                           if not (isinstance(a, dict) and a.get('node', {}).get('exec')
                                   == 'recorder')]
+    fleet = list(vehicles or [])
+    if len(fleet) > 1:
+        actions = []
+        for action in data['launch']:
+            if not (isinstance(action, dict) and 'node' in action):
+                actions.append(action)
+                continue
+            for ns in fleet:
+                node = copy.deepcopy(action['node'])
+                node['namespace'] = ns
+                node['remap'] = list(node.get('remap', [])) + [
+                    {'from': a, 'to': b} for a, b in topics.fleet_remaps(ns)]
+                actions.append({'node': node})
+        data['launch'] = actions
+    bag = None
+    for node in node_entries(data):
+        params = node.setdefault('param', [])
+        k = fleet.index(node['namespace']) if len(fleet) > 1 else 0
+        if node.get('exec') == 'recorder':
+            bag = str(Path(bag_dir) / run_name)
+            out_dir, name = (bag_dir, run_name) if len(fleet) < 2 else (bag, node['namespace'])
+            params.extend({'name': key, 'value': v} for key, v in (
+                ('output_dir', str(out_dir)), ('run_name', name), ('append', bool(append_bag))))
+            if len(fleet) > 1:     # its vehicle's topics only
+                params.append({'name': 'include', 'value': [f'/{node["namespace"]}/.*']})
+        if node.get('pkg') == 'uav_sim':
+            params.extend({'name': key, 'value': v} for key, v in dict(
+                {'seed': vehicle_seed(seed, k), 'scenario': scenario, 'airframe': airframe},
+                **(extra_sim_params or {})).items())
     out = Path(run_dir) / 'graph.yaml'
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     exe = find_executable('uav_common', 'launch')

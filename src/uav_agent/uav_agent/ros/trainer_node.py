@@ -89,16 +89,30 @@ class TrainerNode(Node):
             # graph at the in-process rate (bench_agent: ratio 1.00 vs 0.74 with the thread)
             'background_spin': p('background_spin', False, 'take messages in a spin thread '
                                  'while the gradient update runs (else between updates)'),
+            'vehicles': p('vehicles', 1, 'vehicles trained at once into one learner: N sims '
+                          '(namespaces uav0..uavN-1, each its own process and bag) stepped '
+                          'concurrently; 1 = the one-vehicle graph under the node namespace',
+                          integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]),
+            'updates_per_step': p('updates_per_step', -1.0, 'gradient updates per transition '
+                                  '(update-to-data ratio) overriding sac.updates_per_step '
+                                  '(-1 = keep)', floating_point_range=[
+                                      FloatingPointRange(from_value=-1.0, to_value=64.0)]),
             'startup_timeout_s': p('startup_timeout_s', 60.0, 'wait for sim/reset at start [s]',
                                    floating_point_range=[FloatingPointRange(from_value=1.0,
                                                                             to_value=600.0)]),
         }
         reject_unknown_parameters(self)
         from uav_msgs.msg import EpisodeReport
-        self.report_pub = self.create_publisher(EpisodeReport, topics.AGENT_EPISODE,
-                                                qos.report_qos())
-        self._report = EpisodeReport()
         self.config = self._config()
+        n = self.params['vehicles']
+        self.namespaces = topics.fleet_namespaces(n) if n > 1 else [None]
+        """The vehicles' namespaces; [None] = one vehicle under this node's namespace."""
+        self.report_pubs = [self.create_publisher(
+            EpisodeReport, topics.AGENT_EPISODE if ns is None else
+            topics.fleet_name(ns, topics.AGENT_EPISODE), qos.report_qos())
+            for ns in self.namespaces]
+        self.report_pub = self.report_pubs[0]
+        self._report = EpisodeReport()
 
     def _config(self) -> AgentConfig:
         pr = self.params
@@ -125,6 +139,8 @@ class TrainerNode(Node):
             if pr[key]:
                 over[key] = pr[key]
         cfg = replace(cfg, trainer=replace(t, **over))
+        if pr['updates_per_step'] >= 0:
+            cfg = replace(cfg, sac=replace(cfg.sac, updates_per_step=pr['updates_per_step']))
         if cfg.trainer.init_from:   # a missing start is refused before any node is launched
             from uav_agent.checkpoint import CheckpointError, resolve
             if not resolve(cfg.trainer.init_from).is_file():
@@ -133,9 +149,9 @@ class TrainerNode(Node):
         return cfg
 
     def publish_report(self, stats):
-        """Publish ``agent/episode`` for a finished episode."""
+        """Publish ``agent/episode`` of the vehicle that flew a finished episode."""
         from uav_agent.ros.rosconv import fill_episode_report
-        self.report_pub.publish(fill_episode_report(self._report, stats))
+        self.report_pubs[stats.vehicle].publish(fill_episode_report(self._report, stats))
 
 
 def _train(node: TrainerNode):
@@ -154,7 +170,7 @@ def _train(node: TrainerNode):
         resume = str(run_dir / 'trainer.pt') if (run_dir / 'trainer.pt').is_file() else None
     elif resume == '':
         resume = None
-    graph_proc, bag, stepper = None, None, None
+    graph_proc, bag, steppers = None, None, []
     # SIGINT (Ctrl-C) and SIGTERM (docker, systemd, timeout, CI) end the run the same way: the
     # loop stops between two steps, checkpoints and the summary are written, the graph is
     # stopped; the context stays valid meanwhile (rclpy's own handlers would shut it down)
@@ -170,14 +186,18 @@ def _train(node: TrainerNode):
                 os.environ.get('UAV_WS', os.getcwd()), 'bags')
             graph_proc, bag, graph_file = launch_graph(
                 graph, run_dir, run_name, node.params['record'], cfg.seed, cfg.scenario,
-                cfg.airframe, bag_dir, append_bag=resume is not None)
+                cfg.airframe, bag_dir, append_bag=resume is not None,
+                vehicles=[ns for ns in node.namespaces if ns is not None])
             log(f'launched the graph {graph_file} (from {graph}; launcher pid {graph_proc.pid})')
-        stepper = GraphStepper(node, executor, required_topics(cfg.observation.stage),
-                               timeout_s=tc.observation_timeout_s,
-                               background=node.params['background_spin'])
+        steppers = [GraphStepper(node, executor, required_topics(cfg.observation.stage),
+                                 timeout_s=tc.observation_timeout_s,
+                                 background=node.params['background_spin'] and ns is None,
+                                 namespace=ns) for ns in node.namespaces]
+        stepper = steppers[0]
         graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
-        stepper.give_up = graph_dead          # every wait ends when the graph dies
-        if not stepper.wait_for_sim(node.params['startup_timeout_s']):
+        for st in steppers:
+            st.give_up = graph_dead           # every wait ends when the graph dies
+        if not all(st.wait_for_sim(node.params['startup_timeout_s']) for st in steppers):
             if graph_dead():
                 node.get_logger().error(f'the graph exited (launcher code '
                                         f'{graph_proc.returncode}) before {topics.SRV_RESET} '
@@ -187,8 +207,9 @@ def _train(node: TrainerNode):
                                         f'{node.params["startup_timeout_s"]:g} s: is the sim '
                                         'up?')
             return 1
-        if bag is not None and not stepper.wait_for_recorder(node.params['startup_timeout_s'],
-                                                             node.report_pub):
+        if bag is not None and not all(
+                st.wait_for_recorder(node.params['startup_timeout_s'], pub)
+                for st, pub in zip(steppers, node.report_pubs)):
             node.get_logger().warn('the recorder did not subscribe to every step topic within '
                                    f'{node.params["startup_timeout_s"]:g} s: the bag may miss '
                                    'the first messages')
@@ -200,7 +221,11 @@ def _train(node: TrainerNode):
             if needs_images(cfg.observation.stage):
                 log(f'stage {cfg.observation.stage} reads the image codes: the in-process '
                     'checks run the encoder in the loop')
-        session = sess.TrainingSession(cfg, stepper, eval_stepper=eval_stepper, log=log,
+        if len(steppers) > 1:
+            log(f'{len(steppers)} vehicles ({", ".join(node.namespaces)}) into one learner, '
+                f'{cfg.sac.updates_per_step:g} updates per transition')
+        session = sess.TrainingSession(cfg, steppers if len(steppers) > 1 else stepper,
+                                       eval_stepper=eval_stepper, log=log,
                                        on_episode=node.publish_report, resume=resume,
                                        run_name=run_name)
         log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
@@ -216,7 +241,7 @@ def _train(node: TrainerNode):
             if bag is None or recorder['gone_at'] is not None or now - recorder['checked'] < 2:
                 return
             recorder['checked'] = now
-            if not stepper.recorder_alive():
+            if not all(st.recorder_alive() for st in steppers):
                 lr = session.learner
                 recorder['gone_at'] = (lr.env_steps, lr.episodes)
                 node.get_logger().warn(
@@ -232,7 +257,7 @@ def _train(node: TrainerNode):
             return not node.context.ok()
         summary = session.run(should_stop=should_stop)
         if bag is not None and recorder['gone_at'] is None:
-            stepper.drain([stepper._pub, node.report_pub])   # every command lands in the bag
+            stepper.drain([st._pub for st in steppers] + node.report_pubs)   # all in the bag
         for line in sess.summary_text(summary, bag=bag):
             log(line)
         if recorder['gone_at'] is not None:
@@ -246,8 +271,8 @@ def _train(node: TrainerNode):
             return 1
         return 0
     finally:
-        if stepper is not None:
-            stepper.close()
+        for st in steppers:
+            st.close()
         executor.remove_node(node)
         if graph_proc is not None:
             stop_graph(graph_proc)

@@ -1,0 +1,120 @@
+"""Several vehicles, one learner: the trainer with ``vehicles:=2`` through the real graph.
+
+Two sim processes (namespaces uav0, uav1) step concurrently in lock-step; one replay buffer and
+one learner take both vehicles' transitions; each vehicle has its own recorder and bag, its own
+sim time and /tf (remapped under its namespace), and its own ``agent/episode`` reports.
+"""
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from test_agent_trainer import _trainer_config, TRAINER
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _counts(bag_dir):
+    from mcap.reader import make_reader
+    counts = {}
+    for path in sorted(Path(bag_dir).glob('*.mcap')):
+        with open(path, 'rb') as f:
+            for _, channel, _ in make_reader(f).iter_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+@pytest.mark.ros
+def test_two_vehicles_train_into_one_buffer_with_a_bag_each(spawn, tmp_path):
+    from uav_agent.checkpoint import load_trainer
+    from uav_agent.learner import Learner
+    steps = 3000
+    cfg = _trainer_config(tmp_path, total_steps=steps, final_eval_starts=0,
+                          final_continuous_starts=0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=fleet',
+                     '-p', 'vehicles:=2', '-p', 'updates_per_step:=0.5',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    rc = trainer.wait(timeout=300)
+    out = trainer.output
+    assert rc == 0, out[-4000:]
+    assert '2 vehicles (uav0, uav1) into one learner, 0.5 updates per transition' in out
+    assert f'training finished (step budget): {steps} steps' in out
+    run = tmp_path / 'runs' / 'fleet'
+    saved, extra = load_trainer(run / 'trainer.pt', Learner)
+    per_vehicle = extra['vehicle_steps']
+    # both vehicles' transitions are in the one buffer: the split is even (lock-step, one step
+    # of each per iteration) and adds up to what the buffer holds
+    assert len(per_vehicle) == 2 and sum(per_vehicle) == saved.env_steps == len(saved.buffer)
+    assert abs(per_vehicle[0] - per_vehicle[1]) <= 1, per_vehicle
+    assert f'vehicles:           2, steps {per_vehicle[0]} + {per_vehicle[1]}' in out
+    # the update-to-data ratio is per transition, whatever the number of vehicles
+    learned = saved.env_steps - saved.config.sac.learning_starts
+    assert abs(saved.sac.updates - 0.5 * learned) <= 2, (saved.sac.updates, learned)
+    assert saved.config.sac.updates_per_step == 0.5
+    # each vehicle's own world: different seeds, so different starts
+    rows = list(csv.DictReader(open(run / 'episodes.csv')))
+    by_vehicle = {k: [r for r in rows if r['vehicle'] == str(k)] for k in (0, 1)}
+    assert by_vehicle[0] and by_vehicle[1], rows[:3]
+    assert sum(int(r['steps']) for r in by_vehicle[0]) <= per_vehicle[0]
+    # the written graph: every node once per vehicle, the global topics under its namespace
+    graph = yaml.safe_load((run / 'graph.yaml').read_text())
+    nodes = [a['node'] for a in graph['launch'] if 'node' in a]
+    assert sorted((n['exec'], n['namespace']) for n in nodes) == [
+        ('recorder', 'uav0'), ('recorder', 'uav1'), ('sim_node', 'uav0'), ('sim_node', 'uav1')]
+    sims = {n['namespace']: n for n in nodes if n['exec'] == 'sim_node'}
+    seeds = {ns: [p['value'] for p in n['param'] if p.get('name') == 'seed'][-1]
+             for ns, n in sims.items()}
+    assert seeds == {'uav0': 2, 'uav1': 1002}
+    assert {'from': '/clock', 'to': '/uav1/clock'} in sims['uav1']['remap']
+    # one bag per vehicle, each with that vehicle's messages only: every command it was sent,
+    # every episode report, its own clock and /tf
+    for k, ns in enumerate(('uav0', 'uav1')):
+        counts = _counts(tmp_path / 'bags' / 'fleet' / ns)
+        assert counts.get(f'/{ns}/motors/command', 0) >= per_vehicle[k], counts
+        assert counts.get(f'/{ns}/odom', 0) >= per_vehicle[k]
+        assert counts.get(f'/{ns}/agent/episode', 0) == len(by_vehicle[k])
+        assert counts.get(f'/{ns}/clock', 0) > 0 and counts.get(f'/{ns}/tf', 0) > 0
+        other = 'uav1' if ns == 'uav0' else 'uav0'
+        assert not [t for t in counts if t.startswith(f'/{other}/') or t in ('/clock', '/tf')]
+    assert '[launch] all nodes exited' in out
+
+
+def test_fleet_runner_with_one_vehicle_is_the_episode_runner_bit_for_bit():
+    """N = 1 is today's trainer: the fleet loop over one vehicle records the same transitions
+    and learns the same weights as the one-vehicle runner (in-process worlds, same seed)."""
+    import torch
+
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import EpisodeRunner, FleetRunner, WorldStepper
+    from uav_agent.session import make_world
+
+    def run(fleet):
+        cfg = agent_config_from_dict({'seed': 5, 'sac': {'learning_starts': 50,
+                                                         'batch_size': 32}})
+        learner = Learner(cfg)
+        world = make_world(cfg)
+        runner = EpisodeRunner(learner, WorldStepper(world), make_task(cfg, learner.pwm_map),
+                               seed=cfg.seed)
+        loop = FleetRunner([runner]) if fleet else runner
+        for _ in range(400):
+            loop.step()
+        world.close()
+        n = len(learner.buffer)
+        return learner.buffer.obs[:n].copy(), learner.sac.actor.trunk[0].weight.detach().clone()
+    obs_a, w_a = run(False)
+    obs_b, w_b = run(True)
+    assert np.array_equal(obs_a, obs_b) and torch.equal(w_a, w_b)
+
+
+def test_fleet_names_and_namespaces():
+    from uav_common import topics
+    assert topics.fleet_namespaces(1) == ['uav']
+    assert topics.fleet_namespaces(3) == ['uav0', 'uav1', 'uav2']
+    assert topics.fleet_name('uav1', topics.CLOCK) == '/uav1/clock'
+    assert topics.fleet_name('uav1', topics.MOTOR_COMMAND) == '/uav1/motors/command'
+    assert dict(topics.fleet_remaps('uav0'))['/tf'] == '/uav0/tf'
+    with pytest.raises(ValueError, match='vehicles:=0'):
+        topics.fleet_namespaces(0)
