@@ -3,7 +3,7 @@ SHELL := /bin/bash
 ROOT := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
 ENV := source $(ROOT)/env.sh
 
-.PHONY: setup test test-fast lint train demo bench clean
+.PHONY: setup test test-fast lint train curriculum demo bench clean
 
 ## create .venv, install pinned requirements, repair wheel CMake paths, colcon build
 setup:
@@ -23,6 +23,10 @@ lint: setup
 ## set up, then the main job: train SC0 through the graph, record the bag, write the report
 train: setup
 	@$(ENV) && RUN=$(RUN) bash scripts/train.sh $(ARGS)
+
+## set up, then the curriculum: packaged sc0 -> SC1 -> SC2 -> SC3 through their graphs (resumable)
+curriculum: setup
+	@$(ENV) && RUN=$(RUN) bash scripts/curriculum.sh $(ARGS)
 
 ## set up, then bring up the demo graph for a few seconds (talker + listener via the launcher)
 demo: setup

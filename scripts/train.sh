@@ -5,6 +5,8 @@
 # the reports. Another stage: `-p config:=config/trainer_sc1.yaml` (then the report is the
 # scenario's protocol: 100 seeded world draws).
 # Extra arguments are ROS arguments of the trainer, e.g. `-p time_budget_s:=300 -p seed:=2`.
+# REPORT_EPISODES: episodes of a stage's report (default 100; SC0 reports the 216 corners and
+# 100 fresh starts).
 # Expects env.sh to be sourced (the Makefile does it).
 set -euo pipefail
 : "${FASTRTPS_DEFAULT_PROFILES_FILE:?source env.sh first (loopback DDS profile not set)}"
@@ -29,9 +31,9 @@ if [ "$SCENARIO" = SC0 ]; then
       --out "$REPORT/continuous"
   REPORTS="$REPORT/report.md (216 corners), $REPORT/continuous/report.md (100 fresh starts)"
 else
-  ros2 run uav_agent evaluate --policy "$ACTOR" --scenario "$SCENARIO" --episodes 100 \
-      --out "$REPORT"
-  REPORTS="$REPORT/report.md (100 seeded $SCENARIO episodes)"
+  ros2 run uav_agent evaluate --policy "$ACTOR" --scenario "$SCENARIO" \
+      --episodes "${REPORT_EPISODES:-100}" --out "$REPORT"
+  REPORTS="$REPORT/report.md (${REPORT_EPISODES:-100} seeded $SCENARIO episodes)"
 fi
 python -m uav_agent.curve "runs/$RUN" "runs/$RUN/learning_curve.png" ||
     echo "[train] no learning curve (see the line above)"

@@ -482,3 +482,53 @@ def test_make_train_script_still_reports_when_the_trainer_is_stopped(tmp_path):
         log.close()
         shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
         shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_done_stages():
+    """scripts/curriculum.sh (what ``make curriculum`` runs), every stage cut to 200 steps: SC1
+    starts from the packaged sc0, SC2 from SC1's last actor, SC3 from SC2's, each through its
+    own graph with its run, bag and report; then the curve over the stages. The same command
+    again finds every stage done and skips it."""
+    import shutil
+    import subprocess
+    import uuid
+    run = f'pytest-cur-{uuid.uuid4().hex[:8]}'
+    argv = ['bash', str(ROOT / 'scripts' / 'curriculum.sh'), '-p', 'total_steps:=200', '-p',
+            'time_budget_s:=0', '-p', 'eval_every_steps:=0', '-p', 'final_eval_starts:=2']
+    env = dict(os.environ, RUN=run, REPORT_EPISODES='2')
+    runs = {s: ROOT / 'runs' / f'{run}-{s}' for s in ('sc1', 'sc2', 'sc3')}
+    try:
+        res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
+        out = res.stdout + res.stderr
+        assert res.returncode == 0, out[-5000:]
+        starts = {'sc1': 'sc0', 'sc2': f'runs/{run}-sc1/actor.pt',
+                  'sc3': f'runs/{run}-sc2/actor.pt'}
+        for stage, path in runs.items():
+            cfg = json.loads((path / 'config.json').read_text())
+            assert cfg['scenario'] == stage.upper() and cfg['observation']['stage'] == \
+                stage.upper()
+            assert cfg['trainer']['init_from'] == starts[stage]
+            assert f'started from {starts[stage]} (' in out
+            final = json.loads((path / 'final_eval.json').read_text())
+            assert final['last']['env_steps'] == 200 and final['last']['episodes'] == 2
+            assert (path / 'report' / 'report.md').is_file()
+            assert list((ROOT / 'bags' / path.name).glob('*.mcap'))
+        assert 'started from sc0 (SC0' in out and 'started from ' \
+            f'runs/{run}-sc1/actor.pt (SC1' in out and f'runs/{run}-sc2/actor.pt (SC2' in out
+        assert '17 dropped (17 folded into the biases)' in out      # SC3 drops the images
+        assert f'[curriculum] {run} finished' in out
+        assert out.count(', SPL ') >= 3
+        assert (ROOT / 'runs' / f'{run}-curriculum.png').stat().st_size > 20_000
+        again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+        out2 = again.stdout + again.stderr
+        assert again.returncode == 0, out2[-3000:]
+        for stage in ('SC1', 'SC2', 'SC3'):
+            assert f'[curriculum] stage {stage} is done' in out2
+        assert 'make train RUN=' not in out2 and 'training finished' not in out2
+    finally:
+        for path in runs.values():
+            shutil.rmtree(path, ignore_errors=True)
+            shutil.rmtree(ROOT / 'bags' / path.name, ignore_errors=True)
+        (ROOT / 'runs' / f'{run}-curriculum.png').unlink(missing_ok=True)

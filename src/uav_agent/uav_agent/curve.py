@@ -5,7 +5,10 @@
 time, and, with evaluations, their mean distance to target below (the target of 0.36 m
 marked). With several run folders (``python -m uav_agent.curve RUN1 RUN2 RUN3 OUT.png``) it
 draws one column per run (seed): return above, periodic checks below with the 0.40 m bound of
-the last half of training. No rclpy.
+the last half of training. With ``--stages RUN_SC1 RUN_SC2 RUN_SC3 OUT.png`` (the runs of a
+curriculum, ``make curriculum``) it draws the stages one after the other on one axis of
+environment steps, each switch marked: return above, each stage's checks (success rate, SPL)
+below (thesis Fig. 5.10 style). No rclpy.
 """
 import argparse
 import csv
@@ -163,16 +166,73 @@ def plot_seeds(run_dirs, out_png, title=None, window=20):
     return _save(fig, out_png, dpi=100)
 
 
+def _stage_steps(run_dir, rows):
+    """Environment steps a run trained (its final test's count, else its last episode's)."""
+    import json
+    try:
+        return float(json.loads((Path(run_dir) / 'final_eval.json').read_text())['last']
+                     ['env_steps'])
+    except (OSError, ValueError, KeyError):
+        return float(rows[-1]['env_steps']) if rows else 0.0
+
+
+def plot_stages(run_dirs, out_png, title=None, window=20):
+    """The stages of a curriculum end to end: return and checks vs cumulative steps."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (ax, dx) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    offset = 0.0
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for i, run_dir in enumerate(map(Path, run_dirs)):
+        rows = _read(run_dir / 'episodes.csv')
+        scenario = _scenario(run_dir)
+        c = colors[i % len(colors)]
+        steps = offset + np.array([float(r['env_steps']) for r in rows]) / 1000.0
+        if rows:    # a stage shorter than an episode has none
+            ret = np.array([float(r['return']) for r in rows])
+            k = min(window, len(ret))
+            ax.plot(steps, ret, '.', ms=1.5, alpha=0.25, color=c)
+            ax.plot(steps[k - 1:], np.convolve(ret, np.ones(k) / k, mode='valid'), color=c,
+                    label=f'{scenario} ({run_dir.name}): episode return, mean of {k}')
+        evals = read_evals(run_dir)
+        if evals:
+            ex = offset + np.array([float(e['env_steps']) for e in evals]) / 1000.0
+            dx.plot(ex, [float(e['success_rate']) for e in evals], 'o-', ms=3, color=c,
+                    label=f'{scenario} check: success rate')
+            dx.plot(ex, [float(e['spl']) for e in evals], 's--', ms=3, color=c, alpha=0.6,
+                    label=f'{scenario} check: SPL')
+        for a in (ax, dx):
+            a.axvline(offset, color='k', lw=0.8, ls=':')
+        ax.annotate(f'switch to {scenario}', (offset, 1.0), xycoords=('data', 'axes fraction'),
+                    xytext=(3, -12), textcoords='offset points', fontsize=8)
+        offset += _stage_steps(run_dir, rows) / 1000.0
+    ax.set_ylabel('episode return (training reward)')
+    ax.legend(loc='lower right', fontsize=7)
+    ax.grid(alpha=0.3)
+    dx.set_ylim(0.0, 1.05)
+    dx.set_ylabel('periodic check (24 seeded draws)')
+    dx.set_xlabel('environment steps since the start of the curriculum [thousands]')
+    dx.legend(loc='lower right', fontsize=7)
+    dx.grid(alpha=0.3)
+    fig.suptitle(title or 'curriculum: ' + ' -> '.join(_scenario(r) for r in run_dirs))
+    return _save(fig, out_png, dpi=100)
+
+
 def main(argv=None):
-    """CLI: ``python -m uav_agent.curve RUN_DIR [RUN_DIR ...] OUT_PNG [--title T]``."""
+    """CLI: ``python -m uav_agent.curve [--stages] RUN_DIR [RUN_DIR ...] OUT_PNG [--title T]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('paths', nargs='+', help='run folder(s), then the output PNG')
     parser.add_argument('--title', default=None)
+    parser.add_argument('--stages', action='store_true',
+                        help='the runs are the stages of a curriculum, in order')
     args = parser.parse_args(argv)
     if len(args.paths) < 2:
         parser.error('give at least one run folder and the output PNG')
     *runs, out = args.paths
-    if len(runs) == 1:
+    if args.stages:
+        plot_stages(runs, out, args.title)
+    elif len(runs) == 1:
         plot_learning_curve(runs[0], out, args.title)
     else:
         plot_seeds(runs, out, args.title)

@@ -1,7 +1,8 @@
 """Training episodes, the start sets of the checks, the in-process stepper.
 
 The deterministic evaluation flies :func:`uav_agent.evaluation.protocol.fly_episode` (the one
-episode loop of checks, evaluation and deployment); :class:`EpisodeRunner` drives training.
+episode loop of checks, evaluation and deployment); :class:`EpisodeRunner` drives training,
+:class:`FleetRunner` several vehicles (one EpisodeRunner each) into one learner.
 
 A *stepper* is the seam between the loop and a world: ``reset(seed, start, target) -> StepState``,
 ``send(pwm)`` (start the step), ``receive() -> StepState`` (the state after it). The in-process

@@ -5,7 +5,9 @@ Brings up the graph it needs through the uav_common launcher (``graph`` file: si
 ``sim/reset`` and the contract topics, acts, learns while the sim steps, publishes
 ``agent/episode``, logs progress, writes TensorBoard scalars and checkpoints, evaluates, and exits
 0 with a summary naming the checkpoint, bag and log paths. ``resume:=auto`` (default) continues
-``<run_dir>/<run_name>/trainer.pt`` when it exists (e.g. after a kill -9).
+``<run_dir>/<run_name>/trainer.pt`` when it exists (e.g. after a kill -9). ``vehicles:=N``
+(N > 1) launches every node of the graph once per vehicle (namespaces ``uav0``..) and trains
+from all of them into one learner (:class:`uav_agent.loop.FleetRunner`).
 """
 from dataclasses import replace
 import os
