@@ -5,13 +5,15 @@ one learner take both vehicles' transitions; each vehicle has its own recorder a
 sim time and /tf (remapped under its namespace), and its own ``agent/episode`` reports.
 """
 import csv
+import os
 from pathlib import Path
+import signal
 
 import numpy as np
 import pytest
 import yaml
 
-from test_agent_trainer import _trainer_config, TRAINER
+from test_agent_trainer import _descendants, _trainer_config, TRAINER
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,6 +81,38 @@ def test_two_vehicles_train_into_one_buffer_with_a_bag_each(spawn, tmp_path):
         other = 'uav1' if ns == 'uav0' else 'uav0'
         assert not [t for t in counts if t.startswith(f'/{other}/') or t in ('/clock', '/tf')]
     assert '[launch] all nodes exited' in out
+
+
+@pytest.mark.ros
+def test_a_dead_sim_of_a_fleet_stops_the_run_with_a_checkpoint_of_both_vehicles(spawn, tmp_path):
+    """kill -9 of uav1's sim: its graph ends (on_exit: shutdown), the trainer names it, saves
+    the checkpoint with both vehicles' steps and exits 1 instead of waiting on the dead one."""
+    from uav_agent.checkpoint import load_trainer
+    from uav_agent.learner import Learner
+    cfg = _trainer_config(tmp_path, total_steps=100000, final_eval_starts=0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=dead',
+                     '-p', 'vehicles:=2', '-p', 'record:=false'], cwd=tmp_path)
+    trainer.wait_for(lambda out: out.count('steps/s') >= 3, timeout=90)
+    sims = [p for p, cmd in _descendants(trainer.popen.pid).items()
+            if '/sim_node ' in cmd and '__ns:=/uav1' in cmd]
+    assert len(sims) == 1, _descendants(trainer.popen.pid)
+    os.kill(sims[0], signal.SIGKILL)
+    rc = trainer.wait(timeout=60)
+    out = trainer.output
+    assert rc == 1 and 'training finished (the graph exited' in out, out[-3000:]
+    assert 'node sim (on_exit: shutdown) exited' in out
+    saved, extra = load_trainer(tmp_path / 'runs' / 'dead' / 'trainer.pt', Learner)
+    assert min(extra['vehicle_steps']) > 0 and sum(extra['vehicle_steps']) == saved.env_steps
+
+
+@pytest.mark.ros
+def test_a_fleet_refuses_the_spin_thread_by_name(spawn, tmp_path):
+    trainer = spawn([TRAINER, '--ros-args', '-p', 'vehicles:=2', '-p', 'background_spin:=true'],
+                    cwd=tmp_path)
+    rc = trainer.wait(timeout=60)
+    assert rc != 0 and 'background_spin:=true with vehicles:=2' in trainer.output, \
+        trainer.output[-2000:]
+    assert not (tmp_path / 'runs').exists()      # refused before anything was launched
 
 
 def test_fleet_runner_with_one_vehicle_is_the_episode_runner_bit_for_bit():

@@ -104,6 +104,10 @@ class TrainerNode(Node):
                                                                             to_value=600.0)]),
         }
         reject_unknown_parameters(self)
+        if self.params['vehicles'] > 1 and self.params['background_spin']:
+            raise ValueError(f'parameter background_spin:=true with vehicles:='
+                             f'{self.params["vehicles"]}: the spin thread serves one vehicle '
+                             '(a fleet takes every vehicle\'s messages between updates)')
         from uav_msgs.msg import EpisodeReport
         self.config = self._config()
         n = self.params['vehicles']
@@ -193,7 +197,7 @@ def _train(node: TrainerNode):
             log(f'launched the graph {graph_file} (from {graph}; launcher pid {graph_proc.pid})')
         steppers = [GraphStepper(node, executor, required_topics(cfg.observation.stage),
                                  timeout_s=tc.observation_timeout_s,
-                                 background=node.params['background_spin'] and ns is None,
+                                 background=node.params['background_spin'],
                                  namespace=ns) for ns in node.namespaces]
         stepper = steppers[0]
         graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
