@@ -52,7 +52,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc2' in bad.stderr and 'Traceback' not in bad.stderr
+    assert 'packaged: sc0, sc1, sc2, sc3' in bad.stderr and 'Traceback' not in bad.stderr
 
 
 @pytest.mark.ros
@@ -105,7 +105,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2')
+    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2', 'sc3')
             for ext in ('pt', 'md')} <= names
 
 
@@ -160,3 +160,29 @@ def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
     world.close()
     per, _ = metrics.evaluate_episodes(trajs)
     assert sum(m['success'] for m in per) == int(first.group(1))
+
+
+def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
+    """sc3 (the SC3 stage's last actor, from sc2 with the image groups folded): the card's row
+    on the 100 seeded SC3 episodes (walking people; seeds 7..106)."""
+    import re
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics, protocol
+    from uav_agent.observation import needs_images
+    from uav_agent.task import TaskConfig
+    from uav_sim.world import World, WorldConfig
+    card = (checkpoint.POLICY_DIR / 'sc3.md').read_text()
+    row = re.search(r'^\| `sc3` \| (\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card, re.M)
+    assert row, card[:2000]
+    _, cfg, _, meta = checkpoint.load_actor('sc3')
+    assert cfg.scenario == 'SC3' and cfg.trainer.init_from == 'sc2'
+    assert not needs_images(cfg.observation.stage) and 'obs_mean' in meta
+    policy = protocol.ActorPolicy('sc3')
+    world = World(WorldConfig(scenario='SC3', airframe=cfg.airframe, rangers=True))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC3', sampled=100))
+    trajs = protocol.run_in_process(policy, specs, world, TaskConfig())
+    world.close()
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert round(100 * summary.rates['success_rate']) == int(row.group(1))
+    assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
+    assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)
