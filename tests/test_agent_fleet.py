@@ -143,6 +143,51 @@ def test_fleet_runner_with_one_vehicle_is_the_episode_runner_bit_for_bit():
     assert np.array_equal(obs_a, obs_b) and torch.equal(w_a, w_b)
 
 
+def test_a_vehicle_that_does_not_answer_is_cut_and_the_others_go_on():
+    """Vehicle 1's state does not come (and then its reset once): its episode is cut and
+    started again, vehicle 0 records every step, and every command sent gets its transition."""
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.errors import ObservationTimeout
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import EpisodeRunner, FleetRunner, WorldStepper
+    from uav_agent.session import make_world
+    from uav_agent.task import EndReason
+    cfg = agent_config_from_dict({'seed': 3, 'sac': {'learning_starts': 10 ** 6}})
+    learner = Learner(cfg)
+
+    class Flaky(WorldStepper):
+        receives = resets = 0
+
+        def receive(self):
+            Flaky.receives += 1
+            if Flaky.receives == 5:
+                raise ObservationTimeout('missing topic(s): odom', ('odom',))
+            return super().receive()
+
+        def reset(self, **kw):
+            Flaky.resets += 1
+            if Flaky.resets == 2:           # the reset right after the cut fails once
+                raise ObservationTimeout('no answer from sim/reset', ('sim/reset',))
+            return super().reset(**kw)
+    worlds = [make_world(cfg), make_world(cfg)]
+    ends = []
+    runners = [EpisodeRunner(learner, st, make_task(cfg, learner.pwm_map), ends.append,
+                             seed=k, vehicle=k)
+               for k, st in enumerate((WorldStepper(worlds[0]), Flaky(worlds[1])))]
+    fleet = FleetRunner(runners)
+    raised = 0
+    for _ in range(10):
+        try:
+            fleet.step()
+        except ObservationTimeout:
+            raised += 1
+    for w in worlds:
+        w.close()
+    assert raised == 2 and fleet.steps == [10, 4 + 4]      # 4 before the cut, 4 after
+    assert learner.env_steps == 18 == len(learner.buffer)
+    assert [(e.vehicle, e.end_reason) for e in ends] == [(1, EndReason.OBSERVATION_TIMEOUT)]
+
+
 def test_fleet_names_and_namespaces():
     from uav_common import topics
     assert topics.fleet_namespaces(1) == ['uav']

@@ -290,12 +290,21 @@ class FleetRunner:
         return [r.steps for r in self.runners]
 
     def step(self):
-        """One step of every vehicle; returns the updates done."""
+        """One step of every vehicle; returns the updates done.
+
+        A vehicle whose reset fails (its sim does not answer) sends nothing this step and tries
+        again at the next; the others' states are still received, so no command is left
+        without its transition.
+        """
+        timeout, sent = None, []
         for r in self.runners:
-            r.begin()
+            try:
+                r.begin()
+                sent.append(r)
+            except ObservationTimeout as exc:
+                timeout = timeout or exc
         n = self.learner.learn()
-        timeout = None
-        for r in self.runners:
+        for r in sent:
             try:
                 r.end()
             except ObservationTimeout as exc:
