@@ -177,7 +177,7 @@ def _stage_steps(run_dir, rows):
 
 
 def plot_stages(run_dirs, out_png, title=None, window=20):
-    """The stages of a curriculum end to end: return and checks vs cumulative steps."""
+    """Draw the stages of a curriculum end to end: return and checks vs cumulative steps."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
