@@ -109,29 +109,36 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
             for ext in ('pt', 'md')} <= names
 
 
-def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
-    """sc1 (the SC1 stage's last actor): the card's row on the 100 seeded SC1 episodes (seeds
-    7..106, never used in training or selection), and its start from sc0."""
+def _flies_its_card_row(name, scenario):
+    """Fly packaged ``name`` on its card's 100 seeded episodes; assert the card's row."""
     import re
     from uav_agent import checkpoint
     from uav_agent.evaluation import metrics, protocol
     from uav_agent.task import TaskConfig
     from uav_sim.world import World, WorldConfig
-    card = (checkpoint.POLICY_DIR / 'sc1.md').read_text()
-    row = re.search(r'^\| `sc1` \| (\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card, re.M)
+    card = (checkpoint.POLICY_DIR / f'{name}.md').read_text()
+    row = re.search(rf'^\| `{name}` \| (\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card,
+                    re.M)
     assert row, card[:2000]
-    actor, cfg, _, meta = checkpoint.load_actor('sc1')
-    assert cfg.scenario == 'SC1' and cfg.trainer.init_from == 'sc0'
-    assert cfg.observation.stage == 'SC1' and meta['env_steps'] > 0 and 'obs_mean' in meta
-    policy = protocol.ActorPolicy('sc1')
-    world = World(WorldConfig(scenario='SC1', airframe=cfg.airframe, rangers=True))
-    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC1', sampled=100))
-    trajs = protocol.run_in_process(policy, specs, world, TaskConfig())
+    _, cfg, _, meta = checkpoint.load_actor(name)
+    assert cfg.scenario == scenario and cfg.observation.stage == scenario
+    assert meta['env_steps'] > 0 and 'obs_mean' in meta
+    world = World(WorldConfig(scenario=scenario, airframe=cfg.airframe, rangers=True))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=scenario, sampled=100))
+    trajs = protocol.run_in_process(protocol.ActorPolicy(name), specs, world, TaskConfig())
     world.close()
     _, summary = metrics.evaluate_episodes(trajs)
     assert round(100 * summary.rates['success_rate']) == int(row.group(1))
     assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
     assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)
+    return cfg
+
+
+def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
+    """sc1 (the SC1 stage's last actor): the card's row on the 100 seeded SC1 episodes (seeds
+    7..106, never used in training or selection), and its start from sc0."""
+    cfg = _flies_its_card_row('sc1', 'SC1')
+    assert cfg.trainer.init_from == 'sc0'
 
 
 def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
@@ -165,24 +172,6 @@ def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
 def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
     """sc3 (the SC3 stage's last actor, from sc2 with the image groups folded): the card's row
     on the 100 seeded SC3 episodes (walking people; seeds 7..106)."""
-    import re
-    from uav_agent import checkpoint
-    from uav_agent.evaluation import metrics, protocol
     from uav_agent.observation import needs_images
-    from uav_agent.task import TaskConfig
-    from uav_sim.world import World, WorldConfig
-    card = (checkpoint.POLICY_DIR / 'sc3.md').read_text()
-    row = re.search(r'^\| `sc3` \| (\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card, re.M)
-    assert row, card[:2000]
-    _, cfg, _, meta = checkpoint.load_actor('sc3')
-    assert cfg.scenario == 'SC3' and cfg.trainer.init_from == 'sc2'
-    assert not needs_images(cfg.observation.stage) and 'obs_mean' in meta
-    policy = protocol.ActorPolicy('sc3')
-    world = World(WorldConfig(scenario='SC3', airframe=cfg.airframe, rangers=True))
-    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC3', sampled=100))
-    trajs = protocol.run_in_process(policy, specs, world, TaskConfig())
-    world.close()
-    _, summary = metrics.evaluate_episodes(trajs)
-    assert round(100 * summary.rates['success_rate']) == int(row.group(1))
-    assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
-    assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)
+    cfg = _flies_its_card_row('sc3', 'SC3')
+    assert cfg.trainer.init_from == 'sc2' and not needs_images(cfg.observation.stage)
