@@ -106,6 +106,25 @@ def test_a_dead_sim_of_a_fleet_stops_the_run_with_a_checkpoint_of_both_vehicles(
 
 
 @pytest.mark.ros
+def test_a_fleet_run_resumes_every_vehicle_from_its_checkpoint(spawn, tmp_path):
+    """The same command with a larger budget continues the run: the checkpoint's per-vehicle
+    step counts go on from where they were, in one buffer."""
+    from uav_agent.checkpoint import load_trainer
+    from uav_agent.learner import Learner
+    argv = [TRAINER, '--ros-args', '-p', 'run_name:=again', '-p', 'vehicles:=2',
+            '-p', 'record:=false']
+    first = spawn(argv + ['-p', f'config:={_trainer_config(tmp_path, total_steps=400)}'],
+                  cwd=tmp_path)
+    assert first.wait(timeout=150) == 0, first.output[-3000:]
+    second = spawn(argv + ['-p', f'config:={_trainer_config(tmp_path, total_steps=1000)}'],
+                   cwd=tmp_path)
+    assert second.wait(timeout=150) == 0, second.output[-3000:]
+    assert 'resumed from' in second.output and '400 steps' in second.output
+    saved, extra = load_trainer(tmp_path / 'runs' / 'again' / 'trainer.pt', Learner)
+    assert extra['vehicle_steps'] == [500, 500] and len(saved.buffer) == saved.env_steps == 1000
+
+
+@pytest.mark.ros
 def test_a_fleet_refuses_the_spin_thread_by_name(spawn, tmp_path):
     trainer = spawn([TRAINER, '--ros-args', '-p', 'vehicles:=2', '-p', 'background_spin:=true'],
                     cwd=tmp_path)

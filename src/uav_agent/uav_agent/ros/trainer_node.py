@@ -117,7 +117,6 @@ class TrainerNode(Node):
             EpisodeReport, topics.AGENT_EPISODE if ns is None else
             topics.fleet_name(ns, topics.AGENT_EPISODE), qos.report_qos())
             for ns in self.namespaces]
-        self.report_pub = self.report_pubs[0]
         self._report = EpisodeReport()
 
     def _config(self) -> AgentConfig:
@@ -199,7 +198,6 @@ def _train(node: TrainerNode):
                                  timeout_s=tc.observation_timeout_s,
                                  background=node.params['background_spin'],
                                  namespace=ns) for ns in node.namespaces]
-        stepper = steppers[0]
         graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
         for st in steppers:
             st.give_up = graph_dead           # every wait ends when the graph dies
@@ -230,8 +228,7 @@ def _train(node: TrainerNode):
         if len(steppers) > 1:
             log(f'{len(steppers)} vehicles ({", ".join(node.namespaces)}) into one learner, '
                 f'{cfg.sac.updates_per_step:g} updates per transition')
-        session = sess.TrainingSession(cfg, steppers if len(steppers) > 1 else stepper,
-                                       eval_stepper=eval_stepper, log=log,
+        session = sess.TrainingSession(cfg, steppers, eval_stepper=eval_stepper, log=log,
                                        on_episode=node.publish_report, resume=resume,
                                        run_name=run_name)
         log(f'training {cfg.scenario} with preset {cfg.preset} (seed {cfg.seed}), PWM map '
@@ -263,7 +260,7 @@ def _train(node: TrainerNode):
             return not node.context.ok()
         summary = session.run(should_stop=should_stop)
         if bag is not None and recorder['gone_at'] is None:
-            stepper.drain([st._pub for st in steppers] + node.report_pubs)   # all in the bag
+            steppers[0].drain([st._pub for st in steppers] + node.report_pubs)   # all in the bag
         for line in sess.summary_text(summary, bag=bag):
             log(line)
         if recorder['gone_at'] is not None:
