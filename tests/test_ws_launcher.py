@@ -1,4 +1,5 @@
 """The YAML launcher: start, prefix logs, supervise, shut down, refuse bad files."""
+import os
 import signal
 import sys
 import time
@@ -54,12 +55,20 @@ def test_three_nodes_prefixed_then_sigint_stops_all_within_5s(spawn, tmp_path):
     assert '[listener] [INFO]' in out and '[uav.listener]' in out  # namespace applied
     t0 = time.monotonic()
     proc.signal(signal.SIGINT)
-    rc = proc.wait(timeout=10)
-    assert time.monotonic() - t0 < 5.0
+    while proc.popen.poll() is None and time.monotonic() - t0 < 5.0:
+        time.sleep(0.05)
+    if proc.popen.poll() is None:   # a node hangs: its Python stacks (run_node's SIGUSR1) say where
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGUSR1)
+            except ProcessLookupError:
+                pass
+        time.sleep(1.0)
+        pytest.fail(f'not stopped 5 s after SIGINT; output:\n{proc.output[-8000:]}')
+    rc = proc.wait(timeout=1)
     assert rc == 0
     for pid in pids:
         with pytest.raises(ProcessLookupError):
-            import os
             os.kill(pid, 0)
 
 
@@ -68,7 +77,6 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
     _, proc = _launch(spawn, tmp_path, GOOD)
     out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and '[listener] [INFO]' in o,
                         timeout=40)
-    import os
     os.kill(_pid_of(out, 'listener'), signal.SIGKILL)
     rc = proc.wait(timeout=15)
     assert rc == 1
@@ -299,7 +307,6 @@ def test_ros2_run_stand_in_resolves_through_the_ament_index():
 
 @pytest.mark.ros
 def test_nodes_do_not_outlive_a_killed_launcher(spawn, tmp_path):
-    import os
     _, proc = _launch(spawn, tmp_path, GOOD)
     out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and '[listener] [INFO]' in o,
                         timeout=40)
@@ -375,3 +382,17 @@ def test_a_training_graph_is_found_by_package_and_takes_another_namespace():
     assert {n.executable for n in spec.nodes} == {'sim_node', 'recorder'}
     assert all(n.namespace == '/uav2' for n in spec.nodes)
     assert [n.package for n in spec.nodes if n.executable == 'recorder'] == ['uav_bag']
+
+
+@pytest.mark.ros
+def test_sigusr1_prints_a_nodes_python_stacks_and_it_runs_on(spawn, tmp_path):
+    _, proc = _launch(spawn, tmp_path, GOOD)
+    out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and 'received' in o,
+                        timeout=40)
+    listener = _pid_of(out, 'listener')
+    os.kill(listener, signal.SIGUSR1)
+    out = proc.wait_for(lambda o: 'most recent call first' in o and 'spin' in o, timeout=10)
+    assert '[listener] ' in out.split('most recent call first')[0].splitlines()[-1]
+    os.kill(listener, 0)    # still alive
+    proc.signal(signal.SIGINT)
+    assert proc.wait(timeout=10) == 0

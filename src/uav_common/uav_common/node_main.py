@@ -79,15 +79,19 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
     used: ValueError and its kind) is one line on stderr and exit code 2 (:data:`EXIT_BAD_INPUT`;
     ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback; ``input_errors``: more such
     types, e.g. the bag package's ``BagError``). Other exceptions propagate
-    after cleanup so the process exits non-zero with a traceback.
+    after cleanup so the process exits non-zero with a traceback. ``kill -USR1 <pid>`` prints
+    every thread's Python stack to stderr (a node that hangs, e.g. in shutdown, says where).
     """
+    import faulthandler
     import os
+    import signal
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     argv = args if args is not None else sys.argv
     _ARGV['argv'] = list(argv)
     prog = os.path.basename(argv[0]) if argv else 'node'
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         rclpy.init(args=argv)
     except RuntimeError as exc:   # rcl's RCLError: e.g. a malformed --params-file, a bad remap
