@@ -57,7 +57,7 @@ def test_three_nodes_prefixed_then_sigint_stops_all_within_5s(spawn, tmp_path):
     proc.signal(signal.SIGINT)
     while proc.popen.poll() is None and time.monotonic() - t0 < 5.0:
         time.sleep(0.05)
-    if proc.popen.poll() is None:   # a node hangs: its Python stacks (run_node's SIGUSR1) say where
+    if proc.popen.poll() is None:   # a node hangs: its stacks (run_node's SIGUSR1) say where
         for pid in pids:
             try:
                 os.kill(pid, signal.SIGUSR1)
