@@ -314,6 +314,40 @@ def test_failed_starts_are_retried_with_the_configured_probability():
     assert not any(s for (a, _), s in zip(pairs, same) if not a[2])      # only failures
 
 
+def test_tilted_training_starts_come_with_their_probability_and_triple_tilts():
+    from uav_common.convert import quat_to_rpy
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.loop import CORNER_XY, CORNER_Z, EpisodeRunner, WorldStepper
+    from uav_agent.session import make_world
+    cfg = _small_config(seed=9)
+    learner = Learner(cfg)
+    world = make_world(cfg, rangers=False)
+    task = make_task(cfg, learner.pwm_map)
+    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=cfg.seed, tilted_starts=0.5)
+    starts = []
+    orig = task.reset
+
+    def spy(state):
+        starts.append((state.position.copy(), quat_to_rpy(state.orientation)))
+        return orig(state)
+    task.reset = spy
+    while learner.episodes < 40:
+        runner.step()
+    world.close()
+    tilted = [(p, r) for p, r in starts if np.allclose(np.abs(r), 0.785, atol=1e-5)]
+    assert 10 <= len(tilted) <= 30                  # ~half of ~41 (grid draws: 0.6 %)
+    assert len({tuple(np.sign(r)) for _, r in tilted}) >= 4      # random signs
+    for pos, _ in tilted:
+        assert CORNER_XY[0] <= pos[0] <= CORNER_XY[1] and CORNER_XY[0] <= pos[1] <= CORNER_XY[1]
+        assert CORNER_Z[0] <= pos[2] <= CORNER_Z[1]
+    assert len({round(float(p[0]), 6) for p, _ in tilted}) == len(tilted)   # continuous
+    with pytest.raises(AgentConfigError, match='tilted_starts'):
+        agent_config_from_dict({'trainer': {'tilted_starts': 1.5}})
+    with pytest.raises(AgentConfigError, match='tilted_starts: SC0 only'):
+        agent_config_from_dict({'scenario': 'SC1', 'trainer': {'tilted_starts': 0.2}})
+
+
 def test_tilted_selection_starts_have_corner_attitudes_off_the_corner_positions():
     import types
     from uav_agent.errors import AgentConfigError

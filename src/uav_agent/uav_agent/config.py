@@ -80,6 +80,10 @@ class TrainerConfig:
     retry_failed: float = 0.0
     """Probability that a training episode ended by a terminal state is followed by one from
     the same start and target (uav_agent.loop.EpisodeRunner); 0 = off."""
+    tilted_starts: float = 0.0
+    """Probability that a training episode starts with roll, pitch and yaw each at +-0.785 rad
+    (random signs), position uniform in the corners' box (uav_agent.loop.tilted_start); SC0
+    only; 0 = every start from the world's sampler."""
     observation_timeout_s: float = 5.0
     """Wall time to wait for a lock-step observation before the episode is cut [s]."""
     torch_threads: int = 1
@@ -90,6 +94,9 @@ class TrainerConfig:
         if not 0.0 <= self.retry_failed < 1.0:
             raise AgentConfigError(f'trainer.retry_failed must be in [0, 1), got '
                                    f'{self.retry_failed}')
+        if not 0.0 <= self.tilted_starts <= 1.0:
+            raise AgentConfigError(f'trainer.tilted_starts must be in [0, 1], got '
+                                   f'{self.tilted_starts}')
         if self.eval_set not in ('sampled', 'tilted', 'corners'):
             raise AgentConfigError(f"trainer.eval_set: {self.eval_set!r} is not 'sampled', "
                                    "'tilted' or 'corners'")
@@ -178,6 +185,9 @@ def agent_config_from_dict(data, source='<dict>'):
                       **{k: data[k] for k in ('seed', 'airframe', 'scenario') if k in data})
     if cfg.seed is None or isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int):
         raise AgentConfigError(f'{source}: seed: expected an integer, got {cfg.seed!r}')
+    if cfg.trainer.tilted_starts > 0 and cfg.scenario != 'SC0':
+        raise AgentConfigError(f'{source}: trainer.tilted_starts: SC0 only (its starts are '
+                               f'drawn in the SC0 corners\' box), scenario is {cfg.scenario}')
     return cfg
 
 

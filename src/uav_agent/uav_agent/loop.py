@@ -57,6 +57,18 @@ def continuous_starts(n=100, seed=CONTINUOUS_SEED):
     return out
 
 
+def tilted_start(rng):
+    """Draw a training start with the corner test's hardest attitudes, not one of its starts.
+
+    Position uniform in the corners' box (continuous: never a grid point of the corner test or
+    of the ``tilted`` selection set), roll, pitch and yaw each +-0.785 rad with random signs.
+    Returns (position (3,), rpy (3,)); draws 6 numbers from ``rng`` (a numpy Generator).
+    """
+    pos = np.array([rng.uniform(*CORNER_XY), rng.uniform(*CORNER_XY), rng.uniform(*CORNER_Z)])
+    rpy = np.where(rng.random(3) < 0.5, CORNER_ANGLES[0], CORNER_ANGLES[-1])
+    return pos, rpy
+
+
 SUCCESS_RADIUS_M = MetricsConfig.success_radius_m
 """A surviving episode that ends this close to the target is a success [m] (the evaluation
 metrics' success radius, defined there)."""
@@ -157,7 +169,7 @@ class EpisodeRunner:
     """
 
     def __init__(self, learner, stepper, task, on_episode=None, seed=None, retry_failed=0.0,
-                 vehicle=0):
+                 vehicle=0, tilted_starts=0.0):
         """``seed`` is passed to the first reset only (the world's stream continues after).
 
         ``vehicle``: index of the vehicle this runner drives in a fleet (:class:`FleetRunner`;
@@ -168,12 +180,18 @@ class EpisodeRunner:
         from the learner's RNG (so a seeded run stays reproducible). The starts the policy
         fails on are rare in the start grid (a 45 deg double tilt low over the floor is 0.3 %
         of the draws); retrying them is a minimal form of prioritised start replay.
+
+        ``tilted_starts``: probability that an episode (not a retry) starts from
+        :func:`tilted_start` drawn from the learner's RNG instead of the world's sampler: the
+        triple 45 deg tilts of the corner test are 0.6 % of the grid's attitudes, so a 150 k
+        step run sees a given one about once.
         """
         self.learner = learner
         self.stepper = stepper
         self.task = task
         self.on_episode = on_episode
         self.retry_failed = float(retry_failed)
+        self.tilted_starts = float(tilted_starts)
         self.vehicle = int(vehicle)
         self.steps = 0
         """Transitions this runner recorded (its vehicle's share of the learner's)."""
@@ -191,6 +209,8 @@ class EpisodeRunner:
         if retry is not None:
             self.retries += 1
             state = self.stepper.reset(start=retry[0], target=retry[1])
+        elif self.tilted_starts > 0 and self.learner.np_rng.random() < self.tilted_starts:
+            state = self.stepper.reset(seed=self._seed, start=tilted_start(self.learner.np_rng))
         else:
             state = self.stepper.reset(seed=self._seed)
         self._seed = None

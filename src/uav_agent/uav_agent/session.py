@@ -137,7 +137,8 @@ class TrainingSession:
         runners = [EpisodeRunner(self.learner, st, make_task(self.config, self.learner.pwm_map),
                                  self._on_episode,
                                  seed=vehicle_seed(self.config.seed, k) if resume is None
-                                 else None, retry_failed=tc.retry_failed, vehicle=k)
+                                 else None, retry_failed=tc.retry_failed, vehicle=k,
+                                 tilted_starts=tc.tilted_starts)
                    for k, st in enumerate(steppers)]
         for r, n in zip(runners, (resume_extra or {}).get('vehicle_steps') or []):
             r.steps = int(n)
