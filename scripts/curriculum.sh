@@ -3,7 +3,8 @@
 # through its own graph (config/trainer_sc<N>.yaml: its scenario, stage, sensors, reward and
 # bound of 30 / 60 / 45 min), starting from the previous stage's last actor and critics
 # (runs/<RUN>-sc<N-1>/actor.pt; SC1 from the packaged sc0), each with its run, bag and report,
-# then one learning curve over the stages (runs/<RUN>-curriculum.png, the switches marked).
+# then one learning curve over the stages (runs/<RUN>-curriculum.png, the switches marked) and
+# each stage's checks on the previous stage (runs/<RUN>-no-collapse.png, trainer.previous_check).
 # Resumable: a stage whose final test was written (runs/<RUN>-sc<N>/final_eval.json) is done and
 # skipped; one that was stopped (Ctrl-C, kill -9) resumes from its checkpoint when the same
 # command runs again. Extra arguments go to every stage's trainer (e.g. `-p time_budget_s:=600`);
@@ -39,6 +40,7 @@ for stage in sc1 sc2 sc3; do
   prev="runs/$run/actor.pt"
 done
 python -m uav_agent.curve --stages "${runs[@]}" "runs/$RUN-curriculum.png"
+python -m uav_agent.curve --previous "${runs[@]}" "runs/$RUN-no-collapse.png"
 echo
 echo "[curriculum] $RUN finished: the final test of each stage's last actor"
 python - "${runs[@]}" <<'PY'
@@ -50,3 +52,4 @@ for run in sys.argv[1:]:
           f'efficiency {e["path_efficiency"]:.3f}, ends {e["end_reasons"]}')
 PY
 echo "  learning curve: runs/$RUN-curriculum.png"
+echo "  previous stage through each stage's first 25 %: runs/$RUN-no-collapse.png"

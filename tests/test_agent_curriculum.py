@@ -157,6 +157,49 @@ def test_sc1_session_checks_seeded_draws_and_its_final_test_is_the_evaluate_prot
     assert rates['success_rate'] == pytest.approx(final['success'] / 4)
 
 
+def test_previous_stage_check_starts_with_the_previous_actor_on_its_own_check(tmp_path):
+    """``trainer.previous_check``: at step 0 the SC1 run from ``sc0`` flies sc0's check (SC0,
+    its tilted starts) exactly as sc0 flies it itself (the switch changes nothing), then again
+    at each periodic check through the fraction of the run, not after."""
+    from uav_agent import checkpoint
+    from uav_agent.evaluation.protocol import ActorPolicy, evaluate
+    from uav_agent.learner import make_task
+    from uav_agent.loop import WorldStepper
+    from uav_agent.session import check_starts, make_world, TrainingSession
+    cfg = _sc1_config(total_steps=120, time_budget_s=0, eval_every_steps=30, eval_starts=3,
+                      final_eval_starts=0, run_dir=str(tmp_path), run_name='sc1', log_every_s=0,
+                      init_from='sc0', previous_check=0.5)
+    cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, learning_starts=30,
+                                                           batch_size=32))
+    logs = []
+    world = make_world(cfg)
+    TrainingSession(cfg, WorldStepper(world), log=logs.append).run()
+    world.close()
+    rows = list(csv.DictReader(open(tmp_path / 'sc1' / 'previous_checks.csv')))
+    assert [int(r['env_steps']) for r in rows] == [0, 30, 60]
+    assert {r['scenario'] for r in rows} == {'SC0'} and {r['episodes'] for r in rows} == {'3'}
+    assert any('previous stage (SC0) check at 0 steps' in line for line in logs)
+    # sc0 on the same 3 starts of its own check, its own observation and task, flown as this
+    # stage flies its actor (SC1 has no set-point integrator)
+    _, sc0, _, _ = checkpoint.load_actor('sc0')
+    sc0 = dataclasses.replace(sc0, trainer=dataclasses.replace(sc0.trainer, eval_starts=3))
+    own_world = make_world(sc0)
+    policy = ActorPolicy('sc0')
+    ref = evaluate(policy._forward, WorldStepper(own_world), make_task(sc0, policy.pwm_map),
+                   policy.pwm_map, check_starts(sc0), cfg.policy)
+    own_world.close()
+    assert float(rows[0]['success_rate']) == pytest.approx(ref.success_rate)
+    assert float(rows[0]['survival_rate']) == pytest.approx(ref.survival_rate)
+    assert float(rows[0]['mean_distance']) == pytest.approx(ref.mean_distance, abs=1e-4)
+    from uav_agent import curve
+    frac, success, prev = curve.previous_checks(tmp_path / 'sc1')
+    assert list(frac) == [0.0, 0.25, 0.5] and prev == 'SC0'
+    assert curve.main(['--previous', str(tmp_path / 'sc1'), str(tmp_path / 'p.png')]) == 0
+    assert (tmp_path / 'p.png').stat().st_size > 10_000
+    with pytest.raises(SystemExit):          # a run without the checks: the error names it
+        curve.main(['--previous', str(tmp_path), str(tmp_path / 'q.png')])
+
+
 def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=240):
     """Run ``config/trainer_<stage>.yaml`` through the trainer executable, shortened to
     ``steps`` steps; returns its output (asserting exit 0). Run ``stage``, bags under tmp."""
@@ -496,7 +539,8 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
     import uuid
     run = f'pytest-cur-{uuid.uuid4().hex[:8]}'
     argv = ['bash', str(ROOT / 'scripts' / 'curriculum.sh'), '-p', 'total_steps:=200', '-p',
-            'time_budget_s:=0', '-p', 'eval_every_steps:=0', '-p', 'final_eval_starts:=2']
+            'time_budget_s:=0', '-p', 'eval_every_steps:=0', '-p', 'final_eval_starts:=2',
+            '-p', 'eval_starts:=2']
     env = dict(os.environ, RUN=run, REPORT_EPISODES='2')
     runs = {s: ROOT / 'runs' / f'{run}-{s}' for s in ('sc1', 'sc2', 'sc3')}
     try:
@@ -515,12 +559,16 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
             assert final['last']['env_steps'] == 200 and final['last']['episodes'] == 2
             assert (path / 'report' / 'report.md').is_file()
             assert list((ROOT / 'bags' / path.name).glob('*.mcap'))
+            prev = list(csv.DictReader(open(path / 'previous_checks.csv')))    # the switch
+            assert [(r['env_steps'], r['scenario'], r['episodes']) for r in prev] == [
+                ('0', f'SC{int(stage[2]) - 1}', '2')]
         assert 'started from sc0 (SC0' in out and 'started from ' \
             f'runs/{run}-sc1/actor.pt (SC1' in out and f'runs/{run}-sc2/actor.pt (SC2' in out
         assert '17 dropped (17 folded into the biases)' in out      # SC3 drops the images
         assert f'[curriculum] {run} finished' in out
         assert out.count(', SPL ') >= 3
         assert (ROOT / 'runs' / f'{run}-curriculum.png').stat().st_size > 20_000
+        assert (ROOT / 'runs' / f'{run}-no-collapse.png').stat().st_size > 10_000
         again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
         out2 = again.stdout + again.stderr
         assert again.returncode == 0, out2[-3000:]
@@ -532,3 +580,4 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
             shutil.rmtree(path, ignore_errors=True)
             shutil.rmtree(ROOT / 'bags' / path.name, ignore_errors=True)
         (ROOT / 'runs' / f'{run}-curriculum.png').unlink(missing_ok=True)
+        (ROOT / 'runs' / f'{run}-no-collapse.png').unlink(missing_ok=True)

@@ -37,6 +37,8 @@ task:
                               # so crashing never pays more than flying on
 trainer:
   init_from: sc1              # packaged SC1 actor + critics (function-preserving switch)
+  previous_check: 0.25        # the previous stage's check at the switch and through the first
+                              # 25 % (previous_checks.csv; curve --previous): no collapse
   total_steps: 300000
   time_budget_s: 3600         # the stage's bound: 60 min on the 2-core machine
   log_every_s: 10

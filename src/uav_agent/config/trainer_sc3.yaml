@@ -34,6 +34,8 @@ task:
                               # so crashing never pays more than flying on
 trainer:
   init_from: sc2              # packaged SC2 actor + critics (the image groups are dropped)
+  previous_check: 0.25        # the previous stage's check at the switch and through the first
+                              # 25 % (previous_checks.csv; curve --previous): no collapse
   total_steps: 270000
   time_budget_s: 2700         # the stage's bound: 45 min on the 2-core machine
   log_every_s: 10

@@ -349,12 +349,11 @@ def test_tilted_training_starts_come_with_their_probability_and_triple_tilts():
 
 
 def test_tilted_selection_starts_have_corner_attitudes_off_the_corner_positions():
-    import types
     from uav_agent.errors import AgentConfigError
     from uav_agent.loop import CORNER_ANGLES, CORNER_XY, CORNER_Z
-    from uav_agent.session import TrainingSession
+    from uav_agent.session import check_starts
     cfg = agent_config_from_dict({'trainer': {'eval_set': 'tilted', 'eval_starts': 200}})
-    starts = TrainingSession._periodic_starts(types.SimpleNamespace(config=cfg))
+    starts = check_starts(cfg)
     assert len(starts) == 200
     for pos, rpy in starts:
         assert set(rpy) <= set(CORNER_ANGLES)

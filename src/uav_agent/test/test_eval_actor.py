@@ -64,3 +64,31 @@ def test_evaluate_cli_on_an_actor_checkpoint_and_a_corrupt_one(tmp_path):
                           str(bad), '--out', str(tmp_path / 'rep2')], capture_output=True,
                          text=True, timeout=240)
     assert res.returncode == 2 and 'bad.pt' in res.stderr, res.stderr
+
+
+def test_zeroed_groups_reach_the_actor_as_zero_and_unknown_ones_are_refused(tmp_path):
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.evaluation import protocol
+    from uav_agent.observation import SLICES, zero_mask
+    path, _ = _actor_checkpoint(tmp_path)
+    mask = zero_mask(['rangers', 'UAV_Global_Limit'])
+    assert mask.sum() == 11 and mask[SLICES['UAV_Ultrasonic_Sensors']].all()
+    assert zero_mask(['codes']).sum() == 17          # 4 x 4 codes + the loss rate
+    seen = []
+    plain, ablated = protocol.ActorPolicy(path), protocol.ActorPolicy(path, zero=['rangers'])
+    for policy in (plain, ablated):
+        actor = policy.actor
+        policy.actor = lambda x, actor=actor: (seen.append(x.clone()), actor(x))[1]
+    obs = np.arange(54, dtype=np.float32) / 54 + 0.1
+    a_plain, a_ablated = plain._forward(obs), ablated._forward(obs)
+    assert torch.equal(seen[0][0], torch.from_numpy(obs))
+    rangers = torch.from_numpy(zero_mask(['rangers']))
+    assert (seen[1][0, rangers] == 0).all() and (seen[0][0, rangers] != 0).all()
+    assert torch.equal(seen[1][0, ~rangers], seen[0][0, ~rangers])
+    assert not np.allclose(a_plain, a_ablated)
+    with pytest.raises(AgentConfigError, match="unknown observation group 'sonar'.*rangers"):
+        protocol.ActorPolicy(path, zero=['sonar'])
+    res = subprocess.run([sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy',
+                          str(path), '--zero', 'sonar', '--out', str(tmp_path / 'rep')],
+                         capture_output=True, text=True, timeout=240)
+    assert res.returncode == 2 and "unknown observation group 'sonar'" in res.stderr, res.stderr

@@ -77,6 +77,12 @@ class TrainerConfig:
     """Start the networks from this checkpoint (a packaged policy name such as ``sc0``, an
     actor or a trainer checkpoint): function-preserving for the groups the stage adds
     (uav_agent.learner.Learner.start_from); '' = random initialisation. Ignored on resume."""
+    previous_check: float = 0.0
+    """With ``init_from``: through this fraction of ``total_steps`` (and at step 0, the
+    switch) every periodic check also flies the previous stage's check: its scenario, task and
+    held-out starts (the first ``eval_starts`` of its own periodic checks), with this actor and
+    this stage's observation; rows in ``previous_checks.csv``, drawn by ``python -m
+    uav_agent.curve --previous``. Shows whether a stage forgets the last one. 0 = off."""
     retry_failed: float = 0.0
     """Probability that a training episode ended by a terminal state is followed by one from
     the same start and target (uav_agent.loop.EpisodeRunner); 0 = off."""
@@ -94,6 +100,9 @@ class TrainerConfig:
         if not 0.0 <= self.retry_failed < 1.0:
             raise AgentConfigError(f'trainer.retry_failed must be in [0, 1), got '
                                    f'{self.retry_failed}')
+        if not 0.0 <= self.previous_check <= 1.0:
+            raise AgentConfigError(f'trainer.previous_check must be in [0, 1], got '
+                                   f'{self.previous_check}')
         if not 0.0 <= self.tilted_starts <= 1.0:
             raise AgentConfigError(f'trainer.tilted_starts must be in [0, 1], got '
                                    f'{self.tilted_starts}')

@@ -8,7 +8,10 @@ draws one column per run (seed): return above, periodic checks below with the 0.
 the last half of training. With ``--stages RUN_SC1 RUN_SC2 RUN_SC3 OUT.png`` (the runs of a
 curriculum, ``make curriculum``) it draws the stages one after the other on one axis of
 environment steps, each switch marked: return above, each stage's checks (success rate, SPL)
-below (thesis Fig. 5.10 style). No rclpy.
+below (thesis Fig. 5.10 style). With ``--previous RUN ... OUT.png`` it draws each stage's
+checks on the previous stage (``previous_checks.csv``, ``trainer.previous_check``) against the
+fraction of the stage, with the no-collapse bound: 10 points below the value at the switch.
+No rclpy.
 """
 import argparse
 import csv
@@ -219,18 +222,76 @@ def plot_stages(run_dirs, out_png, title=None, window=20):
     return _save(fig, out_png, dpi=100)
 
 
+NO_COLLAPSE_POINTS = 10.0
+"""How far (percentage points) the previous stage's success may fall below its value at the
+switch through the first 25 % of a stage (the curriculum's no-collapse criterion)."""
+
+
+def previous_checks(run_dir):
+    """Return (fraction of the stage (n,), success [%] (n,), previous scenario) or None."""
+    import json
+    path = Path(run_dir) / 'previous_checks.csv'
+    if not path.is_file():
+        return None
+    rows = _read(path)
+    if not rows:
+        return None
+    total = json.loads((Path(run_dir) / 'config.json').read_text())['trainer']['total_steps']
+    frac = np.array([float(r['env_steps']) for r in rows]) / max(1.0, float(total))
+    return frac, 100.0 * np.array([float(r['success_rate']) for r in rows]), rows[0]['scenario']
+
+
+def plot_previous(run_dirs, out_png, title=None):
+    """Draw each stage's checks on the previous stage, with the no-collapse bound."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    drawn = 0
+    for i, run_dir in enumerate(map(Path, run_dirs)):
+        got = previous_checks(run_dir)
+        if got is None:
+            continue
+        frac, success, prev = got
+        c = colors[i % len(colors)]
+        ax.plot(100 * frac, success, 'o-', color=c,
+                label=f'{_scenario(run_dir)} ({run_dir.name}) on the {prev} check')
+        ax.axhline(success[0] - NO_COLLAPSE_POINTS, color=c, ls='--', lw=0.8)
+        drawn += 1
+    if not drawn:
+        raise ValueError(f'no previous_checks.csv in {", ".join(map(str, run_dirs))} '
+                         '(train with trainer.previous_check > 0 and init_from)')
+    ax.axvline(25, color='k', ls=':', lw=0.8)
+    ax.set_xlabel('fraction of the stage [% of its step budget]')
+    ax.set_ylabel('success on the previous stage\'s check [%]')
+    ax.set_ylim(0, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(loc='lower left', fontsize=7)
+    fig.suptitle(title or f'no collapse: previous stage kept (dashed: switch value - '
+                 f'{NO_COLLAPSE_POINTS:g} points)', fontsize=10)
+    return _save(fig, out_png, dpi=100)
+
+
 def main(argv=None):
-    """CLI: ``python -m uav_agent.curve [--stages] RUN_DIR [RUN_DIR ...] OUT_PNG [--title T]``."""
+    """CLI: ``python -m uav_agent.curve [--stages|--previous] RUN_DIR [RUN_DIR ...] OUT_PNG``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('paths', nargs='+', help='run folder(s), then the output PNG')
     parser.add_argument('--title', default=None)
     parser.add_argument('--stages', action='store_true',
                         help='the runs are the stages of a curriculum, in order')
+    parser.add_argument('--previous', action='store_true',
+                        help="each run's checks on the previous stage (previous_checks.csv)")
     args = parser.parse_args(argv)
     if len(args.paths) < 2:
         parser.error('give at least one run folder and the output PNG')
     *runs, out = args.paths
-    if args.stages:
+    if args.previous:
+        try:
+            plot_previous(runs, out, args.title)
+        except ValueError as exc:
+            parser.error(str(exc))
+    elif args.stages:
         plot_stages(runs, out, args.title)
     elif len(runs) == 1:
         plot_learning_curve(runs[0], out, args.title)

@@ -170,6 +170,26 @@ def stage_mask(stage):
     return mask
 
 
+#: short names of the sensor groups an ablation zeroes (``evaluate --zero``)
+GROUP_ALIASES = {'rangers': ('UAV_Ultrasonic_Sensors',), 'codes': _IMAGES}
+
+
+def zero_mask(names):
+    """Boolean mask (54,) of the groups named (Table 4.1 names or :data:`GROUP_ALIASES`).
+
+    Raises AgentConfigError naming an unknown group and the valid names.
+    """
+    mask = np.zeros(OBS_DIM, dtype=bool)
+    for name in names:
+        groups = GROUP_ALIASES.get(name, (name,) if name in SLICES else None)
+        if groups is None:
+            raise AgentConfigError(f'unknown observation group {name!r}; expected one of '
+                                   f'{sorted(GROUP_ALIASES)} or {[g for g, _ in GROUPS]}')
+        for g in groups:
+            mask[SLICES[g]] = True
+    return mask
+
+
 def needs_images(stage):
     """Tell whether the stage enables a camera-code group (the encoder must run)."""
     return any(name in IMAGE_GROUPS for name in STAGES[stage])

@@ -5,9 +5,9 @@ graph stepper and a log function). Files of a run under ``<run_dir>/<run_name>/`
 ``trainer.pt`` (full state, resume), ``actor.pt`` (the latest actor), ``actor_best.pt`` (the
 actor of the best periodic evaluation on held-out starts: the one to deploy), ``episodes.csv``
 (one row per episode: env steps, wall s, return, steps, end reason, mean distance),
-``evals.csv``, ``final_eval.json`` (the 216 corner starts and the fresh continuous starts, last
-and best actor), ``tb/``
-(TensorBoard scalars), ``config.json``. No rclpy.
+``evals.csv``, ``previous_checks.csv`` (``trainer.previous_check``), ``final_eval.json`` (the
+216 corner starts and the fresh continuous starts, last and best actor), ``tb/`` (TensorBoard
+scalars), ``config.json``. No rclpy.
 """
 import csv
 from dataclasses import asdict, dataclass, replace
@@ -86,6 +86,33 @@ def _selection_score(scenario, res):
     if scenario == 'SC0':
         return [res.survived, -res.mean_distance]
     return [res.success, res.spl]
+
+
+def check_starts(config):
+    """Return the held-out starts of ``config``'s periodic checks (drawn with ``eval_seed``)."""
+    tc = config.trainer
+    if config.scenario != 'SC0':
+        # SC1-SC3: the world draws start and target from each seed, eval_seed, eval_seed +
+        # 1, ... (disjoint from the final test's FINAL_SEED, FINAL_SEED + 1, ...)
+        return seeded_starts(tc.eval_starts, tc.eval_seed)
+    if tc.eval_set == 'corners':
+        return spread(corner_starts(), tc.eval_starts)
+    from uav_sim.sampler import sample_pose
+    from uav_sim.scene import load_scene
+    scene = load_scene(config.scenario)
+    rng = np.random.default_rng(tc.eval_seed)
+    if tc.eval_set == 'sampled':
+        return [sample_pose(scene, 'discretized_uniform', rng)
+                for _ in range(tc.eval_starts)]
+    # 'tilted': grid positions that are not corner positions, corner attitudes
+    corner_pos = {(x, y, z) for x in CORNER_XY for y in CORNER_XY for z in CORNER_Z}
+    starts = []
+    while len(starts) < tc.eval_starts:
+        pos, _ = sample_pose(scene, 'discretized_uniform', rng)
+        if tuple(np.round(pos, 6)) in corner_pos:
+            continue
+        starts.append((pos, rng.choice(CORNER_ANGLES, 3)))
+    return starts
 
 
 class TrainingSession:
@@ -171,7 +198,8 @@ class TrainingSession:
         self.best_path = str(self.dir / 'actor_best.pt')
         self.best = (resume_extra or {}).get('best')
         """Score and step of the actor in ``actor_best.pt`` (None until an evaluation)."""
-        self._eval_starts = self._periodic_starts()
+        self._eval_starts = check_starts(self.config)
+        self._previous = self._previous_check()
         self._periodic_at = None
 
     def _on_episode(self, stats):
@@ -187,30 +215,47 @@ class TrainingSession:
         if self._user_on_episode is not None:
             self._user_on_episode(stats)
 
-    def _periodic_starts(self):
+    def _previous_check(self):
+        """Build the previous stage's check of ``trainer.previous_check`` (None when off).
+
+        Returns (scenario, stepper, task, starts, last step): the ``init_from`` checkpoint's
+        scenario, task and check starts (the first ``eval_starts`` of them), flown with this
+        run's observation (an in-process world with this stage's sensors, the encoder when
+        this stage reads the codes).
+        """
         tc = self.config.trainer
-        if self.config.scenario != 'SC0':
-            # SC1-SC3: the world draws start and target from each seed, eval_seed, eval_seed +
-            # 1, ... (disjoint from the final test's FINAL_SEED, FINAL_SEED + 1, ...)
-            return seeded_starts(tc.eval_starts, tc.eval_seed)
-        if tc.eval_set == 'corners':
-            return spread(corner_starts(), tc.eval_starts)
-        from uav_sim.sampler import sample_pose
-        from uav_sim.scene import load_scene
-        scene = load_scene(self.config.scenario)
-        rng = np.random.default_rng(tc.eval_seed)
-        if tc.eval_set == 'sampled':
-            return [sample_pose(scene, 'discretized_uniform', rng)
-                    for _ in range(tc.eval_starts)]
-        # 'tilted': grid positions that are not corner positions, corner attitudes
-        corner_pos = {(x, y, z) for x in CORNER_XY for y in CORNER_XY for z in CORNER_Z}
-        starts = []
-        while len(starts) < tc.eval_starts:
-            pos, _ = sample_pose(scene, 'discretized_uniform', rng)
-            if tuple(np.round(pos, 6)) in corner_pos:
-                continue
-            starts.append((pos, rng.choice(CORNER_ANGLES, 3)))
-        return starts
+        if tc.previous_check <= 0 or not tc.init_from:
+            return None
+        from uav_agent.loop import WorldStepper
+        src, _, _ = checkpoint.load_start(tc.init_from)
+        prev = replace(src, observation=self.config.observation, airframe=self.config.airframe,
+                       seed=self.config.seed, policy=self.config.policy,
+                       trainer=replace(src.trainer, eval_starts=tc.eval_starts))
+        stepper = WorldStepper(make_world(prev), encoder=make_encoder(prev))
+        return (src.scenario, stepper, make_task(prev, self.learner.pwm_map),
+                check_starts(prev), int(tc.previous_check * tc.total_steps))
+
+    def previous_eval(self):
+        """Fly the previous stage's check with the current actor; a row of previous_checks.csv."""
+        scenario, stepper, task, starts, _ = self._previous
+        lr = self.learner
+        res = evaluate(lr.act_deterministic, stepper, task, lr.pwm_map, starts,
+                       self.config.policy)
+        path = self.dir / 'previous_checks.csv'
+        new = not path.exists()
+        with open(path, 'a', newline='') as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(['env_steps', 'wall_s', 'scenario', 'episodes', 'success_rate',
+                            'survival_rate', 'mean_distance', 'spl'])
+            w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', scenario, res.episodes,
+                        f'{res.success_rate:.4f}', f'{res.survival_rate:.4f}',
+                        f'{res.mean_distance:.4f}', f'{res.spl:.4f}'])
+        self.tb.add_scalar('previous/success_rate', res.success_rate, lr.env_steps)
+        self.log(f'previous stage ({scenario}) check at {lr.env_steps} steps: success '
+                 f'{res.success}/{res.episodes}, survived {res.survived}/{res.episodes}, mean '
+                 f'distance {res.mean_distance:.3f} m')
+        return res
 
     def _run_eval(self, act_fn, starts):
         res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts,
@@ -228,6 +273,8 @@ class TrainingSession:
             self._evaluate_logged(self.learner.act_online, self._eval_starts, f'{what}-online',
                                   tag='eval_online')
         self._periodic_at = self.learner.env_steps
+        if self._previous is not None and self.learner.env_steps <= self._previous[4]:
+            self.previous_eval()
         score = _selection_score(self.config.scenario, res)
         if self.config.trainer.keep_best and (self.best is None or score > self.best['score']):
             lr = self.learner
@@ -362,6 +409,8 @@ class TrainingSession:
         next_eval = (lr.env_steps // tc.eval_every_steps + 1) * tc.eval_every_steps \
             if tc.eval_every_steps else None
         stop = None
+        if self._previous is not None and lr.env_steps == 0:
+            self.previous_eval()           # the switch: the previous actor, unchanged
         while stop is None:
             why = should_stop()
             if why:

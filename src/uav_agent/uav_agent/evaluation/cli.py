@@ -3,7 +3,7 @@
     evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE]
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
-             [--integral-gain G]
+             [--integral-gain G] [--zero rangers,codes]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -46,6 +46,8 @@ def _parser():
     p.add_argument('--integral-gain', type=float, default=None,
                    help="actor only: gain of the set-point integrator [1/s] (default: the "
                         "checkpoint's policy.integral_gain; 0 = the raw actor)")
+    p.add_argument('--zero', default='', help="actor only: comma-separated observation groups "
+                   "the actor reads as 0, an ablation ('rangers', 'codes' or Table 4.1 names)")
     p.add_argument('--graph', action='store_true', help='run through the ROS graph')
     p.add_argument('--attach', action='store_true',
                    help='with --graph: use a running sim node instead of launching one')
@@ -126,12 +128,14 @@ def main(argv=None):
                 task = _task_config(args)
                 policy_name = 'PID baseline (cascaded, saturated)'
             else:
+                zero = [g for g in args.zero.split(',') if g]
                 policy = protocol.ActorPolicy(args.policy, stage=args.stage,
-                                              integral_gain=args.integral_gain)
+                                              integral_gain=args.integral_gain, zero=zero)
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
                 policy_name = f'SAC actor {args.policy}' + (
-                    f' + set-point integrator {gain:g}/s' if gain > 0 else '')
+                    f' + set-point integrator {gain:g}/s' if gain > 0 else '') + (
+                    f', {"+".join(zero)} zeroed' if zero else '')
         except (ValueError, CheckpointError) as exc:
             sys.stderr.write(f'evaluate: {exc}\n')
             world.close()

@@ -282,12 +282,13 @@ class ActorPolicy(TaskPolicy):
 
     The one deployable policy object: the actor, its checkpoint's PWM map, observation and
     set-point integrator (the checkpoint's ``policy`` config; ``integral_gain`` overrides its
-    gain, 0 = the raw actor).
+    gain, 0 = the raw actor). ``zero``: observation groups read as 0 by the actor (an
+    ablation: ``rangers``, ``codes`` or Table 4.1 names; :func:`uav_agent.observation.zero_mask`).
     """
 
     name = 'sac'
 
-    def __init__(self, path, stage=None, integral_gain=None):
+    def __init__(self, path, stage=None, integral_gain=None, zero=()):
         """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
         import dataclasses
 
@@ -295,8 +296,9 @@ class ActorPolicy(TaskPolicy):
 
         from uav_agent.action import PwmMap
         from uav_agent.checkpoint import load_actor
-        from uav_agent.observation import ObservationBuilder, OBS_DIM
+        from uav_agent.observation import ObservationBuilder, OBS_DIM, zero_mask
         from uav_agent.task import Task
+        self._zero = zero_mask(zero)
         self.actor, self.config, pwm_params, self.meta = load_actor(path)
         obs_cfg = self.config.observation
         if stage is not None:
@@ -314,6 +316,8 @@ class ActorPolicy(TaskPolicy):
 
     def _forward(self, obs):
         self._obs_t[0] = self._torch.from_numpy(obs)
+        if self._zero.any():
+            self._obs_t[0, self._zero] = 0.0
         with self._torch.inference_mode():
             return self.actor(self._obs_t)[0].numpy()
 

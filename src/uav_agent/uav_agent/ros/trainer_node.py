@@ -75,6 +75,9 @@ class TrainerNode(Node):
             'eval_every_steps': p('eval_every_steps', -1, 'evaluation period [steps] '
                                   '(-1 = keep)', integer_range=[IntegerRange(
                                       from_value=-1, to_value=2 ** 31 - 1, step=1)]),
+            'eval_starts': p('eval_starts', -1, 'starts of each periodic check and previous-'
+                             'stage check (-1 = keep)', integer_range=[IntegerRange(
+                                 from_value=-1, to_value=10000, step=1)]),
             'final_eval_starts': p('final_eval_starts', -1, 'corner starts at the end '
                                    '(-1 = keep, 0 = none)', integer_range=[IntegerRange(
                                        from_value=-1, to_value=216, step=1)]),
@@ -134,7 +137,7 @@ class TrainerNode(Node):
             cfg = replace(cfg, seed=pr['seed'])
         t = cfg.trainer
         over = {}
-        for key in ('total_steps', 'eval_every_steps', 'final_eval_starts'):
+        for key in ('total_steps', 'eval_every_steps', 'eval_starts', 'final_eval_starts'):
             if pr[key] >= 0:
                 over[key] = pr[key]
         for key in ('time_budget_s', 'log_every_s', 'observation_timeout_s'):
