@@ -18,8 +18,14 @@ namespaces uav0.., the trainer's GraphSteppers and FleetRunner, the main job's l
 N = 1, 2, 4 at update-to-data ratios 1, 0.25 and 0 (stepping only): env steps/s (all vehicles),
 updates/s, the trainer's CPU and each sim's CPU [% of one core].
 
+``--stages SC0 SC1 SC2 SC3``: instead, each stage's real training run through its own graph
+(``ros2 run uav_agent trainer`` with ``config/trainer_<stage>.yaml``: its sim with rangers and,
+in SC2, both cameras, the encoder node in lock-step in SC2, the recorder writing every topic),
+timed for ``--seconds`` after a warm-up of the same length: training steps/s from the trainer's
+own progress lines (the stage's learner, critic warm-up included; no checks in the window).
+
 Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]
-[--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0]]``. Must run where DDS is
+[--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0] | --stages SC0 SC2]``. Must run where DDS is
 confined to loopback (env.sh sets the profile).
 """
 import argparse
@@ -168,6 +174,41 @@ def bench_fleet(vehicle_counts, ratios, seconds):
         rclpy.shutdown()
 
 
+def bench_stage(stage, seconds):
+    """Training steps/s of ``stage``'s own run through its graph (see the module doc).
+
+    Returns (steps/s, steps counted, seconds counted).
+    """
+    import re
+    import tempfile
+
+    import yaml
+    with tempfile.TemporaryDirectory() as tmp:
+        data = yaml.safe_load((ROOT / 'config' / f'trainer_{stage.lower()}.yaml').read_text())
+        data['trainer'].update(previous_check=0.0, eval_every_steps=0, final_eval_starts=0,
+                               final_continuous_starts=0, checkpoint_every_s=3600.0,
+                               total_steps=0, time_budget_s=2 * seconds, log_every_s=2.0)
+        cfg = Path(tmp) / 'trainer.yaml'
+        cfg.write_text(yaml.safe_dump(data))
+        res = subprocess.run(
+            [str(ROOT / 'scripts/bin/ros2'), 'run', 'uav_agent', 'trainer', '--ros-args',
+             '-p', f'config:={cfg}', '-p', f'run_dir:={tmp}/runs', '-p', 'run_name:=bench',
+             '-p', f'bag_dir:={tmp}/bags'],
+            capture_output=True, text=True, timeout=4 * seconds + 300)
+        out = res.stdout + res.stderr
+        if res.returncode != 0:
+            sys.exit(f'bench_agent: the {stage} trainer failed (exit {res.returncode}):\n'
+                     f'{out[-3000:]}')
+        bag_mb = sum(f.stat().st_size for f in Path(tmp, 'bags').rglob('*.mcap')) / 1e6
+    points = [(int(m.group(1)), float(m.group(2))) for m in
+              re.finditer(r'steps (\d+) \| .*? wall (\d+) s', out)]
+    window = [(n, w) for n, w in points if w >= seconds]
+    if len(window) < 2:
+        sys.exit(f'bench_agent: too few progress lines of the {stage} trainer:\n{out[-3000:]}')
+    (n0, w0), (n1, w1) = window[0], window[-1]
+    return (n1 - n0) / (w1 - w0), n1 - n0, w1 - w0, bag_mb
+
+
 def bench_checkpoint(transitions=150_000, repeats=3):
     """Save the main job's trainer state with ``transitions`` in the replay; (s list, MB)."""
     import tempfile
@@ -208,8 +249,24 @@ def main():
     parser.add_argument('--vehicles', type=int, nargs='+', default=[1, 2, 4])
     parser.add_argument('--utd', type=float, nargs='+', default=[1.0, 0.25, 0.0],
                         help='update-to-data ratios of --fleet')
+    parser.add_argument('--stages', nargs='+', choices=('SC0', 'SC1', 'SC2', 'SC3'),
+                        help="each stage's training run through its own graph (steps/s)")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.stages:
+        print(f'# bench_agent --stages on {os.cpu_count()} CPUs, torch {torch.__version__}, '
+              f'{args.seconds:g} s counted after {args.seconds:g} s of warm-up per stage; '
+              f'load average {os.getloadavg()[0]:.2f}')
+        print('| stage | graph | training steps/s | steps counted | bag MB |')
+        print('|---|---|---|---|---|')
+        graphs = {'SC0': 'sim + recorder', 'SC1': 'sim (rangers) + recorder',
+                  'SC2': 'sim (rangers, 2 cameras) + encoder node + recorder',
+                  'SC3': 'sim (rangers, people) + recorder'}
+        for stage in args.stages:
+            rate, n, wall, mb = bench_stage(stage, args.seconds)
+            print(f'| {stage} | {graphs[stage]} | {rate:.1f} | {n} in {wall:.0f} s | '
+                  f'{mb:.1f} |', flush=True)
+        return
     if args.fleet:
         print(f'# bench_agent --fleet on {os.cpu_count()} CPUs, torch {torch.__version__}, '
               f'1 thread, {args.seconds:g} s per figure; load average '
