@@ -286,23 +286,33 @@ def test_learning_rate_decays_linearly_and_reaches_every_optimiser():
         preset('fast', lr_end=0.0)
 
 
-def test_failed_starts_are_retried_with_the_configured_probability():
+def _spied_runner(seed, **runner_options):
+    """An in-process EpisodeRunner whose episodes' first (position, rpy) are collected.
+
+    Returns (learner, world, runner, episodes): each entry of ``episodes`` is [position, rpy,
+    None] (the third slot free for the test).
+    """
+    from uav_common.convert import quat_to_rpy
     from uav_agent.learner import Learner, make_task
     from uav_agent.loop import EpisodeRunner, WorldStepper
     from uav_agent.session import make_world
-    cfg = _small_config(seed=8)
+    cfg = _small_config(seed=seed)
     learner = Learner(cfg)
     world = make_world(cfg, rangers=False)
     task = make_task(cfg, learner.pwm_map)
-    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=cfg.seed, retry_failed=0.5)
-    episodes = []                   # (first position, first rpy, terminated) per episode
+    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=cfg.seed, **runner_options)
+    episodes = []
     orig = task.reset
 
     def spy(state):
-        from uav_common.convert import quat_to_rpy
         episodes.append([state.position.copy(), quat_to_rpy(state.orientation), None])
         return orig(state)
     task.reset = spy
+    return learner, world, runner, episodes
+
+
+def test_failed_starts_are_retried_with_the_configured_probability():
+    learner, world, runner, episodes = _spied_runner(8, retry_failed=0.5)
     runner.on_episode = lambda stats: episodes[-1].__setitem__(2, stats.terminated)
     while learner.episodes < 40:     # random actions: nearly every episode crashes
         runner.step()
@@ -315,27 +325,13 @@ def test_failed_starts_are_retried_with_the_configured_probability():
 
 
 def test_tilted_training_starts_come_with_their_probability_and_triple_tilts():
-    from uav_common.convert import quat_to_rpy
     from uav_agent.errors import AgentConfigError
-    from uav_agent.learner import Learner, make_task
-    from uav_agent.loop import CORNER_XY, CORNER_Z, EpisodeRunner, WorldStepper
-    from uav_agent.session import make_world
-    cfg = _small_config(seed=9)
-    learner = Learner(cfg)
-    world = make_world(cfg, rangers=False)
-    task = make_task(cfg, learner.pwm_map)
-    runner = EpisodeRunner(learner, WorldStepper(world), task, seed=cfg.seed, tilted_starts=0.5)
-    starts = []
-    orig = task.reset
-
-    def spy(state):
-        starts.append((state.position.copy(), quat_to_rpy(state.orientation)))
-        return orig(state)
-    task.reset = spy
+    from uav_agent.loop import CORNER_XY, CORNER_Z
+    learner, world, runner, starts = _spied_runner(9, tilted_starts=0.5)
     while learner.episodes < 40:
         runner.step()
     world.close()
-    tilted = [(p, r) for p, r in starts if np.allclose(np.abs(r), 0.785, atol=1e-5)]
+    tilted = [(p, r) for p, r, _ in starts if np.allclose(np.abs(r), 0.785, atol=1e-5)]
     assert 10 <= len(tilted) <= 30                  # ~half of ~41 (grid draws: 0.6 %)
     assert len({tuple(np.sign(r)) for _, r in tilted}) >= 4      # random signs
     for pos, _ in tilted:
