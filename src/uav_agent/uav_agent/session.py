@@ -179,7 +179,7 @@ class TrainingSession:
         purge = None
         if resume is not None:
             purge = self.learner.env_steps + 1     # TensorBoard drops the lost stretch too
-            for name in ('episodes.csv', 'evals.csv'):
+            for name in ('episodes.csv', 'evals.csv', 'previous_checks.csv'):
                 self.dropped_rows += _truncate_after(self.dir / name, self.learner.env_steps)
             if self.dropped_rows:
                 self.log(f'dropped {self.dropped_rows} log rows after step '
