@@ -174,8 +174,14 @@ def test_previous_stage_check_starts_with_the_previous_actor_on_its_own_check(tm
     logs = []
     world = make_world(cfg)
     TrainingSession(cfg, WorldStepper(world), log=logs.append).run()
+    path = tmp_path / 'sc1' / 'previous_checks.csv'
+    with open(path, 'a') as f:          # a row logged after the checkpoint (a kill -9 lost it)
+        f.write('999,1.0,SC0,3,1.0,1.0,0.1,0.9\n')
+    TrainingSession(cfg, WorldStepper(world), log=logs.append,
+                    resume=str(tmp_path / 'sc1' / 'trainer.pt'))
     world.close()
-    rows = list(csv.DictReader(open(tmp_path / 'sc1' / 'previous_checks.csv')))
+    assert 'dropped 1 log rows after step 120 (not in the checkpoint resumed from)' in logs
+    rows = list(csv.DictReader(open(path)))
     assert [int(r['env_steps']) for r in rows] == [0, 30, 60]
     assert {r['scenario'] for r in rows} == {'SC0'} and {r['episodes'] for r in rows} == {'3'}
     assert any('previous stage (SC0) check at 0 steps' in line for line in logs)
