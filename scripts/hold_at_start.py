@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Fly a stage's test starts with the target at the start point: can the policy just level out?
+
+For each of the stage's seeded test episodes (the draws of ``evaluate --scenario SCn --episodes
+N``, seeds 7..), the world's start (position, attitude) is kept and the target is moved onto
+the start position, so the only task left is to right the vehicle and hold. A start that still
+ends in a collision or outside the flight limit is one where this controller's recovery alone
+(righting the vehicle, no progress towards a target further in) leaves the arena or hits
+something. Not a bound for every controller: one that recovers with less drift does better.
+Prints the end reasons, then one line per failed start (its margin to the flight limit, the
+steps it lasted, the largest horizontal drift).
+
+Usage: ``source env.sh && python scripts/hold_at_start.py --policy sc1|pid|<actor.pt>
+[--scenario SC1] [--episodes 100]``.
+"""
+import argparse
+import dataclasses
+
+import numpy as np
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--policy', default='pid', help="'pid', a packaged name or an actor")
+    parser.add_argument('--scenario', default='SC1', choices=('SC1', 'SC2', 'SC3'))
+    parser.add_argument('--episodes', type=int, default=100)
+    args = parser.parse_args(argv)
+    from uav_common.convert import quat_to_rpy
+    from uav_sim.airframe import load_airframe
+    from uav_sim.scene import load_scene
+    from uav_sim.world import World, WorldConfig
+    from uav_agent.evaluation import protocol
+    from uav_agent.task import TaskConfig
+    world = World(WorldConfig(scenario=args.scenario, rangers=True))
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=args.scenario,
+                                                            sampled=args.episodes))
+    hold = []
+    for spec in specs:
+        state = world.reset(seed=spec.seed)
+        start = (np.array(state.position), quat_to_rpy(state.orientation))
+        hold.append(protocol.EpisodeSpec(label=spec.label, seed=None, start=start,
+                                         target=np.array(state.position)))
+    if args.policy == 'pid':
+        policy = protocol.PidPolicy(load_airframe('thesis'), world.dt)
+        task = TaskConfig()
+    else:
+        policy = protocol.ActorPolicy(args.policy)
+        task = policy.config.task
+    task = dataclasses.replace(task, terminate_outside_arena=True)
+    trajs = protocol.run_in_process(policy, hold, world, task)
+    world.close()
+    ends = {}
+    for t in trajs:
+        ends[t.end_reason] = ends.get(t.end_reason, 0) + 1
+    print(f'{args.policy} on {len(trajs)} {args.scenario} test starts, target = start: {ends}')
+    fl = load_scene(args.scenario).flight_limit
+    lo, hi = np.array([fl.xmin, fl.ymin]), np.array([fl.xmax, fl.ymax])
+    for t in trajs:
+        if t.end_reason == 'time_limit':
+            continue
+        p0 = t.position[0]
+        margin = min((p0[:2] - lo).min(), (hi - p0[:2]).min())
+        drift = np.linalg.norm(t.position[:, :2] - p0[:2], axis=1).max()
+        print(f'  {t.label}: {t.end_reason} after {t.steps} steps; start z {p0[2]:.2f} m, '
+              f'{margin:.2f} m from the flight limit; largest drift {drift:.2f} m')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
