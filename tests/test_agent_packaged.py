@@ -175,3 +175,17 @@ def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
     from uav_agent.observation import needs_images
     cfg = _flies_its_card_row('sc3', 'SC3')
     assert cfg.trainer.init_from == 'sc2' and not needs_images(cfg.observation.stage)
+
+
+def test_hold_at_start_flies_the_test_starts_with_the_target_on_them():
+    """scripts/hold_at_start.py (README, SC1): the first 12 SC1 test starts with the target at
+    the start; sc1 loses grid-edge starts 9 and 10 there, as in the README's list."""
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                          '--policy', 'sc1', '--episodes', '12'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = res.stdout
+    assert 'sc1 on 12 SC1 test starts, target = start:' in out
+    assert 'sampled 9: collision after 7 steps' in out
+    assert 'sampled 10: outside_arena after 12 steps' in out
+    assert '0.50 m from the flight limit' in out and 'sampled 0:' not in out
