@@ -65,6 +65,9 @@ def main():
                 f'averaged actor (actor_ema) {sac.actor_ema}; mirror augmentation '
                 f'{sac.augment_mirror}; target entropy {sac.target_entropy}; lr {sac.lr} -> '
                 f'{sac.lr_end}'),
+        ('training starts', 'the start grid' + (
+            f'; {100 * cfg.trainer.tilted_starts:g} % with roll, pitch and yaw each at +-45 deg '
+            '(`trainer.tilted_starts`)' if cfg.trainer.tilted_starts else '')),
         ('actor', f'{list(sac.policy_hidden)} {sac.policy_activation}, tanh-squashed '
                   'Gaussian; deterministic action tanh(mu)'),
         ('flown with', f'set-point integrator, gain {gain:g}/s within '

@@ -35,6 +35,9 @@ policy:                       # how the deterministic policy is flown (checks, f
                               # cancels the actor's learnt hover offset (uav_agent/setpoint.py;
                               # packaged sc0: steady-state error 0.051 -> 0.001 m, fresh starts)
 trainer:
+  tilted_starts: 0.2          # 1 in 5 training episodes starts with roll, pitch, yaw each at
+                              # +-45 deg (0.6 % of the grid's draws): every seed's last actor
+                              # then survives all 216 corners (README, learning result)
   total_steps: 150000        # ~18-19 min through the graph on the 2-core machine
                               # (LayerNorm critics cost ~25 % of the update rate)
   time_budget_s: 1200         # 20 min cap (the step budget ends the run first)
