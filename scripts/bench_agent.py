@@ -22,11 +22,12 @@ updates/s, the trainer's CPU and each sim's CPU [% of one core].
 (``ros2 run uav_agent trainer`` with ``config/trainer_<stage>.yaml``: its sim with rangers and,
 in SC2, both cameras, the encoder node in lock-step in SC2, the recorder writing every topic),
 timed for ``--seconds`` after a warm-up of the same length: training steps/s from the trainer's
-own progress lines (the stage's learner, critic warm-up included; no checks in the window).
+own progress lines (the stage's learner with its full update: the critics' warm-up of the
+stage configs is skipped; no checks in the window).
 
 Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]
-[--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0] | --stages SC0 SC2]``. Must run where DDS is
-confined to loopback (env.sh sets the profile).
+[--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0] | --stages SC0 SC2]``.
+Must run where DDS is confined to loopback (env.sh sets the profile).
 """
 import argparse
 import os
@@ -188,6 +189,8 @@ def bench_stage(stage, seconds):
         data['trainer'].update(previous_check=0.0, eval_every_steps=0, final_eval_starts=0,
                                final_continuous_starts=0, checkpoint_every_s=3600.0,
                                total_steps=0, time_budget_s=2 * seconds, log_every_s=2.0)
+        if 'sac' in data:   # the full update (actor too), not the critics' warm-up
+            data['sac']['actor_delay_updates'] = 0
         cfg = Path(tmp) / 'trainer.yaml'
         cfg.write_text(yaml.safe_dump(data))
         res = subprocess.run(
