@@ -212,8 +212,8 @@ def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=24
     cfg = yaml.safe_load((ROOT / 'config' / f'trainer_{stage}.yaml').read_text())
     cfg['sac'].update(learning_starts=learning_starts, batch_size=32)
     cfg['trainer'].update(total_steps=steps, time_budget_s=0, eval_every_steps=0,
-                          final_eval_starts=final, run_dir=str(tmp_path / 'runs'),
-                          log_every_s=1.0)
+                          eval_starts=2, final_eval_starts=final,
+                          run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
     path = tmp_path / f'trainer_{stage}.yaml'
     path.write_text(yaml.safe_dump(cfg))
     trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
@@ -502,7 +502,7 @@ def test_make_train_script_still_reports_when_the_trainer_is_stopped(tmp_path):
     cfg = yaml.safe_load(SC1_CONFIG.read_text())
     cfg['sac'].update(learning_starts=100, batch_size=32)
     cfg['trainer'].update(total_steps=100000, time_budget_s=0, eval_every_steps=0,
-                          final_eval_starts=2, log_every_s=0.5)
+                          eval_starts=2, final_eval_starts=2, log_every_s=0.5)
     path = tmp_path / 'trainer_sc1.yaml'
     path.write_text(yaml.safe_dump(cfg))
     run = f'pytest-stop-{uuid.uuid4().hex[:8]}'
