@@ -340,6 +340,8 @@ def test_tilted_training_starts_come_with_their_probability_and_triple_tilts():
     assert len({round(float(p[0]), 6) for p, _ in tilted}) == len(tilted)   # continuous
     with pytest.raises(AgentConfigError, match='tilted_starts'):
         agent_config_from_dict({'trainer': {'tilted_starts': 1.5}})
+    with pytest.raises(AgentConfigError, match='eval_starts must be >= 1'):
+        agent_config_from_dict({'trainer': {'eval_starts': 0}})
     with pytest.raises(AgentConfigError, match='tilted_starts: SC0 only'):
         agent_config_from_dict({'scenario': 'SC1', 'trainer': {'tilted_starts': 0.2}})
 

@@ -100,6 +100,8 @@ class TrainerConfig:
         if not 0.0 <= self.retry_failed < 1.0:
             raise AgentConfigError(f'trainer.retry_failed must be in [0, 1), got '
                                    f'{self.retry_failed}')
+        if self.eval_starts < 1:
+            raise AgentConfigError(f'trainer.eval_starts must be >= 1, got {self.eval_starts}')
         if not 0.0 <= self.previous_check <= 1.0:
             raise AgentConfigError(f'trainer.previous_check must be in [0, 1], got '
                                    f'{self.previous_check}')
