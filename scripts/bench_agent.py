@@ -178,7 +178,7 @@ def bench_fleet(vehicle_counts, ratios, seconds):
 def bench_stage(stage, seconds):
     """Training steps/s of ``stage``'s own run through its graph (see the module doc).
 
-    Returns (steps/s, steps counted, seconds counted).
+    Returns (steps/s, steps counted, seconds counted, MB of bag written).
     """
     import re
     import tempfile

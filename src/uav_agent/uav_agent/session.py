@@ -78,6 +78,16 @@ def _truncate_after(path, env_steps):
     return dropped
 
 
+def _append_row(path, header, row):
+    """Append ``row`` to the run CSV ``path``, writing ``header`` first when it is new."""
+    new = not path.exists()
+    with open(path, 'a', newline='') as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(header)
+        w.writerow(row)
+
+
 def _selection_score(scenario, res):
     """Return the comparable score of a periodic check.
 
@@ -241,16 +251,12 @@ class TrainingSession:
         lr = self.learner
         res = evaluate(lr.act_deterministic, stepper, task, lr.pwm_map, starts,
                        self.config.policy)
-        path = self.dir / 'previous_checks.csv'
-        new = not path.exists()
-        with open(path, 'a', newline='') as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(['env_steps', 'wall_s', 'scenario', 'episodes', 'success_rate',
-                            'survival_rate', 'mean_distance', 'spl'])
-            w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', scenario, res.episodes,
-                        f'{res.success_rate:.4f}', f'{res.survival_rate:.4f}',
-                        f'{res.mean_distance:.4f}', f'{res.spl:.4f}'])
+        _append_row(self.dir / 'previous_checks.csv',
+                    ['env_steps', 'wall_s', 'scenario', 'episodes', 'success_rate',
+                     'survival_rate', 'mean_distance', 'spl'],
+                    [lr.env_steps, f'{lr.elapsed_s():.2f}', scenario, res.episodes,
+                     f'{res.success_rate:.4f}', f'{res.survival_rate:.4f}',
+                     f'{res.mean_distance:.4f}', f'{res.spl:.4f}'])
         self.tb.add_scalar('previous/success_rate', res.success_rate, lr.env_steps)
         self.log(f'previous stage ({scenario}) check at {lr.env_steps} steps: success '
                  f'{res.success}/{res.episodes}, survived {res.survived}/{res.episodes}, mean '
@@ -301,17 +307,13 @@ class TrainingSession:
         self.tb.add_scalar(f'{tag}/success_rate', res.success_rate, lr.env_steps)
         self.tb.add_scalar(f'{tag}/spl', res.spl, lr.env_steps)
         if row:
-            new = not (self.dir / 'evals.csv').exists()
-            with open(self.dir / 'evals.csv', 'a', newline='') as f:
-                w = csv.writer(f)
-                if new:
-                    w.writerow(['env_steps', 'wall_s', 'episodes', 'survival_rate',
-                                'mean_distance', 'worst_mean_distance', 'mean_return', 'starts',
-                                'success_rate', 'spl'])
-                w.writerow([lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
-                            f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
-                            f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}', what,
-                            f'{res.success_rate:.4f}', f'{res.spl:.4f}'])
+            _append_row(self.dir / 'evals.csv',
+                        ['env_steps', 'wall_s', 'episodes', 'survival_rate', 'mean_distance',
+                         'worst_mean_distance', 'mean_return', 'starts', 'success_rate', 'spl'],
+                        [lr.env_steps, f'{lr.elapsed_s():.2f}', res.episodes,
+                         f'{res.survival_rate:.4f}', f'{res.mean_distance:.4f}',
+                         f'{res.worst_mean_distance:.4f}', f'{res.mean_return:.3f}', what,
+                         f'{res.success_rate:.4f}', f'{res.spl:.4f}'])
         self.last_eval = res
         self.log(f'{tag} at {lr.env_steps} steps on {res.episodes} {what} starts: survived '
                  f'{res.survived}/{res.episodes}, mean distance {res.mean_distance:.3f} m '
