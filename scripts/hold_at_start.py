@@ -10,8 +10,17 @@ something. Not a bound for every controller: one that recovers with less drift d
 Prints the end reasons, then one line per failed start (its margin to the flight limit, the
 steps it lasted, the largest horizontal drift).
 
+``--search N``: for each failed start, is a recovery there at all? A seeded cross-entropy
+search (N iterations of 96 samples, 12 elites) over the first ``--horizon`` PWM commands, the
+PID baseline flying on after them, scored on the first 80 steps (a terminal state costs
+1000 - 10 x the steps flown, a survivor its final distance from the start). The best sequence
+is then flown for the task's whole episode (250 steps): a start counts as recoverable only if
+that episode survives. Prints one line per searched start and ``recoverable: X of Y``. An
+existence check in the real simulator (an open-loop plan that knows the start), not a
+controller: it says whether the flight limit leaves room for a recovery, not how to learn one.
+
 Usage: ``source env.sh && python scripts/hold_at_start.py --policy sc1|pid|<actor.pt>
-[--scenario SC1] [--episodes 100]``.
+[--scenario SC1] [--episodes 100] [--search 30 [--horizon 12] [--seed 0] [--max-pwm 100]]``.
 """
 import argparse
 import dataclasses
@@ -24,7 +33,18 @@ def main(argv=None):
     parser.add_argument('--policy', default='pid', help="'pid', a packaged name or an actor")
     parser.add_argument('--scenario', default='SC1', choices=('SC1', 'SC2', 'SC3'))
     parser.add_argument('--episodes', type=int, default=100)
+    parser.add_argument('--search', type=int, default=0, metavar='N',
+                        help='cross-entropy iterations per failed start (0 = no search)')
+    parser.add_argument('--horizon', type=int, default=12,
+                        help='open-loop commands searched before the PID flies on')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the search')
+    parser.add_argument('--max-pwm', type=float, default=100.0,
+                        help='highest PWM the searched commands may use [%%] (an actor\'s '
+                             'pwm_map reaches its hover_max_pwm, 60 in the stage configs)')
     args = parser.parse_args(argv)
+    if args.search < 0 or args.horizon < 1 or not 0.0 < args.max_pwm <= 100.0:
+        parser.error(f'--search must be >= 0, --horizon >= 1 and --max-pwm in (0, 100] (got '
+                     f'{args.search}, {args.horizon}, {args.max_pwm})')
     from uav_common.convert import quat_to_rpy
     from uav_sim.airframe import load_airframe
     from uav_sim.scene import load_scene
@@ -48,7 +68,6 @@ def main(argv=None):
         task = policy.config.task
     task = dataclasses.replace(task, terminate_outside_arena=True)
     trajs = protocol.run_in_process(policy, hold, world, task)
-    world.close()
     ends = {}
     for t in trajs:
         ends[t.end_reason] = ends.get(t.end_reason, 0) + 1
@@ -63,7 +82,86 @@ def main(argv=None):
         drift = np.linalg.norm(t.position[:, :2] - p0[:2], axis=1).max()
         print(f'  {t.label}: {t.end_reason} after {t.steps} steps; start z {p0[2]:.2f} m, '
               f'{margin:.2f} m from the flight limit; largest drift {drift:.2f} m')
+    failed = [spec for spec, t in zip(hold, trajs) if t.end_reason != 'time_limit']
+    if args.search and failed:
+        pid = protocol.PidPolicy(load_airframe('thesis'), world.dt)
+        rng = np.random.default_rng(args.seed)
+        saved = 0
+        for spec in failed:
+            seq, traj = search_recovery(world, task, pid, spec, rng, args.search, args.horizon,
+                                        max_pwm=args.max_pwm)
+            saved += traj.end_reason == 'time_limit'
+            drift = np.linalg.norm(traj.position[:, :2] - spec.target[:2], axis=1).max()
+            print(f'  search {spec.label}: {traj.end_reason} after {traj.steps} steps '
+                  f'(first commands {np.round(seq[:2]).astype(int).tolist()}); largest drift '
+                  f'{drift:.2f} m')
+        print(f'recoverable: {saved} of {len(failed)} failed starts (open-loop search, '
+              f'{args.search} iterations, horizon {args.horizon}, PWM <= {args.max_pwm:g}, '
+              f'seed {args.seed})')
+    world.close()
     return 0
+
+
+class OpenLoopThenPid:
+    """Fly a fixed PWM sequence (N, 4) first, then the PID baseline (a protocol Policy)."""
+
+    name = 'open-loop+pid'
+
+    def __init__(self, sequence, pid):
+        """``sequence``: PWM [%] (N, 4); ``pid``: the protocol's PidPolicy that flies on."""
+        self.sequence = np.clip(np.asarray(sequence, dtype=np.float32), 0.0, 100.0)
+        self.pid = pid
+        self.i = 0
+
+    def reset(self, state):
+        """Start the sequence again; clear the PID's integrators."""
+        self.i = 0
+        self.pid.reset(state)
+
+    def warm_up(self):
+        """Nothing to warm up."""
+
+    def act(self, state):
+        """The next command of the sequence, then the PID's."""
+        pwm = self.pid.act(state)
+        if self.i < len(self.sequence):
+            pwm = self.sequence[self.i]
+        self.i += 1
+        return pwm
+
+
+def search_recovery(world, task, pid, spec, rng, iterations, horizon, samples=96, elites=12,
+                    score_steps=80, max_pwm=100.0):
+    """Cross-entropy search of the first ``horizon`` commands of one start (module doc).
+
+    The searched commands stay in [0, ``max_pwm``] (the PID flying on after them does not).
+
+    Returns (best sequence (horizon, 4), its trajectory over the task's whole episode).
+    """
+    from uav_agent.evaluation import protocol
+    short = dataclasses.replace(task, max_steps=score_steps)
+
+    def score(seq):
+        t = protocol.run_in_process(OpenLoopThenPid(seq, pid), [spec], world, short)[0]
+        if t.end_reason != 'time_limit':
+            return 1000.0 - 10.0 * t.steps
+        return float(np.linalg.norm(t.position[-1] - spec.target))
+
+    mean = np.full((horizon, 4), min(20.0, max_pwm / 2))
+    std = np.full((horizon, 4), 0.35 * max_pwm)
+    best, best_cost = mean.copy(), score(mean)
+    for _ in range(iterations):
+        draws = np.clip(mean + std * rng.standard_normal((samples, horizon, 4)), 0.0, max_pwm)
+        costs = np.array([score(d) for d in draws])
+        order = np.argsort(costs, kind='stable')
+        if costs[order[0]] < best_cost:
+            best, best_cost = draws[order[0]], costs[order[0]]
+        top = draws[order[:elites]]
+        mean, std = top.mean(axis=0), top.std(axis=0) + 2.0
+        if best_cost < 0.3:
+            break
+    traj = protocol.run_in_process(OpenLoopThenPid(best, pid), [spec], world, task)[0]
+    return best, traj
 
 
 if __name__ == '__main__':

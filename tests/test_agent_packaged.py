@@ -189,3 +189,21 @@ def test_hold_at_start_flies_the_test_starts_with_the_target_on_them():
     assert 'sampled 9: collision after 7 steps' in out
     assert 'sampled 10: outside_arena after 12 steps' in out
     assert '0.50 m from the flight limit' in out and 'sampled 0:' not in out
+
+
+def test_hold_at_start_search_finds_a_recovery_the_pid_then_flies_out():
+    """hold_at_start.py --search (README, SC1): of sc1's two failed starts among the first 11,
+    the seeded search finds a command sequence after which sampled 10 survives its whole
+    episode inside the flight limit; sampled 9's best still ends before it."""
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                          '--policy', 'sc1', '--episodes', '11', '--search', '30'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = res.stdout
+    assert 'search sampled 10: time_limit after 250 steps' in out, out
+    assert 'search sampled 9: time_limit' not in out, out
+    assert 'recoverable: 1 of 2 failed starts (open-loop search, 30 iterations, horizon 12, ' \
+        'PWM <= 100, seed 0)' in out, out
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                          '--search', '-1'], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and '--search must be >= 0' in bad.stderr, bad.stderr

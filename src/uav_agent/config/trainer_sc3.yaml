@@ -12,10 +12,9 @@ sac:                          # as the SC0 stage (the networks must match init_f
   actor_ema: 0.0005
   lr: 1.0e-4                  # ... but a fine-tuning learning rate
   actor_delay_updates: 10000  # critics alone first: they valued SC0's reward
-  anchor_weight: 10.0         # + w ||a - a_sc0||^2 in the actor loss. Without both the policy
-                              # fell from 23/24 to 4/24 successes in 8,000 updates; with the
-                              # delay alone to 0/24 after 4,000 actor updates; with the
-                              # anchor it held 23/24 (README, curriculum)
+  anchor_weight: 100.0        # + w ||a - a_sc2||^2 in the actor loss. SC1's w = 10 let SC3
+                              # forget SC2 (its check fell from 16/24 to 0/24 at 20 k steps);
+                              # w = 100 kept it at 15-17/24 through 25 % (README, no collapse)
   augment_mirror: false       # the arena, its bases and UAV_Position_Env are not symmetric
 observation:
   stage: SC3                  # Table 5.1: SC1's groups + travelled path (no images)
