@@ -23,7 +23,9 @@ updates/s, the trainer's CPU and each sim's CPU [% of one core].
 in SC2, both cameras, the encoder node in lock-step in SC2, the recorder writing every topic),
 timed for ``--seconds`` after a warm-up of the same length: training steps/s from the trainer's
 own progress lines (the stage's learner with its full update: the critics' warm-up of the
-stage configs is skipped; no checks in the window).
+stage configs is skipped; no checks in the window), and the CPU each process of the graph spent
+per step over the same window (Linux /proc): their sum bounds the rate the machine's cores can
+give, however well the processes overlap.
 
 Usage: ``source env.sh && python scripts/bench_agent.py [--seconds 10]
 [--checkpoint-only | --fleet [--vehicles 1 2 4] [--utd 1 0.25 0] | --stages SC0 SC2]``.
@@ -175,15 +177,51 @@ def bench_fleet(vehicle_counts, ratios, seconds):
         rclpy.shutdown()
 
 
+def _descendants(root):
+    """{pid: executable name} of ``root`` and every process below it (Linux /proc)."""
+    parents, names = {}, {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        parents[int(entry.name)] = int(stat.rsplit(')', 1)[1].split()[1])
+        exe = [a for a in argv[:2] if a and not a.endswith((b'python', b'python3'))]
+        names[int(entry.name)] = Path((exe or argv)[0].decode(errors='replace')).name
+    out, frontier = {root: names.get(root, '?')}, [root]
+    while frontier:
+        frontier = [pid for pid, ppid in parents.items() if ppid in frontier and pid not in out]
+        out.update({pid: names[pid] for pid in frontier})
+    return out
+
+
+def _tree_cpu(root):
+    """{executable name: CPU seconds} summed over ``root``'s process tree (gone ones skipped)."""
+    cpu = {}
+    for pid, name in _descendants(root).items():
+        try:
+            cpu[name] = cpu.get(name, 0.0) + _cpu_s(pid)
+        except OSError:
+            pass
+    return cpu
+
+
 def bench_stage(stage, seconds):
     """Training steps/s of ``stage``'s own run through its graph (see the module doc).
 
-    Returns (steps/s, steps counted, seconds counted, MB of bag written).
+    Returns (steps/s, steps counted, seconds counted, MB of bag written, {process: CPU ms per
+    step over the same window}): the CPU of the trainer's process tree (trainer, launcher,
+    sim_node, encoder_node, recorder) is read at the progress lines that open and close the
+    window.
     """
     import re
     import tempfile
 
     import yaml
+    line_re = re.compile(r'steps (\d+) \| .*? wall (\d+) s')
     with tempfile.TemporaryDirectory() as tmp:
         data = yaml.safe_load((ROOT / 'config' / f'trainer_{stage.lower()}.yaml').read_text())
         data['trainer'].update(previous_check=0.0, eval_every_steps=0, final_eval_starts=0,
@@ -193,23 +231,32 @@ def bench_stage(stage, seconds):
             data['sac']['actor_delay_updates'] = 0
         cfg = Path(tmp) / 'trainer.yaml'
         cfg.write_text(yaml.safe_dump(data))
-        res = subprocess.run(
+        proc = subprocess.Popen(
             [str(ROOT / 'scripts/bin/ros2'), 'run', 'uav_agent', 'trainer', '--ros-args',
              '-p', f'config:={cfg}', '-p', f'run_dir:={tmp}/runs', '-p', 'run_name:=bench',
              '-p', f'bag_dir:={tmp}/bags'],
-            capture_output=True, text=True, timeout=4 * seconds + 300)
-        out = res.stdout + res.stderr
-        if res.returncode != 0:
-            sys.exit(f'bench_agent: the {stage} trainer failed (exit {res.returncode}):\n'
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines, window = [], []      # window: (steps, wall, CPU by process) at progress lines
+        try:
+            for line in proc.stdout:
+                lines.append(line)
+                m = line_re.search(line)
+                if m and float(m.group(2)) >= seconds:
+                    window.append((int(m.group(1)), float(m.group(2)), _tree_cpu(proc.pid)))
+            proc.wait(timeout=4 * seconds + 300)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        out = ''.join(lines)
+        if proc.returncode != 0:
+            sys.exit(f'bench_agent: the {stage} trainer failed (exit {proc.returncode}):\n'
                      f'{out[-3000:]}')
         bag_mb = sum(f.stat().st_size for f in Path(tmp, 'bags').rglob('*.mcap')) / 1e6
-    points = [(int(m.group(1)), float(m.group(2))) for m in
-              re.finditer(r'steps (\d+) \| .*? wall (\d+) s', out)]
-    window = [(n, w) for n, w in points if w >= seconds]
     if len(window) < 2:
         sys.exit(f'bench_agent: too few progress lines of the {stage} trainer:\n{out[-3000:]}')
-    (n0, w0), (n1, w1) = window[0], window[-1]
-    return (n1 - n0) / (w1 - w0), n1 - n0, w1 - w0, bag_mb
+    (n0, w0, c0), (n1, w1, c1) = window[0], window[-1]
+    cpu = {name: 1e3 * (c1[name] - c0.get(name, 0.0)) / (n1 - n0) for name in c1}
+    return (n1 - n0) / (w1 - w0), n1 - n0, w1 - w0, bag_mb, cpu
 
 
 def bench_checkpoint(transitions=150_000, repeats=3):
@@ -260,15 +307,21 @@ def main():
         print(f'# bench_agent --stages on {os.cpu_count()} CPUs, torch {torch.__version__}, '
               f'{args.seconds:g} s counted after {args.seconds:g} s of warm-up per stage; '
               f'load average {os.getloadavg()[0]:.2f}')
-        print('| stage | graph | training steps/s | steps counted | bag MB |')
-        print('|---|---|---|---|---|')
+        print('| stage | graph | training steps/s | steps counted | bag MB | CPU ms per step: '
+              'trainer / sim / encoder / recorder (sum; 2 cores give at most '
+              '2,000 / sum steps/s) |')
+        print('|---|---|---|---|---|---|')
         graphs = {'SC0': 'sim + recorder', 'SC1': 'sim (rangers) + recorder',
                   'SC2': 'sim (rangers, 2 cameras) + encoder node + recorder',
                   'SC3': 'sim (rangers, people) + recorder'}
         for stage in args.stages:
-            rate, n, wall, mb = bench_stage(stage, args.seconds)
+            rate, n, wall, mb, cpu = bench_stage(stage, args.seconds)
+            names = ('trainer', 'sim_node', 'encoder_node', 'recorder')
+            parts = [cpu.get(name, 0.0) for name in names]
+            total = sum(cpu.values())
             print(f'| {stage} | {graphs[stage]} | {rate:.1f} | {n} in {wall:.0f} s | '
-                  f'{mb:.1f} |', flush=True)
+                  f'{mb:.1f} | {" / ".join(f"{v:.1f}" for v in parts)} ({total:.1f}; '
+                  f'{os.cpu_count() * 1000 / total:.0f}) |', flush=True)
         return
     if args.fleet:
         print(f'# bench_agent --fleet on {os.cpu_count()} CPUs, torch {torch.__version__}, '
