@@ -93,8 +93,8 @@ def main(argv=None):
             saved += traj.end_reason == 'time_limit'
             drift = np.linalg.norm(traj.position[:, :2] - spec.target[:2], axis=1).max()
             print(f'  search {spec.label}: {traj.end_reason} after {traj.steps} steps '
-                  f'(first commands {np.round(seq[:2]).astype(int).tolist()}); largest drift '
-                  f'{drift:.2f} m')
+                  f'(first commands {np.round(seq[:2]).astype(int).tolist()}, largest '
+                  f'{seq.max():.1f}); largest drift {drift:.2f} m')
         print(f'recoverable: {saved} of {len(failed)} failed starts (open-loop search, '
               f'{args.search} iterations, horizon {args.horizon}, PWM <= {args.max_pwm:g}, '
               f'seed {args.seed})')

@@ -1,5 +1,6 @@
 """The packaged SC0 actor (``uav_agent/data/policies/sc0.pt``): it resolves by name in every
 place a checkpoint is taken, it is installed with the package, and it flies."""
+import re
 import subprocess
 import sys
 
@@ -204,6 +205,13 @@ def test_hold_at_start_search_finds_a_recovery_the_pid_then_flies_out():
     assert 'search sampled 9: time_limit' not in out, out
     assert 'recoverable: 1 of 2 failed starts (open-loop search, 30 iterations, horizon 12, ' \
         'PWM <= 100, seed 0)' in out, out
+    capped = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                             '--policy', 'sc1', '--episodes', '11', '--search', '3',
+                             '--max-pwm', '60'], capture_output=True, text=True, timeout=300)
+    assert capped.returncode == 0, capped.stderr[-3000:]
+    largest = [float(m) for m in re.findall(r', largest ([0-9.]+)\)', capped.stdout)]
+    assert len(largest) == 2 and max(largest) <= 60.0, capped.stdout
+    assert 'PWM <= 60, seed 0)' in capped.stdout
     bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
                           '--search', '-1'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--search must be >= 0' in bad.stderr, bad.stderr
