@@ -36,6 +36,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -237,14 +238,17 @@ def bench_stage(stage, seconds):
              '-p', f'bag_dir:={tmp}/bags'],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         lines, window = [], []      # window: (steps, wall, CPU by process) at progress lines
+        watchdog = threading.Timer(4 * seconds + 300, proc.kill)   # a hung trainer ends it
+        watchdog.start()
         try:
             for line in proc.stdout:
                 lines.append(line)
                 m = line_re.search(line)
                 if m and float(m.group(2)) >= seconds:
                     window.append((int(m.group(1)), float(m.group(2)), _tree_cpu(proc.pid)))
-            proc.wait(timeout=4 * seconds + 300)
+            proc.wait()
         finally:
+            watchdog.cancel()
             if proc.poll() is None:
                 proc.kill()
         out = ''.join(lines)

@@ -103,7 +103,7 @@ def main(argv=None):
 
 
 class OpenLoopThenPid:
-    """Fly a fixed PWM sequence (N, 4) first, then the PID baseline (a protocol Policy)."""
+    """Fly a fixed PWM sequence (N, 4) first, then the PID baseline (protocol Policy interface)."""
 
     name = 'open-loop+pid'
 
