@@ -33,6 +33,7 @@ Must run where DDS is confined to loopback (env.sh sets the profile).
 """
 import argparse
 import os
+import re
 from pathlib import Path
 import subprocess
 import sys
@@ -178,6 +179,10 @@ def bench_fleet(vehicle_counts, ratios, seconds):
         rclpy.shutdown()
 
 
+_PYTHON = re.compile(r'python[0-9.]*')
+"""An interpreter's name (python, python3, python3.11): the script after it names the process."""
+
+
 def _descendants(root):
     """{pid: executable name} of ``root`` and every process below it (Linux /proc)."""
     parents, names = {}, {}
@@ -190,7 +195,8 @@ def _descendants(root):
         except OSError:
             continue
         parents[int(entry.name)] = int(stat.rsplit(')', 1)[1].split()[1])
-        exe = [a for a in argv[:2] if a and not a.endswith((b'python', b'python3'))]
+        exe = [a for a in argv[:2] if a and not _PYTHON.fullmatch(Path(a.decode(
+            errors='replace')).name)]
         names[int(entry.name)] = Path((exe or argv)[0].decode(errors='replace')).name
     out, frontier = {root: names.get(root, '?')}, [root]
     while frontier:
@@ -218,7 +224,6 @@ def bench_stage(stage, seconds):
     sim_node, encoder_node, recorder) is read at the progress lines that open and close the
     window.
     """
-    import re
     import tempfile
 
     import yaml
@@ -311,9 +316,10 @@ def main():
         print(f'# bench_agent --stages on {os.cpu_count()} CPUs, torch {torch.__version__}, '
               f'{args.seconds:g} s counted after {args.seconds:g} s of warm-up per stage; '
               f'load average {os.getloadavg()[0]:.2f}')
-        print('| stage | graph | training steps/s | steps counted | bag MB | CPU ms per step: '
-              'trainer / sim / encoder / recorder (sum; 2 cores give at most '
-              '2,000 / sum steps/s) |')
+        cores = os.cpu_count()
+        print(f'| stage | graph | training steps/s | steps counted | bag MB | CPU ms per step: '
+              f'trainer / sim / encoder / recorder (sum; {cores} cores give at most '
+              f'{cores * 1000:,} / sum steps/s) |')
         print('|---|---|---|---|---|---|')
         graphs = {'SC0': 'sim + recorder', 'SC1': 'sim (rangers) + recorder',
                   'SC2': 'sim (rangers, 2 cameras) + encoder node + recorder',

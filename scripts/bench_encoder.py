@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """Benchmark of the encoder hot path and of online training beside it (CPU, 1 torch thread).
 
-1. Inference of one front/floor pair with :class:`PairEncoder` (preallocated, inference_mode)
-   against a naive baseline measured in the same run (new tensors per call, no_grad): per-pair
-   latency (mean, p50, p99) and pairs/s, and the share of the 50 ms control period it takes.
+1. Inference of one front/floor pair with :class:`PairEncoder` (preallocated, inference_mode,
+   channels-last) against a naive baseline measured in the same run (new tensors per call,
+   no_grad, default layout) and against PairEncoder in the default layout: per-pair latency
+   (mean, p50, p99) and pairs/s, the share of the 50 ms control period it takes, and the time
+   ratio channels-last / default layout.
 2. Codes at the control rate (20 Hz, paced) while the online trainer (thesis rule) trains in its
    worker thread, against the same loop without it: code rate, latency p99, missed periods, and
    how many batches the trainer finished / dropped.
@@ -11,6 +13,7 @@
 Usage: ``source env.sh && python scripts/bench_encoder.py [--checkpoint PATH] [--seconds S]``
 """
 import argparse
+import copy
 import platform
 import time
 
@@ -87,16 +90,21 @@ def main():
           f'1 thread; {len(pairs)} {"pairs of " + a.data if a.data else "synthetic pairs"}; '
           f'checkpoint {a.checkpoint} (code {meta["code_size"]}x{meta["code_size"]})')
 
-    enc = PairEncoder(model)
-    _latencies(enc.encode, pairs, 200)  # warm-up
-    _latencies(lambda f, g: _naive(model, f, g), pairs, 200)
-    base = _latencies(lambda f, g: _naive(model, f, g), pairs, a.calls)
+    plain_model = copy.deepcopy(model)      # default layout: the naive baseline's and
+    plain = PairEncoder(copy.deepcopy(model), channels_last=False)   # the layout baseline
+    enc = PairEncoder(model)                 # channels-last (converts ``model`` in place)
+    for fn in (enc.encode, plain.encode, lambda f, g: _naive(plain_model, f, g)):
+        _latencies(fn, pairs, 200)  # warm-up
+    base = _latencies(lambda f, g: _naive(plain_model, f, g), pairs, a.calls)
+    flat = _latencies(plain.encode, pairs, a.calls)
     fast = _latencies(enc.encode, pairs, a.calls)
-    for name, lat in (('naive baseline', base), ('PairEncoder', fast)):
-        print(f'{name:15s}: mean {lat.mean() * 1e3:.3f} ms, p50 {np.median(lat) * 1e3:.3f} ms, '
+    for name, lat in (('naive baseline', base), ('PairEncoder, default layout', flat),
+                      ('PairEncoder', fast)):
+        print(f'{name:27s}: mean {lat.mean() * 1e3:.3f} ms, p50 {np.median(lat) * 1e3:.3f} ms, '
               f'p99 {np.percentile(lat, 99) * 1e3:.3f} ms, {1 / lat.mean():.0f} pairs/s, '
               f'{100 * lat.mean() / a.period:.1f} % of a {a.period * 1e3:.0f} ms period')
-    print(f'speed-up PairEncoder / baseline: {base.mean() / fast.mean():.2f}x')
+    print(f'speed-up PairEncoder / baseline: {base.mean() / fast.mean():.2f}x; channels-last / '
+          f'default layout time: {fast.mean() / flat.mean():.2f}')
 
     rate0, lat0, miss0 = _paced(enc, pairs, a.seconds, a.period)
     trainer = OnlineTrainer(model, enc.lock, OnlineConfig()).start()

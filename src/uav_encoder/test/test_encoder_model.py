@@ -101,6 +101,27 @@ def test_pair_encoder_matches_model_and_reuses_buffers():
     np.testing.assert_allclose(enc.encode(mono, mono)[0][0], ref_codes[0], rtol=1e-5, atol=1e-6)
 
 
+def test_pair_encoder_channels_last_matches_the_default_layout_and_converts_in_place():
+    """The default (channels-last) PairEncoder gives the default layout's codes and losses to
+    float32 rounding (relative 2e-6) on the shipped checkpoint, and converts the model it wraps
+    (the online trainer's) in place."""
+    import copy
+    from uav_encoder.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+    model = load_checkpoint(DEFAULT_CHECKPOINT)[0]
+    plain = PairEncoder(copy.deepcopy(model), channels_last=False)
+    fast = PairEncoder(model)
+    assert model.decoder[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert plain.model.decoder[0].weight.is_contiguous()
+    assert not plain.model.decoder[0].weight.is_contiguous(memory_format=torch.channels_last)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        front, floor = synthetic_pair(rng)
+        codes, losses = (x.copy() for x in plain.encode(front, floor))
+        codes2, losses2 = fast.encode(front, floor)
+        np.testing.assert_allclose(codes2, codes, rtol=2e-6, atol=1e-6)
+        np.testing.assert_allclose(losses2, losses, rtol=2e-6, atol=1e-7)
+
+
 def test_pair_encoder_rejects_bad_images():
     enc = PairEncoder(ConvAutoencoder())
     good = np.zeros((64, 64, 3), np.uint8)

@@ -1,8 +1,8 @@
 """Hot-path inference: one front/floor image pair -> two codes and two reconstruction losses.
 
 :class:`PairEncoder` preallocates every buffer (grayscale bytes, the input tensor, the outputs)
-and runs the model (channels-last) under ``torch.inference_mode()``; the returned arrays are
-its own buffers, overwritten by the next call (copy them if you keep them). Pure
+and runs the model (channels-last by default) under ``torch.inference_mode()``; the returned
+arrays are its own buffers, overwritten by the next call (copy them if you keep them). Pure
 torch/numpy/cv2, no rclpy.
 """
 import threading
@@ -17,23 +17,29 @@ from uav_encoder.model import ConvAutoencoder
 class PairEncoder:
     """Encode a (front, floor) image pair with one shared autoencoder."""
 
-    def __init__(self, model: ConvAutoencoder, lock: threading.Lock = None):
+    def __init__(self, model: ConvAutoencoder, lock: threading.Lock = None,
+                 channels_last: bool = True):
         """Wrap ``model`` (put in eval mode).
 
         ``lock`` guards the weights against a concurrent update (the online trainer copies new
         weights in under the same lock); a fresh one is made when None.
+
+        ``channels_last``: convert ``model`` **in place** to the channels-last memory format
+        and feed it channels-last input: the decoder's transposed convolutions, most of the
+        cost, run 0.70-0.88x the time on CPU (``scripts/bench_encoder.py``), codes equal to the
+        default layout's to float32 rounding (relative 2e-6). In place because the online
+        trainer copies its weights into this same model (and trains a copy of it, so
+        channels-last too).
         """
-        # channels-last weights and input: the transposed convolutions of the decoder, most of
-        # the cost, run ~20 % faster on CPU (codes within 2e-6 of the default layout). In place:
-        # the online trainer copies its weights into this same model.
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        fmt = torch.channels_last if channels_last else torch.contiguous_format
+        self.model = model.eval().to(memory_format=fmt)
         self.config = model.config
         self.lock = lock if lock is not None else threading.Lock()
         s = self.config.image_size
         self._gray = np.empty((2, s, s), dtype=np.uint8)
         self._gray_t = torch.from_numpy(self._gray)
         self._input = torch.empty((2, 1, s, s), dtype=torch.float32).contiguous(
-            memory_format=torch.channels_last)
+            memory_format=fmt)
         self._codes = np.empty((2, self.config.code_length), dtype=np.float32)
         self._losses = np.empty(2, dtype=np.float32)
         self._codes_t = torch.from_numpy(self._codes)
