@@ -13,8 +13,9 @@ steps it lasted, the largest horizontal drift).
 ``--search N``: for each failed start, is a recovery there at all? A seeded cross-entropy
 search (N iterations of 96 samples, 12 elites) over the first ``--horizon`` PWM commands, the
 PID baseline flying on after them (it runs from step 0, so its integrators have seen the
-open-loop steps; ``--max-pwm`` caps the searched commands only), scored on the first 80 steps (a terminal state costs
-1000 - 10 x the steps flown, a survivor its final distance from the start). The best sequence
+open-loop steps; ``--max-pwm`` caps the searched commands only), scored on the first 80 steps
+(a terminal state costs 1000 - 10 x the steps flown, a survivor its final distance from the
+start). The best sequence
 is then flown for the task's whole episode (250 steps): a start counts as recoverable only if
 that episode survives. Prints one line per searched start and ``recoverable: X of Y``. An
 existence check in the real simulator (an open-loop plan that knows the start), not a
