@@ -324,14 +324,14 @@ def main():
         graphs = {'SC0': 'sim + recorder', 'SC1': 'sim (rangers) + recorder',
                   'SC2': 'sim (rangers, 2 cameras) + encoder node + recorder',
                   'SC3': 'sim (rangers, people) + recorder'}
+        names = ('trainer', 'sim_node', 'encoder_node', 'recorder')
         for stage in args.stages:
             rate, n, wall, mb, cpu = bench_stage(stage, args.seconds)
-            names = ('trainer', 'sim_node', 'encoder_node', 'recorder')
             parts = [cpu.get(name, 0.0) for name in names]
             total = sum(cpu.values())
             print(f'| {stage} | {graphs[stage]} | {rate:.1f} | {n} in {wall:.0f} s | '
                   f'{mb:.1f} | {" / ".join(f"{v:.1f}" for v in parts)} ({total:.1f}; '
-                  f'{os.cpu_count() * 1000 / total:.0f}) |', flush=True)
+                  f'{cores * 1000 / total:.0f}) |', flush=True)
         return
     if args.fleet:
         print(f'# bench_agent --fleet on {os.cpu_count()} CPUs, torch {torch.__version__}, '

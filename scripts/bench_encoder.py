@@ -90,12 +90,11 @@ def main():
           f'1 thread; {len(pairs)} {"pairs of " + a.data if a.data else "synthetic pairs"}; '
           f'checkpoint {a.checkpoint} (code {meta["code_size"]}x{meta["code_size"]})')
 
-    plain_model = copy.deepcopy(model)      # default layout: the naive baseline's and
-    plain = PairEncoder(copy.deepcopy(model), channels_last=False)   # the layout baseline
-    enc = PairEncoder(model)                 # channels-last (converts ``model`` in place)
-    for fn in (enc.encode, plain.encode, lambda f, g: _naive(plain_model, f, g)):
+    plain = PairEncoder(copy.deepcopy(model), channels_last=False)   # default layout: the
+    enc = PairEncoder(model)        # baselines' model; channels-last (converts ``model``)
+    for fn in (enc.encode, plain.encode, lambda f, g: _naive(plain.model, f, g)):
         _latencies(fn, pairs, 200)  # warm-up
-    base = _latencies(lambda f, g: _naive(plain_model, f, g), pairs, a.calls)
+    base = _latencies(lambda f, g: _naive(plain.model, f, g), pairs, a.calls)
     flat = _latencies(plain.encode, pairs, a.calls)
     fast = _latencies(enc.encode, pairs, a.calls)
     for name, lat in (('naive baseline', base), ('PairEncoder, default layout', flat),

@@ -26,7 +26,7 @@ class PairEncoder:
 
         ``channels_last``: convert ``model`` **in place** to the channels-last memory format
         and feed it channels-last input: the decoder's transposed convolutions, most of the
-        cost, run 0.70-0.88x the time on CPU (``scripts/bench_encoder.py``), codes equal to the
+        cost, run in 0.82 of the time on CPU (``scripts/bench_encoder.py``), codes equal to the
         default layout's to float32 rounding (relative 2e-6). In place because the online
         trainer copies its weights into this same model (and trains a copy of it, so
         channels-last too).
