@@ -314,6 +314,105 @@ def test_anchor_holds_the_actor_near_the_start_and_survives_a_resume(tmp_path):
     assert drift[1000.0] < 0.25 * drift[0.0], drift
 
 
+def _level(obs, height=1.0):
+    """Set ``obs``'s rotation to level and its altitude to ``height`` (env scale 0.2)."""
+    from uav_agent.observation import SLICES
+    obs[:, SLICES['UAV_Rotation_Matrix']] = torch.eye(3).flatten()
+    obs[:, SLICES['UAV_Position_Env'].stop - 1] = 0.2 * height
+    return obs
+
+
+def _ranger_batch(proximity, seed):
+    """A random batch, level at 1 m, whose eight horizontal rangers all read ``proximity``."""
+    from uav_agent.observation import AROUND_RANGERS
+    obs, act, rew, nxt, term = _batch(seed=seed)
+    cols = list(AROUND_RANGERS)
+    for o in (obs, nxt):
+        _level(o)
+        o[:, cols] = proximity
+    return obs, act, rew, nxt, term
+
+
+def test_obstacle_proximity_reads_obstacles_not_the_floor():
+    """Real rangers (PyBullet): tilted up to 46 deg at 0.8 m in the empty SC1 arena the horizontal
+    rangers see the floor, yet the obstacle proximity stays ~0; level 0.75 m in front of
+    SC2's pipe_3 it reads the pipe."""
+    from uav_agent.observation import AROUND_RANGERS, ObservationBuilder
+    from uav_agent.obstacles import ranger_gate
+    from uav_agent.learner import make_pwm_map
+    from uav_agent.session import make_world
+    from uav_sim.world import StartState
+    cfg = _sc1_config()
+    pwm = make_pwm_map(cfg)
+
+    def obs_at(scenario, position, rpy):
+        c = dataclasses.replace(cfg, scenario=scenario)
+        world = make_world(c)
+        world.reset(seed=0)
+        s = world.reset(start=StartState(position=np.array(position), rpy=np.array(rpy),
+                                         linear_velocity=np.zeros(3),
+                                         angular_velocity=np.zeros(3)),
+                        target=np.array([0.0, 0.0, 1.0]))
+        world.close()
+        b = ObservationBuilder(cfg.observation, pwm)
+        b.reset(s)
+        return torch.from_numpy(b.build(s))[None].float()
+
+    gate = ranger_gate(cfg.airframe, cfg.observation.env_position_scale)
+
+    def near(o):
+        return gate(o).item()
+    for rpy in ([0.6, 0.0, 0.0], [0.0, -0.6, 0.4], [0.4, 0.4, 2.0], [0.0, 0.8, -1.0]):
+        tilted = obs_at('SC1', [0.0, 0.0, 0.8], rpy)
+        assert tilted[0, list(AROUND_RANGERS)].max() > 0.2      # the floor is in range ...
+        assert near(tilted) < 0.05, (rpy, near(tilted))        # ... and read as floor
+    level = obs_at('SC1', [0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    assert level[0, list(AROUND_RANGERS)].max() == 0 and near(level) == 0
+    pipe = obs_at('SC2', [0.7 - 0.75, 2.9, 1.2], [0.0, 0.0, 0.0])
+    assert near(pipe) > 0.5, near(pipe)
+
+
+def test_anchor_release_frees_the_actor_only_near_obstacles():
+    """sac.anchor_release: the anchor's factor is 1 with nothing in range, falls linearly with
+    the largest horizontal proximity and is 0 from ``anchor_release`` on; trained on batches
+    with an obstacle near, the actor drifts from its start as freely as with no anchor, and
+    far from obstacles the anchor holds it; the config refuses it without rangers."""
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.learner import Learner
+    from uav_agent.observation import AROUND_RANGERS, SLICES
+    cfg = _sc1_config()
+    drift = {}
+    for w, release, prox in ((0.0, 0.0, 0.8), (1000.0, 0.5, 0.8), (1000.0, 0.5, 0.0)):
+        c = dataclasses.replace(cfg, sac=dataclasses.replace(
+            cfg.sac, anchor_weight=w, anchor_release=release, actor_delay_updates=0, lr=1e-3))
+        lr = Learner(c)
+        lr.start_from('sc0')
+        start = _start_actor([p.detach().clone() for p in lr.sac.actor.parameters()], lr)
+        if w:
+            obs = _level(torch.zeros(5, 54))
+            obs[:, AROUND_RANGERS[3]] = torch.tensor([0.05, 0.15, 0.3, 0.55, 0.95])
+            obs[:, SLICES['UAV_Ultrasonic_Sensors'].start] = 1.0   # top and bottom: not gating
+            gate = lr.sac.anchor_gate(obs)
+            assert torch.allclose(gate, torch.tensor([1.0, 0.8, 0.5, 0.0, 0.0])), gate
+        for i in range(30):
+            lr.sac.update(_ranger_batch(prox, seed=i))
+        test = _ranger_batch(prox, seed=99)[0]
+        with torch.no_grad():
+            drift[(w, prox)] = (lr.sac.actor(test) - start(test)).abs().mean().item()
+    free, near, far = drift[(0.0, 0.8)], drift[(1000.0, 0.8)], drift[(1000.0, 0.0)]
+    assert near > 0.5 * free and far < 0.25 * free, drift
+    data = yaml.safe_load(SC1_CONFIG.read_text())
+    data['sac']['anchor_release'] = 0.5
+    agent_config_from_dict(data)                       # SC1 has the rangers: accepted
+    data['observation']['stage'] = 'SC0'
+    with pytest.raises(AgentConfigError, match='anchor_release needs the rangers'):
+        agent_config_from_dict(data)
+    data['sac']['anchor_release'] = 1.5
+    with pytest.raises(AgentConfigError, match='anchor_release must be in'):
+        agent_config_from_dict(data)
+
+
 def _start_actor(params, learner):
     import copy
     actor = copy.deepcopy(learner.sac.actor)

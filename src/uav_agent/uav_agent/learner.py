@@ -38,6 +38,14 @@ def make_task(config: AgentConfig, pwm_map: PwmMap):
     return Task(config.task, builder)
 
 
+def _obstacle_gate(config: AgentConfig):
+    """Obstacle proximity of the anchor's gate (``sac.anchor_release``), None when off."""
+    if config.sac.anchor_release == 0:
+        return None
+    from uav_agent.obstacles import ranger_gate
+    return ranger_gate(config.airframe, config.observation.env_position_scale)
+
+
 class Learner:
     """SAC learner with its replay buffer, RNGs and counters."""
 
@@ -51,7 +59,7 @@ class Learner:
             self.torch_gen.manual_seed(int(seed))
         else:
             self.torch_gen.seed()
-        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen)
+        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen, _obstacle_gate(config))
         self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
                                    np.random.default_rng(self.np_rng.integers(2 ** 63)))
         self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)

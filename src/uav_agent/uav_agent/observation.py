@@ -80,6 +80,9 @@ STAGES = {
     'SC3': _BASE + ('UAV_Ultrasonic_Sensors', 'UAV_Global_Limit', 'UAV_Travelled_Path',
                     'UAV_Position_Env'),
 }
+#: columns of the eight horizontal rangers (range_around_000..315, after top and bottom)
+AROUND_RANGERS = tuple(range(SLICES['UAV_Ultrasonic_Sensors'].start + 2,
+                             SLICES['UAV_Ultrasonic_Sensors'].stop))
 #: groups that need camera images (and the encoder)
 IMAGE_GROUPS = frozenset(_IMAGES)
 

@@ -89,6 +89,13 @@ class SACConfig:
     deterministic actor the run started from (``Learner.start_from``; a frozen copy, saved
     with the trainer state): a stage keeps what the previous stage learnt where the new
     critic has nothing better to say, and moves where its gradient is strong."""
+    anchor_release: float = 0.0
+    """0 = off. p in (0, 1]: the anchor holds only away from obstacles. Its weight on a
+    sample falls linearly from ``anchor_weight`` where the eight horizontal rangers see
+    nothing but the floor (obstacle proximity 0, uav_agent.obstacles) to 0 where the
+    obstacle proximity reaches p (an obstacle within (1 - p) x 3 m): a stage that switches
+    the rangers on keeps the previous stage's flight in free space and lets the critic move
+    the actor near obstacles. Needs the rangers (as proximity) and ``UAV_Position_Env``."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -118,6 +125,9 @@ class SACConfig:
             raise AgentConfigError(f"sac.variant: {self.variant!r} is not 'modern' or 'thesis'")
         if not self.anchor_weight >= 0:
             raise AgentConfigError(f'sac.anchor_weight must be >= 0, got {self.anchor_weight}')
+        if not 0.0 <= self.anchor_release <= 1.0:
+            raise AgentConfigError(f'sac.anchor_release must be in [0, 1], got '
+                                   f'{self.anchor_release}')
         for key in ('lr', 'alpha'):
             if not getattr(self, key) > 0:
                 raise AgentConfigError(f'sac.{key} must be > 0, got {getattr(self, key)}')
@@ -313,9 +323,18 @@ def _polyak(target, source, tau):
 class SAC:
     """The learner: networks, optimisers, temperature, ``act`` and ``update``."""
 
-    def __init__(self, config: SACConfig, obs_dim, act_dim, generator: torch.Generator):
-        """Build every network from ``generator`` (seeded by the caller)."""
+    def __init__(self, config: SACConfig, obs_dim, act_dim, generator: torch.Generator,
+                 obstacle_proximity=None):
+        """Build every network from ``generator`` (seeded by the caller).
+
+        ``obstacle_proximity``: obs (B, obs_dim) -> (B,) in [0, 1], how near an obstacle is
+        (:func:`uav_agent.obstacles.obstacle_proximity`); it gates the anchor
+        (``anchor_release``) and is required when that is on.
+        """
+        if config.anchor_release > 0 and config.anchor_weight > 0 and obstacle_proximity is None:
+            raise AgentConfigError('sac.anchor_release needs an obstacle proximity')
         self.config = config
+        self._near = obstacle_proximity if config.anchor_release > 0 else None
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = generator
         c = config
@@ -366,6 +385,14 @@ class SAC:
     def alpha(self):
         """Current temperature (float)."""
         return float(self.log_alpha.detach().exp())
+
+    def anchor_gate(self, obs):
+        """Per-sample factor (B,) of the anchor's weight.
+
+        1 far from obstacles, falling linearly to 0 where the obstacle proximity reaches
+        ``anchor_release``.
+        """
+        return (1.0 - self._near(obs) / self.config.anchor_release).clamp(0.0, 1.0)
 
     def set_anchor(self):
         """Freeze the current actor as the anchor of ``anchor_weight`` (no-op when off)."""
@@ -454,7 +481,10 @@ class SAC:
             if self.anchor is not None:
                 with torch.no_grad():
                     a0 = self.anchor(obs)
-                anchor = (mean - a0).pow(2).sum(-1).mean()
+                anchor = (mean - a0).pow(2).sum(-1)
+                if self._near is not None:
+                    anchor = anchor * self.anchor_gate(obs)
+                anchor = anchor.mean()
                 actor_loss = actor_loss + c.anchor_weight * anchor
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
             self.q.requires_grad_(True)
