@@ -333,43 +333,60 @@ def _ranger_batch(proximity, seed):
     return obs, act, rew, nxt, term
 
 
-def test_obstacle_proximity_reads_obstacles_not_the_floor():
-    """Real rangers (PyBullet): tilted up to 46 deg at 0.8 m in the empty SC1 arena the horizontal
-    rangers see the floor, yet the obstacle proximity stays ~0; level 0.75 m in front of
-    SC2's pipe_3 it reads the pipe."""
-    from uav_agent.observation import AROUND_RANGERS, ObservationBuilder
-    from uav_agent.obstacles import ranger_gate
+def test_ranger_floor_reads_obstacles_not_the_floor_and_removes_them():
+    """Real rangers (PyBullet): tilted up to 46 deg at 0.8 m in the empty SC1 arena the
+    horizontal rangers see the floor, yet the obstacle proximity stays ~0; level 0.75 m in
+    front of SC2's pipe_3 it reads the pipe; and at poses near SC2's pipes and above its box,
+    the SC2 observation with the obstacles removed reads the rangers as the same pose in the
+    empty SC1 arena does."""
+    from uav_agent.observation import AROUND_RANGERS, ObservationBuilder, SLICES
+    from uav_agent.obstacles import FLOOR_MARGIN, ranger_floor
     from uav_agent.learner import make_pwm_map
     from uav_agent.session import make_world
     from uav_sim.world import StartState
     cfg = _sc1_config()
     pwm = make_pwm_map(cfg)
+    worlds = {sc: make_world(dataclasses.replace(cfg, scenario=sc)) for sc in ('SC1', 'SC2')}
 
     def obs_at(scenario, position, rpy):
-        c = dataclasses.replace(cfg, scenario=scenario)
-        world = make_world(c)
+        world = worlds[scenario]
         world.reset(seed=0)
         s = world.reset(start=StartState(position=np.array(position), rpy=np.array(rpy),
                                          linear_velocity=np.zeros(3),
                                          angular_velocity=np.zeros(3)),
                         target=np.array([0.0, 0.0, 1.0]))
-        world.close()
         b = ObservationBuilder(cfg.observation, pwm)
         b.reset(s)
         return torch.from_numpy(b.build(s))[None].float()
 
-    gate = ranger_gate(cfg.airframe, cfg.observation.env_position_scale)
-
-    def near(o):
-        return gate(o).item()
-    for rpy in ([0.6, 0.0, 0.0], [0.0, -0.6, 0.4], [0.4, 0.4, 2.0], [0.0, 0.8, -1.0]):
-        tilted = obs_at('SC1', [0.0, 0.0, 0.8], rpy)
-        assert tilted[0, list(AROUND_RANGERS)].max() > 0.2      # the floor is in range ...
-        assert near(tilted) < 0.05, (rpy, near(tilted))        # ... and read as floor
-    level = obs_at('SC1', [0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
-    assert level[0, list(AROUND_RANGERS)].max() == 0 and near(level) == 0
-    pipe = obs_at('SC2', [0.7 - 0.75, 2.9, 1.2], [0.0, 0.0, 0.0])
-    assert near(pipe) > 0.5, near(pipe)
+    floor = ranger_floor(cfg.airframe, cfg.observation.env_position_scale)
+    try:
+        for rpy in ([0.6, 0.0, 0.0], [0.0, -0.6, 0.4], [0.4, 0.4, 2.0], [0.0, 0.8, -1.0]):
+            tilted = obs_at('SC1', [0.0, 0.0, 0.8], rpy)
+            assert tilted[0, list(AROUND_RANGERS)].max() > 0.2      # the floor is in range
+            near = floor.obstacle_proximity(tilted).item()
+            assert near < 0.05, (rpy, near)                        # ... and read as floor
+            assert torch.equal(floor.without_obstacles(tilted), tilted)
+        level = obs_at('SC1', [0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+        assert level[0, list(AROUND_RANGERS)].max() == 0
+        assert floor.obstacle_proximity(level).item() == 0
+        ahead = obs_at('SC2', [0.7 - 0.75, 2.9, 1.2], [0.0, 0.0, 0.0])
+        assert floor.obstacle_proximity(ahead).item() > 0.5
+        rangers = SLICES['UAV_Ultrasonic_Sensors']
+        poses = [([0.7 - 0.75, 2.9, 1.2], [0.0, 0.0, 0.0]),     # pipe_3 ahead
+                 ([0.7 + 0.6, 2.9, 0.9], [0.3, -0.2, 0.7]),      # beside it, tilted
+                 ([1.0, -1.3, 1.6], [0.0, 0.0, 0.2]),            # above box_1
+                 ([0.0, 4.6, 1.5], [0.0, 0.2, 0.0])]             # below pipe_2
+        for position, rpy in poses:
+            with_pipes = obs_at('SC2', position, rpy)
+            empty = obs_at('SC1', position, rpy)
+            assert (with_pipes[0, rangers] - empty[0, rangers]).abs().max() > 0.2
+            removed = floor.without_obstacles(with_pipes)[0, rangers]
+            assert (removed - empty[0, rangers]).abs().max() <= FLOOR_MARGIN + 0.02, (
+                position, removed, empty[0, rangers])
+    finally:
+        for world in worlds.values():
+            world.close()
 
 
 def test_anchor_release_frees_the_actor_only_near_obstacles():
@@ -406,11 +423,41 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
     data['sac']['anchor_release'] = 0.5
     agent_config_from_dict(data)                       # SC1 has the rangers: accepted
     data['observation']['stage'] = 'SC0'
-    with pytest.raises(AgentConfigError, match='anchor_release needs the rangers'):
+    with pytest.raises(AgentConfigError, match='anchor_free_space need the rangers'):
         agent_config_from_dict(data)
     data['sac']['anchor_release'] = 1.5
     with pytest.raises(AgentConfigError, match='anchor_release must be in'):
         agent_config_from_dict(data)
+
+
+def test_anchor_free_space_holds_the_obstacle_free_state_and_frees_the_rest():
+    """sac.anchor_free_space: trained on batches whose horizontal rangers see an obstacle, the
+    actor stays near its start on the same states with the obstacle removed (the anchor
+    compares there) and moves on the states as seen, through the weights of the rangers'
+    inputs, several times more than the plain anchor lets it."""
+    from uav_agent.learner import Learner
+    from uav_agent.observation import AROUND_RANGERS
+    from uav_agent.obstacles import ranger_floor
+    cfg = _sc1_config()
+    drift = {}
+    for free_space in (False, True):
+        c = dataclasses.replace(cfg, sac=dataclasses.replace(
+            cfg.sac, anchor_weight=1000.0, anchor_free_space=free_space,
+            actor_delay_updates=0, lr=1e-3))
+        lr = Learner(c)
+        lr.start_from('sc0')
+        start = _start_actor([p.detach().clone() for p in lr.sac.actor.parameters()], lr)
+        assert lr.sac.actor.trunk[0].weight[:, list(AROUND_RANGERS)].abs().max() == 0
+        for i in range(60):
+            lr.sac.update(_ranger_batch(0.8, seed=i))
+        seen = _ranger_batch(0.8, seed=99)[0]
+        removed = ranger_floor(c.airframe, 0.2).without_obstacles(seen)
+        assert removed[:, list(AROUND_RANGERS)].abs().max() == 0   # level at 1 m: no floor
+        with torch.no_grad():
+            drift[free_space] = ((lr.sac.actor(seen) - start(seen)).abs().mean().item(),
+                                 (lr.sac.actor(removed) - start(removed)).abs().mean().item())
+    (plain_seen, _), (free_seen, free_removed) = drift[False], drift[True]
+    assert free_seen > 4 * plain_seen and free_seen > 4 * free_removed, drift
 
 
 def _start_actor(params, learner):

@@ -38,12 +38,12 @@ def make_task(config: AgentConfig, pwm_map: PwmMap):
     return Task(config.task, builder)
 
 
-def _obstacle_gate(config: AgentConfig):
-    """Obstacle proximity of the anchor's gate (``sac.anchor_release``), None when off."""
-    if config.sac.anchor_release == 0:
+def _ranger_floor(config: AgentConfig):
+    """Return the rangers' floor model of ``sac.anchor_release`` / ``anchor_free_space``."""
+    if config.sac.anchor_release == 0 and not config.sac.anchor_free_space:
         return None
-    from uav_agent.obstacles import ranger_gate
-    return ranger_gate(config.airframe, config.observation.env_position_scale)
+    from uav_agent.obstacles import ranger_floor
+    return ranger_floor(config.airframe, config.observation.env_position_scale)
 
 
 class Learner:
@@ -59,7 +59,7 @@ class Learner:
             self.torch_gen.manual_seed(int(seed))
         else:
             self.torch_gen.seed()
-        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen, _obstacle_gate(config))
+        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen, _ranger_floor(config))
         self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
                                    np.random.default_rng(self.np_rng.integers(2 ** 63)))
         self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)

@@ -1,72 +1,85 @@
-"""How near an obstacle is, from an observation batch alone (torch, no rclpy).
+"""What the rangers would read without obstacles, from an observation batch alone (torch).
 
-The eight horizontal rangers also see the floor when the vehicle tilts or flies low: a 30 deg
-cone pitched down by e reaches the floor at ``z / sin(e + fov / 2)``. :func:`obstacle_proximity`
-subtracts the proximity the floor explains (from the rotation matrix and the altitude in the
-observation) from each ranger's reading, so it reads ~0 in an empty arena at any attitude and
-rises towards 1 only near something standing on the floor. Used to gate the anchor of a stage
-fine-tuning (``sac.anchor_release``); training-side only, the actor never sees it.
+The rangers also see the floor: a cone of full angle ``fov`` whose axis points e below the
+horizon reaches the floor at ``h / sin(e + fov / 2)`` (h the ranger's altitude; straight down
+at most). :class:`RangerFloor` predicts that reading from the rotation matrix and the altitude
+in the observation (``UAV_Position_Env``); a ranger that reads nearer than the floor (by more
+than :data:`FLOOR_MARGIN`) sees an obstacle. From that:
+
+- :meth:`RangerFloor.obstacle_proximity`: how near an obstacle is (the gate of
+  ``sac.anchor_release``), ~0 in an empty arena at any attitude;
+- :meth:`RangerFloor.without_obstacles`: the observation with each such reading replaced by
+  the floor's, the state as it would read with the obstacles removed (where
+  ``sac.anchor_free_space`` compares the actor with its start).
+
+Training-side only: the actor never sees these. No rclpy.
 """
+import math
+
 import torch
 
 from uav_agent.observation import AROUND_RANGERS, RANGE_MAX, SLICES
 
-#: rows of R (base_link -> world) in the observation: its third row gives world z of body axes
 _R = SLICES['UAV_Rotation_Matrix']
 _ENV = SLICES['UAV_Position_Env']
-_FLOOR_MARGIN = 0.05
-"""Proximity above the floor's that is still counted as floor (the cone's rays do not reach
+_RANGERS = SLICES['UAV_Ultrasonic_Sensors']
+_AROUND = [i - _RANGERS.start for i in AROUND_RANGERS]
+FLOOR_MARGIN = 0.05
+"""Proximity above the floor's that still counts as floor (the cone's rays do not reach
 exactly its lowest edge)."""
 
 
-def _around_axes():
-    angles = torch.arange(8, dtype=torch.float32) * (torch.pi / 4)
-    return torch.cos(angles), torch.sin(angles)
+class RangerFloor:
+    """The floor as the ten rangers of one airframe see it (proximity encoding)."""
+
+    def __init__(self, axes, offsets, fov, env_position_scale):
+        """Keep the geometry.
+
+        ``axes`` (10, 3) unit ranger axes [base_link] and ``offsets`` (10,) distance of each
+        origin from base_link along its axis [m] (uav_sim.sensors); ``fov`` full cone angle
+        [rad]; ``env_position_scale`` of the observation config.
+        """
+        self.axes = torch.as_tensor(axes, dtype=torch.float32)
+        self.offsets = torch.as_tensor(offsets, dtype=torch.float32)
+        self.fov = float(fov)
+        self.env_position_scale = float(env_position_scale)
+
+    def floor(self, obs):
+        """Proximity (B, 10) each ranger reads from the floor alone (0 = out of range)."""
+        r_z = obs[:, _R.start + 6:_R.start + 9]                      # third row of R
+        axis_z = (r_z @ self.axes.T).clamp(-1.0, 1.0)                # world z of each axis
+        down = (self.fov / 2 - torch.asin(axis_z)).clamp(max=math.pi / 2)
+        base = obs[:, _ENV.stop - 1:_ENV.stop] / self.env_position_scale
+        height = (base + self.offsets * axis_z).clamp(min=0.0)       # each origin's altitude
+        reach = height / torch.sin(down).clamp(min=1e-6)
+        prox = (1.0 - reach / RANGE_MAX).clamp(min=0.0)
+        return torch.where(down > 0, prox, torch.zeros_like(prox))
+
+    def _excess(self, obs, floor):
+        return obs[:, _RANGERS] - floor - FLOOR_MARGIN
+
+    def obstacle_proximity(self, obs):
+        """Largest horizontal ranger proximity the floor does not explain (B,), in [0, 1]."""
+        excess = self._excess(obs, self.floor(obs))[:, _AROUND]
+        return excess.max(-1).values.clamp(0.0, 1.0)
+
+    def without_obstacles(self, obs):
+        """Return a copy of ``obs`` whose rangers read the floor where they saw an obstacle."""
+        floor = self.floor(obs)
+        rangers = obs[:, _RANGERS]
+        out = obs.clone()
+        out[:, _RANGERS] = torch.where(self._excess(obs, floor) > 0, floor, rangers)
+        return out
 
 
-_COS, _SIN = _around_axes()
+def ranger_floor(airframe, env_position_scale):
+    """Return the :class:`RangerFloor` of an airframe's rangers.
 
-
-def floor_proximity(obs, env_position_scale, fov, offsets):
-    """Proximity (B, 8) each horizontal ranger reads from the floor alone (0 = out of range).
-
-    ``obs`` (B, 54) with the rotation matrix and ``UAV_Position_Env`` enabled;
-    ``env_position_scale`` of the observation config; ``fov`` the rangers' full cone [rad];
-    ``offsets`` (8,) how far each ranger's origin sits from base_link along its axis [m]
-    (uav_sim.sensors.ranger_origins).
+    The simulator's geometry: uav_sim's ranger axes and default cone, the airframe's hull.
     """
-    r20, r21 = obs[:, _R.start + 6:_R.start + 7], obs[:, _R.start + 7:_R.start + 8]
-    axis_z = (r20 * _COS + r21 * _SIN).clamp(-1.0, 1.0)          # world z of each axis
-    down = -(torch.asin(axis_z) - fov / 2)                         # lowest ray's depression
-    base = obs[:, _ENV.stop - 1:_ENV.stop] / env_position_scale
-    height = (base + offsets * axis_z).clamp(min=0.0)             # each origin's altitude
-    reach = height / torch.sin(down).clamp(min=1e-6)
-    floor = (1.0 - reach / RANGE_MAX).clamp(min=0.0)
-    return torch.where(down > 0, floor, torch.zeros_like(floor))
-
-
-def obstacle_proximity(obs, env_position_scale, fov, offsets):
-    """Largest horizontal ranger proximity not explained by the floor (B,), in [0, 1].
-
-    Arguments as :func:`floor_proximity`.
-    """
-    cols = list(AROUND_RANGERS)
-    excess = obs[:, cols] - floor_proximity(obs, env_position_scale, fov, offsets) - \
-        _FLOOR_MARGIN
-    return excess.max(-1).values.clamp(0.0, 1.0)
-
-
-def ranger_gate(airframe, env_position_scale):
-    """Return :func:`obstacle_proximity` for an airframe's rangers (obs -> (B,)).
-
-    The simulator's ranger geometry: uav_sim's default cone and the airframe's hull.
-    """
-    import functools
     from uav_sim.airframe import load_airframe
-    from uav_sim.sensors import ranger_origins
+    from uav_sim.sensors import ranger_axes, ranger_origins
     from uav_sim.world import WorldConfig
-    hull = load_airframe(airframe).hull_half_extents
-    offsets = torch.as_tensor(
-        (ranger_origins(hull)[2:] ** 2).sum(-1) ** 0.5, dtype=torch.float32)
-    return functools.partial(obstacle_proximity, env_position_scale=env_position_scale,
-                             fov=WorldConfig.ranger_fov, offsets=offsets)
+    origins = ranger_origins(load_airframe(airframe).hull_half_extents)
+    return RangerFloor(ranger_axes(), (origins ** 2).sum(-1) ** 0.5, WorldConfig.ranger_fov,
+                       env_position_scale)

@@ -95,7 +95,14 @@ class SACConfig:
     nothing but the floor (obstacle proximity 0, uav_agent.obstacles) to 0 where the
     obstacle proximity reaches p (an obstacle within (1 - p) x 3 m): a stage that switches
     the rangers on keeps the previous stage's flight in free space and lets the critic move
-    the actor near obstacles. Needs the rangers (as proximity) and ``UAV_Position_Env``."""
+    the actor near obstacles. Needs the rangers (as proximity) and ``UAV_Position_Env``.
+    Measured: it does not keep the previous stage (README, SC2)."""
+    anchor_free_space: bool = False
+    """Compare the actor with its start on the state with the obstacles removed: the anchor
+    term is w * ||tanh(mu(s~)) - a_0(s~)||^2, s~ = s with every ranger that reads nearer than
+    the floor set to the floor's reading (uav_agent.obstacles). The flight the start actor
+    knew is held at every state; what the actor does beyond it where the rangers see an
+    obstacle, pi(s) - pi(s~), is free to learn. Needs what ``anchor_release`` needs."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -324,17 +331,19 @@ class SAC:
     """The learner: networks, optimisers, temperature, ``act`` and ``update``."""
 
     def __init__(self, config: SACConfig, obs_dim, act_dim, generator: torch.Generator,
-                 obstacle_proximity=None):
+                 rangers=None):
         """Build every network from ``generator`` (seeded by the caller).
 
-        ``obstacle_proximity``: obs (B, obs_dim) -> (B,) in [0, 1], how near an obstacle is
-        (:func:`uav_agent.obstacles.obstacle_proximity`); it gates the anchor
-        (``anchor_release``) and is required when that is on.
+        ``rangers``: a :class:`uav_agent.obstacles.RangerFloor` (what the rangers read without
+        obstacles), required by ``anchor_release`` and ``anchor_free_space``.
         """
-        if config.anchor_release > 0 and config.anchor_weight > 0 and obstacle_proximity is None:
-            raise AgentConfigError('sac.anchor_release needs an obstacle proximity')
+        uses = config.anchor_weight > 0 and (config.anchor_release > 0 or
+                                             config.anchor_free_space)
+        if uses and rangers is None:
+            raise AgentConfigError('sac.anchor_release / anchor_free_space need the rangers\' '
+                                   'floor model')
         self.config = config
-        self._near = obstacle_proximity if config.anchor_release > 0 else None
+        self._rangers = rangers if uses else None
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = generator
         c = config
@@ -392,7 +401,8 @@ class SAC:
         1 far from obstacles, falling linearly to 0 where the obstacle proximity reaches
         ``anchor_release``.
         """
-        return (1.0 - self._near(obs) / self.config.anchor_release).clamp(0.0, 1.0)
+        near = self._rangers.obstacle_proximity(obs)
+        return (1.0 - near / self.config.anchor_release).clamp(0.0, 1.0)
 
     def set_anchor(self):
         """Freeze the current actor as the anchor of ``anchor_weight`` (no-op when off)."""
@@ -479,10 +489,14 @@ class SAC:
                 actor_loss = actor_loss + smooth
             anchor = None
             if self.anchor is not None:
+                at, now = obs, mean
+                if c.anchor_free_space:
+                    at = self._rangers.without_obstacles(obs)
+                    now = self.actor(at)
                 with torch.no_grad():
-                    a0 = self.anchor(obs)
-                anchor = (mean - a0).pow(2).sum(-1)
-                if self._near is not None:
+                    a0 = self.anchor(at)
+                anchor = (now - a0).pow(2).sum(-1)
+                if c.anchor_release > 0:
                     anchor = anchor * self.anchor_gate(obs)
                 anchor = anchor.mean()
                 actor_loss = actor_loss + c.anchor_weight * anchor

@@ -403,3 +403,81 @@ def build_scene(scene, pb, cid):
         names[uid] = person.name
         people.append((uid, person, path))
     return names, people
+
+
+#: the scene every scenario extends: its bodies are the arena's fixtures
+ARENA_SCENE = 'arena'
+#: kinds of collision body (:func:`body_kind`)
+BODY_KINDS = ('obstacle', 'person', 'floor', 'arena')
+
+
+def body_kind(scene, name):
+    """Kind of the body ``name`` of ``scene`` (a ``VehicleStatus.collision_with``).
+
+    ``person`` (a walking person), ``floor`` (a plane), ``arena`` (a fixture of the arena
+    every scenario extends: corner rods, bases), ``obstacle`` (a body the scenario adds, or one
+    the scene does not name); '' for no body.
+    """
+    if not name:
+        return ''
+    if any(p.name == name for p in scene.people):
+        return 'person'
+    body = next((b for b in scene.bodies if b.name == name), None)
+    if body is not None and body.shape == 'plane':
+        return 'floor'
+    if name in _arena_names():
+        return 'arena'
+    return 'obstacle'
+
+
+def _arena_names():
+    global _ARENA_NAMES
+    if _ARENA_NAMES is None:
+        _ARENA_NAMES = frozenset(b.name for b in load_scene(ARENA_SCENE).bodies)
+    return _ARENA_NAMES
+
+
+_ARENA_NAMES = None
+
+
+def _rpy_matrix(rpy):
+    """Rotation matrix of roll-pitch-yaw (PyBullet's convention: R = Rz Ry Rx)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                              math.cos(y), math.sin(y))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def body_distance(body, points):
+    """Signed distance [m] of ``points`` (N, 3) [world] to a static body (< 0 inside), (N,).
+
+    Planes are the half-space below their top face.
+    """
+    q = (np.asarray(points, dtype=np.float64) - np.asarray(body.position)) @ \
+        _rpy_matrix(body.rpy)                                     # into the body frame
+    if body.shape == 'sphere':
+        return np.linalg.norm(q, axis=1) - body.size[0]
+    if body.shape == 'plane':
+        return q[:, 2] - body.size[2]
+    if body.shape == 'box':
+        d = np.abs(q) - np.asarray(body.size)
+    else:   # cylinder, axis along local z
+        d = np.stack([np.hypot(q[:, 0], q[:, 1]) - body.size[0],
+                      np.abs(q[:, 2]) - body.size[1] / 2], axis=1)
+    return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(d.max(axis=1), 0.0)
+
+
+def segment_clearance(scene, a, b, step=0.05):
+    """Smallest distance [m] from the segment a -> b to a static body other than the floor.
+
+    Sampled every ``step`` metres along the segment (exact at the samples; between them off
+    by at most step / 2). People are not counted (they move). inf when nothing but the floor.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    n = max(2, int(math.ceil(np.linalg.norm(b - a) / step)) + 1)
+    points = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+    dists = [body_distance(body, points).min() for body in scene.bodies
+             if body.shape != 'plane']
+    return float(min(dists)) if dists else math.inf

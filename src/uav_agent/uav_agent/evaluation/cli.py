@@ -187,7 +187,11 @@ def main(argv=None):
                                else '') + f'time limit {task.max_steps} steps'),
             'command': 'evaluate ' + ' '.join(argv if argv is not None else sys.argv[1:]),
             'wall time': f'{elapsed:.1f} s'}
-    path = report.write_report(out, summary, per, trajs, meta, figures, rep)
+    strata = None
+    if scene is not None:
+        from uav_agent.evaluation.strata import stratify
+        strata = stratify(trajs, per, scene)
+    path = report.write_report(out, summary, per, trajs, meta, figures, rep, strata=strata)
     sys.stdout.write(f'evaluate: {summary.episodes} episodes, survival '
                      f'{100 * summary.rates["survival_rate"]:.1f} %, mean distance '
                      f'{summary.mean["mean_distance"]:.3f} m, steady error '

@@ -87,6 +87,8 @@ class EpisodeTrajectory:
     """Free text naming the start (e.g. ``corner 17``)."""
     collision: Optional[np.ndarray] = None
     """Collision flag per observation, (T,) bool, or None (then taken from ``end_reason``)."""
+    collision_with: str = ''
+    """Body of the episode's first collision (``VehicleStatus.collision_with``), '' = none."""
 
     def __post_init__(self):
         """Coerce to float arrays and check shapes, lengths and finiteness."""

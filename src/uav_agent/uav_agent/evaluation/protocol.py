@@ -131,6 +131,7 @@ class TrajectoryRecorder:
         self._rpy = np.zeros((n + 1, 3))
         self._rates = np.zeros((n + 1, 3))
         self._coll = np.zeros(n + 1, dtype=bool)
+        self._with = ''
         self._pwm = np.zeros((n, 4))
         self._rew = np.zeros(n)
         self._target = np.zeros(3)
@@ -147,6 +148,8 @@ class TrajectoryRecorder:
         self._rpy[k] = quat_to_rpy(state.orientation)
         self._rates[k] = state.angular_velocity
         self._coll[k] = state.collision
+        if state.collision and not self._with:
+            self._with = str(getattr(state, 'collision_with', '') or '')
 
     def start(self, state):
         """Begin an episode at ``state`` (step 0)."""
@@ -154,6 +157,7 @@ class TrajectoryRecorder:
         self._t0 = int(state.stamp_ns)
         self._target[:] = state.target
         self.reason = EndReason.NONE
+        self._with = ''
         self._put(0, state)
 
     @property
@@ -186,7 +190,7 @@ class TrajectoryRecorder:
             angular_velocity=self._rates[:n + 1].copy(), pwm=self._pwm[:n].copy(),
             target=self._target.copy(), reward=self._rew[:n].copy(),
             end_reason=REASON_NAMES[EndReason(reason)], scenario=scenario, episode=episode,
-            label=label, collision=self._coll[:n + 1].copy())
+            label=label, collision=self._coll[:n + 1].copy(), collision_with=self._with)
 
 
 def episode_stats(traj: EpisodeTrajectory, task_config: TaskConfig, episode_id, stamp_ns=0):

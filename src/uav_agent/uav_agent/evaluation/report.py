@@ -53,11 +53,12 @@ def make_figures(trajectories, per_episode, out_dir, prefix='eval_', scene=None,
 
 
 def write_report(out_dir, summary, per_episode, trajectories, meta, figures=None,
-                 representative_index=None):
+                 representative_index=None, strata=None):
     """Write report.md, metrics.json and episodes.csv into ``out_dir``; returns report path.
 
     ``meta``: ordered dict of run facts (policy, scenario, airframe, protocol, command, ...).
-    ``figures``: {key: png path} (linked relative to the report).
+    ``figures``: {key: png path} (linked relative to the report). ``strata``: a
+    :func:`uav_agent.evaluation.strata.stratify` result (a section and a metrics.json key).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,6 +79,9 @@ def write_report(out_dir, summary, per_episode, trajectories, meta, figures=None
               f'{100 * summary.mean["path_efficiency"]:.2f} % | {summary.mean["spl"]:.3f} |', '',
               'Best path = straight line from start to end point (the thesis\' definition, '
               'Table 5.2 note); SPL uses the start-target distance.', '']
+    if strata is not None:
+        from uav_agent.evaluation.strata import strata_markdown
+        lines += strata_markdown(strata)
     lines += ['## All metrics', '', '| metric | unit | mean | std | min | max | meaning |',
               '|---|---|---|---|---|---|---|']
     for key, (desc, unit) in EPISODE_METRICS.items():
@@ -105,11 +109,14 @@ def write_report(out_dir, summary, per_episode, trajectories, meta, figures=None
     data = {'meta': {k: str(v) for k, v in meta.items()}, 'summary': summary.as_dict(),
             'episodes': [dict(label=tr.label, end_reason=tr.end_reason, **m)
                          for tr, m in zip(trajectories, per_episode)]}
+    if strata is not None:
+        data['strata'] = strata
     (out / 'metrics.json').write_text(json.dumps(data, indent=1, allow_nan=True),
                                       encoding='utf-8')
     with open(out / 'episodes.csv', 'w', newline='', encoding='utf-8') as f:
         writer = csv.writer(f)
-        writer.writerow(['label', 'end_reason'] + list(EPISODE_METRICS))
+        writer.writerow(['label', 'end_reason', 'collision_with'] + list(EPISODE_METRICS))
         for tr, m in zip(trajectories, per_episode):
-            writer.writerow([tr.label, tr.end_reason] + [m[k] for k in EPISODE_METRICS])
+            writer.writerow([tr.label, tr.end_reason, tr.collision_with] +
+                            [m[k] for k in EPISODE_METRICS])
     return str(report)

@@ -1,0 +1,79 @@
+"""Outcomes split by start distance, by a blocked or clear straight line, and collisions by kind.
+
+Pure Python (numpy + uav_sim.scene geometry, no rclpy, no PyBullet). A start is *blocked* when
+the straight line from the start to the target passes within :data:`CLEARANCE_M` of a static
+body (the scene's obstacles and the arena's rods and bases; not the floor, not the walking
+people, which move): the line an obstacle-blind controller flies.
+"""
+import math
+
+import numpy as np
+
+from uav_sim.scene import BODY_KINDS, body_kind, segment_clearance
+
+CLEARANCE_M = 0.35
+"""Distance [m] below which a straight line counts as blocked: the half-diagonal of the
+airframes' 0.452 x 0.452 m hull (0.32 m), rounded up."""
+DISTANCE_BINS_M = (0.0, 3.0, 6.0, 9.0, math.inf)
+"""Edges of the start-distance strata [m]."""
+
+
+def _bin_label(low, high):
+    return f'{low:g}-{high:g} m' if math.isfinite(high) else f'>= {low:g} m'
+
+
+def episode_strata(trajectory, scene):
+    """(start distance [m], blocked (bool), collision kind ('' none)) of one episode."""
+    start, target = trajectory.position[0], trajectory.target[0]
+    blocked = segment_clearance(scene, start, target) < CLEARANCE_M
+    kind = body_kind(scene, trajectory.collision_with)
+    if not kind and trajectory.end_reason == 'collision':
+        kind = 'obstacle'      # a collision whose body was not reported (e.g. an old bag)
+    return float(np.linalg.norm(target - start)), bool(blocked), kind
+
+
+def stratify(trajectories, per_episode, scene):
+    """Return ``{'rows': [...], 'collisions': {kind: n}}``.
+
+    Each row: ``stratum``, ``episodes``, ``success``, ``collision`` (counts) and ``spl``
+    (mean); strata: all, each start-distance bin, blocked, clear. ``per_episode``: the
+    metrics rows of :func:`uav_agent.evaluation.metrics.evaluate_episodes`.
+    """
+    info = [episode_strata(t, scene) for t in trajectories]
+    groups = [('all', [True] * len(info))]
+    for low, high in zip(DISTANCE_BINS_M[:-1], DISTANCE_BINS_M[1:]):
+        groups.append((f'start {_bin_label(low, high)}', [low <= d < high for d, _, _ in info]))
+    groups.append(('straight line blocked', [b for _, b, _ in info]))
+    groups.append(('straight line clear', [not b for _, b, _ in info]))
+    rows = []
+    for name, member in groups:
+        idx = [i for i, m in enumerate(member) if m]
+        rows.append({'stratum': name, 'episodes': len(idx),
+                     'success': int(sum(per_episode[i]['success'] for i in idx)),
+                     'collision': int(sum(per_episode[i]['collision'] for i in idx)),
+                     'spl': float(np.mean([per_episode[i]['spl'] for i in idx])) if idx
+                     else float('nan')})
+    kinds = {k: 0 for k in BODY_KINDS}
+    for _, _, kind in info:
+        if kind:
+            kinds[kind] = kinds.get(kind, 0) + 1
+    return {'rows': rows, 'collisions': kinds, 'clearance_m': CLEARANCE_M}
+
+
+def strata_markdown(strata):
+    """Markdown lines of a :func:`stratify` result (a report section)."""
+    lines = ['## Strata: start distance, straight line, collision kind', '',
+             '| stratum | episodes | success | collisions | SPL |', '|---|---|---|---|---|']
+    for r in strata['rows']:
+        n = r['episodes']
+        if n == 0:
+            lines.append(f'| {r["stratum"]} | 0 | | | |')
+            continue
+        lines.append(f'| {r["stratum"]} | {n} | {r["success"]} ({100 * r["success"] / n:.0f} %)'
+                     f' | {r["collision"]} ({100 * r["collision"] / n:.0f} %) | '
+                     f'{r["spl"]:.3f} |')
+    kinds = ', '.join(f'{k}: {v}' for k, v in strata['collisions'].items())
+    lines += ['', f'Collisions by the body first hit: {kinds}. A straight line is blocked when '
+              f'it passes within {strata["clearance_m"]:g} m of a static body (obstacles, '
+              'the arena\'s rods and bases; not the floor or the people).', '']
+    return lines
