@@ -94,3 +94,69 @@ def test_evaluate_cli_writes_the_strata_section(tmp_path):
     data = json.loads((tmp_path / 'metrics.json').read_text())
     assert data['strata']['rows'][0] == {**data['strata']['rows'][0], 'stratum': 'all',
                                          'episodes': 3}
+
+
+def _state_at(world, position, rpy, target):
+    from uav_sim.world import StartState
+    world.reset(seed=0)
+    return world.reset(start=StartState(position=np.array(position, dtype=float),
+                                        rpy=np.array(rpy, dtype=float),
+                                        linear_velocity=np.zeros(3),
+                                        angular_velocity=np.zeros(3)),
+                       target=np.array(target, dtype=float))
+
+
+def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
+    """uav_agent.avoidance on real PyBullet rangers: in the empty SC1 arena, level or tilted
+    (the floor in view), the actor is shown the true target; in front of SC2's pipe_3 the
+    shown target moves back from the pipe and to one side; above box_1 it rises; near the
+    target the shift fades out; the PolicyConfig refuses a negative gain."""
+    import pytest
+    from uav_agent.avoidance import Avoider
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.setpoint import PolicyConfig
+    from uav_sim.world import World, WorldConfig
+    avoider = Avoider(PolicyConfig(avoid_gain=0.5), 'thesis', position_clip=2.5)
+    assert not Avoider(PolicyConfig(), 'thesis').enabled
+    worlds = {sc: World(WorldConfig(scenario=sc, rangers=True)) for sc in ('SC1', 'SC2')}
+    try:
+        for rpy in ([0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [0.0, -0.5, 1.0]):
+            s = _state_at(worlds['SC1'], [0.0, 0.0, 0.8], rpy, [4.0, 0.0, 1.0])
+            assert avoider.shift(s) is s and avoider.side == 0.0
+        pipe = np.array([0.7, 2.9])
+        s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0], [4.0, 2.9, 1.2])
+        avoider.reset()
+        shown = avoider.shift(s).target
+        aim = shown - s.position
+        assert np.linalg.norm(aim) < 2.5                 # braked: the aim is shorter ...
+        assert aim[0] < 2.5 - 0.1                        # ... and pulled back from the pipe
+        assert abs(aim[1]) > 0.1 and avoider.side != 0   # ... and to one side
+        assert np.array_equal(s.target, [4.0, 2.9, 1.2])  # the true target is untouched
+        s = _state_at(worlds['SC2'], [1.0, -1.3, 1.45], [0, 0, 0], [1.0, 3.0, 1.45])
+        avoider.reset()
+        assert avoider.shift(s).target[2] > 1.45 + 0.1   # over box_1: shown higher
+        s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0],
+                      [pipe[0] - 0.8 + 0.25, 2.9, 1.2])
+        avoider.reset()
+        assert np.allclose(avoider.shift(s).target, s.target)   # within 0.3 m: faded out
+    finally:
+        for world in worlds.values():
+            world.close()
+    with pytest.raises(AgentConfigError, match='avoid_gain'):
+        PolicyConfig(avoid_gain=-1.0)
+
+
+def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
+    """``evaluate --avoid-gain``: the report names the avoidance, the episodes differ from the
+    raw actor's where an obstacle is in view, and the scores are the true target's."""
+    from uav_agent.evaluation.cli import main
+    runs = {}
+    for gain in ('0', '0.5'):
+        out = tmp_path / gain
+        assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '3',
+                     '--avoid-gain', gain, '--out', str(out)]) == 0
+        runs[gain] = json.loads((out / 'metrics.json').read_text())
+    assert 'reactive avoidance 0.5 m' in runs['0.5']['meta']['policy']
+    assert 'reactive avoidance' not in runs['0']['meta']['policy']
+    paths = [[e['travelled_path'] for e in runs[g]['episodes']] for g in ('0', '0.5')]
+    assert paths[0] != paths[1]

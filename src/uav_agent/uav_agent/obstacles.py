@@ -58,10 +58,16 @@ class RangerFloor:
     def _excess(self, obs, floor):
         return obs[:, _RANGERS] - floor - FLOOR_MARGIN
 
+    def excess(self, obs, rangers=_AROUND):
+        """Proximity of each ranger (B, len(rangers)) the floor does not explain, in [0, 1].
+
+        ``rangers``: RangeArray indices (default: the eight horizontal ones).
+        """
+        return self._excess(obs, self.floor(obs))[:, rangers].clamp(0.0, 1.0)
+
     def obstacle_proximity(self, obs):
         """Largest horizontal ranger proximity the floor does not explain (B,), in [0, 1]."""
-        excess = self._excess(obs, self.floor(obs))[:, _AROUND]
-        return excess.max(-1).values.clamp(0.0, 1.0)
+        return self.excess(obs).max(-1).values
 
     def without_obstacles(self, obs):
         """Return a copy of ``obs`` whose rangers read the floor where they saw an obstacle."""

@@ -38,10 +38,21 @@ class PolicyConfig:
     """The integrator runs only while the vehicle is within this distance of the target [m]."""
     integral_limit: float = 0.4
     """Bound of the set-point shift per axis [m]."""
+    avoid_gain: float = 0.0
+    """Reactive obstacle avoidance (uav_agent.avoidance), 0 = off: how far [m] the target the
+    actor sees moves away from what the horizontal rangers see (per unit of obstacle
+    proximity). Engineered, not learnt; training never uses it."""
+    avoid_turn: float = 1.0
+    """Share of the avoidance shift taken sideways, round the obstacle (towards the target's
+    side, kept while the obstacle stays in view)."""
+    avoid_fade: float = 1.5
+    """Within this distance of the target [m] the avoidance fades out (to 0 at 0.3 m), so a
+    target beside an obstacle is still reached."""
 
     def __post_init__(self):
         """Refuse negative or non-finite settings, naming the field."""
-        for name in ('integral_gain', 'integral_radius', 'integral_limit'):
+        for name in ('integral_gain', 'integral_radius', 'integral_limit', 'avoid_gain',
+                     'avoid_turn', 'avoid_fade'):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise AgentConfigError(f'policy.{name}: expected a finite number >= 0, got '

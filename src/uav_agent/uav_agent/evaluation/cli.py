@@ -3,7 +3,7 @@
     evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE]
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
-             [--integral-gain G] [--zero rangers,codes]
+             [--integral-gain G] [--avoid-gain A] [--zero rangers,codes]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -43,6 +43,9 @@ def _parser():
                    help='terminate on leaving the flight limit; auto = off in SC0 (the '
                         'original and Table 5.1 have no global limit there), on elsewhere')
     p.add_argument('--stage', default=None, help='observation stage override (actor only)')
+    p.add_argument('--avoid-gain', type=float, default=None,
+                   help="reactive obstacle avoidance of the SAC actor [m] (uav_agent.avoidance; "
+                        "default: the checkpoint's policy.avoid_gain; 0 = off)")
     p.add_argument('--integral-gain', type=float, default=None,
                    help="actor only: gain of the set-point integrator [1/s] (default: the "
                         "checkpoint's policy.integral_gain; 0 = the raw actor)")
@@ -130,11 +133,14 @@ def main(argv=None):
             else:
                 zero = [g for g in args.zero.split(',') if g]
                 policy = protocol.ActorPolicy(args.policy, stage=args.stage,
-                                              integral_gain=args.integral_gain, zero=zero)
+                                              integral_gain=args.integral_gain, zero=zero,
+                                              avoid_gain=args.avoid_gain)
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
+                avoid = policy.avoider.config.avoid_gain
                 policy_name = f'SAC actor {args.policy}' + (
                     f' + set-point integrator {gain:g}/s' if gain > 0 else '') + (
+                    f' + reactive avoidance {avoid:g} m' if avoid > 0 else '') + (
                     f', {"+".join(zero)} zeroed' if zero else '')
         except (ValueError, CheckpointError) as exc:
             sys.stderr.write(f'evaluate: {exc}\n')

@@ -251,32 +251,39 @@ class TaskPolicy(Policy):
     """A deterministic ``act_fn(obs) -> action (4,)`` over a Task's observations.
 
     The actions are mapped to PWM by ``pwm_map``; the trainer's checks fly one. ``policy``
-    (:class:`uav_agent.setpoint.PolicyConfig`): the set-point integrator it is flown with
-    (off by default); ``dt`` [s]: the nominal control period it integrates over.
+    (:class:`uav_agent.setpoint.PolicyConfig`): the set-point integrator and the reactive
+    avoidance (uav_agent.avoidance; of ``airframe``'s rangers) it is flown with (both off by
+    default); ``dt`` [s]: the nominal control period it integrates over.
     """
 
     name = 'task'
 
     def __init__(self, act_fn, task, pwm_map, policy: PolicyConfig = PolicyConfig(),
-                 dt=NOMINAL_DT_S):
+                 dt=NOMINAL_DT_S, airframe='thesis'):
         """``task`` builds the observations (its builder is reset per episode)."""
+        from uav_agent.avoidance import Avoider
         self.act_fn = act_fn
         self.task = task
         self.pwm_map = pwm_map
         self.integrator = SetpointIntegrator(policy, dt)
+        self.avoider = Avoider(policy, airframe, task.builder.config.position_clip)
         self._obs = None
         self._pwm = np.zeros(4, dtype=np.float32)
 
+    def _shown(self, state):
+        return self.avoider.shift(self.integrator.shift(state))
+
     def reset(self, state):
-        """Start an episode: reset the observation builder and the integrator."""
+        """Start an episode: reset the observation builder, the integrator and the avoider."""
         self.integrator.reset()
-        self._obs = self.task.reset(self.integrator.shift(state))
+        self.avoider.reset()
+        self._obs = self.task.reset(self._shown(state))
         self._fresh = True
 
     def act(self, state):
         """PWM of ``act_fn`` on the observation of ``state``."""
         if not self._fresh:
-            self._obs = self.task.builder.build(self.integrator.shift(state))
+            self._obs = self.task.builder.build(self._shown(state))
         self._fresh = False
         return self.pwm_map.to_pwm(self.act_fn(self._obs), out=self._pwm)
 
@@ -284,15 +291,16 @@ class TaskPolicy(Policy):
 class ActorPolicy(TaskPolicy):
     """A trained SAC actor (uav_agent actor checkpoint), deterministic: a = tanh(mu).
 
-    The one deployable policy object: the actor, its checkpoint's PWM map, observation and
-    set-point integrator (the checkpoint's ``policy`` config; ``integral_gain`` overrides its
-    gain, 0 = the raw actor). ``zero``: observation groups read as 0 by the actor (an
+    The one deployable policy object: the actor, its checkpoint's PWM map, observation,
+    set-point integrator and reactive avoidance (the checkpoint's ``policy`` config;
+    ``integral_gain`` overrides the integrator's gain, 0 = the raw actor; ``avoid_gain`` the
+    avoidance's, uav_agent.avoidance). ``zero``: observation groups read as 0 by the actor (an
     ablation: ``rangers``, ``codes`` or Table 4.1 names; :func:`uav_agent.observation.zero_mask`).
     """
 
     name = 'sac'
 
-    def __init__(self, path, stage=None, integral_gain=None, zero=()):
+    def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None):
         """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
         import dataclasses
 
@@ -313,7 +321,9 @@ class ActorPolicy(TaskPolicy):
         policy = self.config.policy
         if integral_gain is not None:
             policy = dataclasses.replace(policy, integral_gain=float(integral_gain))
-        super().__init__(self._forward, task, pwm_map, policy)
+        if avoid_gain is not None:
+            policy = dataclasses.replace(policy, avoid_gain=float(avoid_gain))
+        super().__init__(self._forward, task, pwm_map, policy, airframe=self.config.airframe)
         self._torch = torch
         self._obs_t = torch.zeros(1, OBS_DIM)
         self.path = str(path)
