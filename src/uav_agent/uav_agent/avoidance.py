@@ -1,19 +1,22 @@
 """Reactive obstacle avoidance of a deployed policy: the target the actor sees steps aside.
 
 Engineered, not learnt (the learnt part is the low-level control that flies to the target it
-is shown). Each step, the eight horizontal rangers' readings less what the floor explains
-(:class:`uav_agent.obstacles.RangerFloor`) give an obstacle proximity e_k in [0, 1] per
-ranger; with d_k the ranger's horizontal direction in the world::
+is shown). Each step, the ten rangers' readings less what the floor explains
+(:class:`uav_agent.obstacles.RangerFloor`) give an obstacle proximity in [0, 1] per ranger:
+e_k for the eight horizontal ones (d_k: a ranger's horizontal direction in the world),
+e_top and e_bottom::
 
-    push   = -sum_k e_k d_k                       (away from what is seen)
-    shift  = gain * (push + turn * side * perp(push)) * fade(distance to the target)
-    target' = position + clip(target - position, position_clip) + shift
+    push    = -sum_k e_k d_k                      (away from what is seen around)
+    f       = fade(distance to the target)        (1 far, 0 within 0.3 m)
+    shift   = gain * f * (push + turn * side * perp(push), e_bottom - e_top)
+    aim     = clip(target - position, position_clip) * (1 - f * max_k e_k)   (brake)
+    target' = position + aim + shift
 
 ``side`` (+-1) is chosen when an obstacle comes into view, towards the target's side of the
 push, and kept until none is in view (no dithering in front of an obstacle straight ahead).
-Within ``avoid_fade`` of the target the shift fades to 0 at 0.3 m. Only what the actor sees
-changes: reward, metrics and the recorded target stay the true ones. Off unless
-``PolicyConfig.avoid_gain`` > 0; training never uses it. No rclpy.
+The fade runs from ``avoid_fade`` to 0.3 m, so a target beside an obstacle is still reached.
+Only what the actor sees changes: reward, metrics and the recorded target stay the true ones.
+Off unless ``PolicyConfig.avoid_gain`` > 0; training never uses it. No rclpy.
 """
 from dataclasses import replace
 
