@@ -409,7 +409,7 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
         if w:
             obs = _level(torch.zeros(5, 54))
             obs[:, AROUND_RANGERS[3]] = torch.tensor([0.05, 0.15, 0.3, 0.55, 0.95])
-            obs[:, SLICES['UAV_Ultrasonic_Sensors'].start] = 1.0   # top and bottom: not gating
+            obs[:, SLICES['UAV_Ultrasonic_Sensors'].start] = 1.0   # the top one: not gating
             gate = lr.sac.anchor_gate(obs)
             assert torch.allclose(gate, torch.tensor([1.0, 0.8, 0.5, 0.0, 0.0])), gate
         for i in range(30):
@@ -428,6 +428,9 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
     data['sac']['anchor_release'] = 1.5
     with pytest.raises(AgentConfigError, match='anchor_release must be in'):
         agent_config_from_dict(data)
+    from uav_agent.sac import preset
+    with pytest.raises(AgentConfigError, match='need anchor_weight > 0'):
+        preset('fast', anchor_free_space=True)
 
 
 def test_anchor_free_space_holds_the_obstacle_free_state_and_frees_the_rest():

@@ -24,6 +24,8 @@ def test_body_distance_equals_pybullets_closest_points():
         for body in scene.bodies:
             if body.shape == 'plane':
                 continue
+            inside = body_distance(body, np.asarray(body.position)[None])[0]
+            assert -max(body.size) <= inside < 0, (body.name, inside)    # the centre: inside
             pts = np.asarray(body.position) + rng.uniform(-1.5, 1.5, size=(40, 3))
             ours = body_distance(body, pts)
             for p, d in zip(pts, ours):
@@ -109,8 +111,10 @@ def _state_at(world, position, rpy, target):
 def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
     """uav_agent.avoidance on real PyBullet rangers: in the empty SC1 arena, level or tilted
     (the floor in view), the actor is shown the true target; in front of SC2's pipe_3 the
-    shown target moves back from the pipe and to one side; above box_1 it rises; near the
-    target the shift fades out; the PolicyConfig refuses a negative gain."""
+    shown target moves back from the pipe and to the target's side, and that side is kept
+    while the pipe is in view even when a later target lies on the other side; something seen
+    only below does not choose the side; above box_1 the shown target rises; near the target
+    the shift fades out; the PolicyConfig refuses a negative gain and a fade <= 0.3 m."""
     import pytest
     from uav_agent.avoidance import Avoider
     from uav_agent.errors import AgentConfigError
@@ -124,17 +128,25 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
             s = _state_at(worlds['SC1'], [0.0, 0.0, 0.8], rpy, [4.0, 0.0, 1.0])
             assert avoider.shift(s) is s and avoider.side == 0.0
         pipe = np.array([0.7, 2.9])
-        s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0], [4.0, 2.9, 1.2])
-        avoider.reset()
-        shown = avoider.shift(s).target
-        aim = shown - s.position
-        assert np.linalg.norm(aim) < 2.5                 # braked: the aim is shorter ...
-        assert aim[0] < 2.5 - 0.1                        # ... and pulled back from the pipe
-        assert abs(aim[1]) > 0.1 and avoider.side != 0   # ... and to one side
-        assert np.array_equal(s.target, [4.0, 2.9, 1.2])  # the true target is untouched
-        s = _state_at(worlds['SC2'], [1.0, -1.3, 1.45], [0, 0, 0], [1.0, 3.0, 1.45])
+        for side_y in (1.0, -1.0):          # the target a little left, then right, of the pipe
+            target = [4.0, 2.9 + side_y, 1.2]
+            s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0], target)
+            avoider.reset()
+            shown = avoider.shift(s).target
+            assert avoider.last_shift[0] < -0.1          # pushed back from the pipe ...
+            assert avoider.last_shift[1] * side_y > 0.1  # ... and round it on the target's side
+            assert avoider.side != 0.0
+            assert np.linalg.norm(shown - s.position) < 2.5     # braked
+            assert np.array_equal(s.target, target)     # the true target is untouched
+        # kept while the pipe stays in view: a target now on the left does not flip it
+        kept = avoider.side
+        s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0], [4.0, 3.9, 1.2])
+        avoider.shift(s)
+        assert avoider.side == kept and avoider.last_shift[1] < -0.1
+        s = _state_at(worlds['SC2'], [1.3, -1.5, 1.45], [0, 0, 0], [1.3, 3.0, 1.45])
         avoider.reset()
         assert avoider.shift(s).target[2] > 1.45 + 0.1   # over box_1: shown higher
+        assert avoider.side == 0.0                       # ... and no side chosen by it
         s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0],
                       [pipe[0] - 0.8 + 0.25, 2.9, 1.2])
         avoider.reset()
@@ -144,12 +156,16 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
             world.close()
     with pytest.raises(AgentConfigError, match='avoid_gain'):
         PolicyConfig(avoid_gain=-1.0)
+    with pytest.raises(AgentConfigError, match='avoid_fade must exceed 0.3'):
+        PolicyConfig(avoid_gain=0.5, avoid_fade=0.2)
 
 
 def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
-    """``evaluate --avoid-gain``: the report names the avoidance, the episodes differ from the
-    raw actor's where an obstacle is in view, and the scores are the true target's."""
+    """``evaluate --avoid-gain``: the report names the avoidance and the episodes differ from
+    the raw actor's; with the PID it is refused."""
     from uav_agent.evaluation.cli import main
+    assert main(['--policy', 'pid', '--scenario', 'SC2', '--episodes', '1', '--avoid-gain',
+                 '0.5', '--out', str(tmp_path / 'pid')]) == 2
     runs = {}
     for gain in ('0', '0.5'):
         out = tmp_path / gain

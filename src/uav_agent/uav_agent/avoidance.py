@@ -12,8 +12,10 @@ e_top and e_bottom::
     aim     = clip(target - position, position_clip) * (1 - f * max_k e_k)   (brake)
     target' = position + aim + shift
 
-``side`` (+-1) is chosen when an obstacle comes into view, towards the target's side of the
-push, and kept until none is in view (no dithering in front of an obstacle straight ahead).
+``side`` (+-1) is chosen when an obstacle comes into view of the horizontal rangers, towards
+the target's side of the push, and kept until none is in their view (no dithering in front of
+an obstacle straight ahead). The avoidance reads the rangers as measured, also where an
+ablation (``evaluate --zero rangers``) hides them from the actor.
 The fade runs from ``avoid_fade`` to 0.3 m, so a target beside an obstacle is still reached.
 Only what the actor sees changes: reward, metrics and the recorded target stay the true ones.
 Off unless ``PolicyConfig.avoid_gain`` > 0; training never uses it. No rclpy.
@@ -84,8 +86,9 @@ class Avoider:
         every, rot = self.excess(state)
         excess = every[2:]
         self.last_shift[:] = 0.0
+        if excess.max() <= 0.0:
+            self.side = 0.0             # nothing around: the next obstacle chooses afresh
         if every.max() <= 0.0:
-            self.side = 0.0
             return state
         dirs = (rot @ self._axes.T)[:2]                  # (2, 8) world xy of each axis
         norms = np.linalg.norm(dirs, axis=0)
@@ -94,7 +97,7 @@ class Avoider:
         position = np.asarray(state.position, dtype=np.float64)
         goal = np.asarray(state.target, dtype=np.float64) - position
         perp = np.array([-push[1], push[0]])
-        if self.side == 0.0:
+        if self.side == 0.0 and float(np.linalg.norm(push)) > 1e-9:
             self.side = 1.0 if float(perp @ goal[:2]) >= 0.0 else -1.0
         dist = float(np.linalg.norm(goal))
         fade = min(max((dist - FADE_END_M) / max(cfg.avoid_fade - FADE_END_M, 1e-6), 0.0), 1.0)

@@ -25,8 +25,12 @@ _ENV = SLICES['UAV_Position_Env']
 _RANGERS = SLICES['UAV_Ultrasonic_Sensors']
 _AROUND = [i - _RANGERS.start for i in AROUND_RANGERS]
 FLOOR_MARGIN = 0.05
-"""Proximity above the floor's that still counts as floor (the cone's rays do not reach
-exactly its lowest edge)."""
+"""Proximity above the predicted floor's that still counts as floor. The prediction is the
+cone's lowest edge, which the simulator's 16 rays reach only approximately: they read the
+floor as far or farther (up to 0.24 proximity less where the cone barely dips below the
+horizon), so the floor alone never reads as an obstacle; where a ranger does see one,
+:meth:`RangerFloor.without_obstacles` writes the predicted floor, which may read up to that
+much nearer than the rays would."""
 
 
 class RangerFloor:

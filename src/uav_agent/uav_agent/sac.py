@@ -93,7 +93,8 @@ class SACConfig:
     """0 = off. p in (0, 1]: the anchor holds only away from obstacles. Its weight on a
     sample falls linearly from ``anchor_weight`` where the eight horizontal rangers see
     nothing but the floor (obstacle proximity 0, uav_agent.obstacles) to 0 where the
-    obstacle proximity reaches p (an obstacle within (1 - p) x 3 m): a stage that switches
+    obstacle proximity reaches p (an obstacle within about (1 - p) x 3 m, less the floor
+    margin of uav_agent.obstacles): a stage that switches
     the rangers on keeps the previous stage's flight in free space and lets the critic move
     the actor near obstacles. Needs the rangers (as proximity) and ``UAV_Position_Env``.
     Measured: it does not keep the previous stage (README, SC2)."""
@@ -135,6 +136,9 @@ class SACConfig:
         if not 0.0 <= self.anchor_release <= 1.0:
             raise AgentConfigError(f'sac.anchor_release must be in [0, 1], got '
                                    f'{self.anchor_release}')
+        if (self.anchor_release > 0 or self.anchor_free_space) and self.anchor_weight == 0:
+            raise AgentConfigError('sac.anchor_release / anchor_free_space shape the anchor: '
+                                   'they need anchor_weight > 0')
         for key in ('lr', 'alpha'):
             if not getattr(self, key) > 0:
                 raise AgentConfigError(f'sac.{key} must be > 0, got {getattr(self, key)}')

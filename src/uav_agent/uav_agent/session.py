@@ -250,7 +250,7 @@ class TrainingSession:
         scenario, stepper, task, starts, _ = self._previous
         lr = self.learner
         res = evaluate(lr.act_deterministic, stepper, task, lr.pwm_map, starts,
-                       self.config.policy)
+                       self.config.policy, airframe=self.config.airframe)
         _append_row(self.dir / 'previous_checks.csv',
                     ['env_steps', 'wall_s', 'scenario', 'episodes', 'success_rate',
                      'survival_rate', 'mean_distance', 'spl'],
@@ -265,7 +265,7 @@ class TrainingSession:
 
     def _run_eval(self, act_fn, starts):
         res = evaluate(act_fn, self.eval_stepper, self.eval_task, self.learner.pwm_map, starts,
-                       self.config.policy)
+                       self.config.policy, airframe=self.config.airframe)
         # the training episode in flight was interrupted when both share one stepper
         if self.eval_stepper is self.stepper:
             self.runner.interrupt(self.stepper)

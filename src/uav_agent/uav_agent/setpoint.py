@@ -39,15 +39,17 @@ class PolicyConfig:
     integral_limit: float = 0.4
     """Bound of the set-point shift per axis [m]."""
     avoid_gain: float = 0.0
-    """Reactive obstacle avoidance (uav_agent.avoidance), 0 = off: how far [m] the target the
-    actor sees moves away from what the horizontal rangers see (per unit of obstacle
-    proximity). Engineered, not learnt; training never uses it."""
+    """Reactive obstacle avoidance (uav_agent.avoidance), 0 = off: the gain [m] of the shift
+    of the target the actor sees, away from what the rangers see beyond the floor (times the
+    sum of the horizontal rangers' obstacle proximities, and up from the bottom ranger's).
+    Engineered, not learnt: the gradients never see it; where a trainer config sets it, its
+    checks, selection and final test fly with it."""
     avoid_turn: float = 1.0
     """Share of the avoidance shift taken sideways, round the obstacle (towards the target's
     side, kept while the obstacle stays in view)."""
     avoid_fade: float = 1.5
     """Within this distance of the target [m] the avoidance fades out (to 0 at 0.3 m), so a
-    target beside an obstacle is still reached."""
+    target beside an obstacle is still reached; > 0.3 m when the avoidance is on."""
 
     def __post_init__(self):
         """Refuse negative or non-finite settings, naming the field."""
@@ -57,6 +59,9 @@ class PolicyConfig:
             if not np.isfinite(value) or value < 0:
                 raise AgentConfigError(f'policy.{name}: expected a finite number >= 0, got '
                                        f'{value!r}')
+        if self.avoid_gain > 0 and not self.avoid_fade > 0.3:
+            raise AgentConfigError(f'policy.avoid_fade must exceed 0.3 m (where the avoidance '
+                                   f'has faded out), got {self.avoid_fade!r}')
 
 
 class SetpointIntegrator:

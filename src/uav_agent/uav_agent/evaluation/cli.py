@@ -125,6 +125,10 @@ def main(argv=None):
             world.close()
         try:
             if args.policy == 'pid':
+                if args.avoid_gain:
+                    raise ValueError('--avoid-gain: the reactive avoidance flies SAC actors '
+                                     '(it shifts the target their observation reads), not '
+                                     'the PID')
                 from uav_agent.evaluation.pid import load_pid_config, PidConfig
                 pid_cfg = load_pid_config(args.pid_config) if args.pid_config else PidConfig()
                 policy = protocol.PidPolicy(load_airframe(args.airframe), dt, pid_cfg)
@@ -134,7 +138,8 @@ def main(argv=None):
                 zero = [g for g in args.zero.split(',') if g]
                 policy = protocol.ActorPolicy(args.policy, stage=args.stage,
                                               integral_gain=args.integral_gain, zero=zero,
-                                              avoid_gain=args.avoid_gain)
+                                              avoid_gain=args.avoid_gain,
+                                              airframe=args.airframe)
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
                 avoid = policy.avoider.config.avoid_gain

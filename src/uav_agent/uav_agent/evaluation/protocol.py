@@ -294,13 +294,16 @@ class ActorPolicy(TaskPolicy):
     The one deployable policy object: the actor, its checkpoint's PWM map, observation,
     set-point integrator and reactive avoidance (the checkpoint's ``policy`` config;
     ``integral_gain`` overrides the integrator's gain, 0 = the raw actor; ``avoid_gain`` the
-    avoidance's, uav_agent.avoidance). ``zero``: observation groups read as 0 by the actor (an
-    ablation: ``rangers``, ``codes`` or Table 4.1 names; :func:`uav_agent.observation.zero_mask`).
+    avoidance's, uav_agent.avoidance; ``airframe`` the vehicle flown, whose rangers the
+    avoidance reads: default the checkpoint's). ``zero``: observation groups read as 0 by the
+    actor (an ablation: ``rangers``, ``codes`` or Table 4.1 names;
+    :func:`uav_agent.observation.zero_mask`).
     """
 
     name = 'sac'
 
-    def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None):
+    def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None,
+                 airframe=None):
         """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
         import dataclasses
 
@@ -323,7 +326,8 @@ class ActorPolicy(TaskPolicy):
             policy = dataclasses.replace(policy, integral_gain=float(integral_gain))
         if avoid_gain is not None:
             policy = dataclasses.replace(policy, avoid_gain=float(avoid_gain))
-        super().__init__(self._forward, task, pwm_map, policy, airframe=self.config.airframe)
+        super().__init__(self._forward, task, pwm_map, policy,
+                         airframe=airframe or self.config.airframe)
         self._torch = torch
         self._obs_t = torch.zeros(1, OBS_DIM)
         self.path = str(path)
@@ -366,16 +370,18 @@ def fly_episode(stepper, policy, recorder, spec, scenario, episode):
     return recorder.finish(reason=reason, scenario=scenario, episode=episode, label=spec.label)
 
 
-def evaluate(act_fn, stepper, task, pwm_map, starts, policy: PolicyConfig = PolicyConfig()):
+def evaluate(act_fn, stepper, task, pwm_map, starts, policy: PolicyConfig = PolicyConfig(),
+             airframe='thesis'):
     """Fly one deterministic episode per start; returns :class:`uav_agent.loop.EvalResult`.
 
     ``act_fn(obs) -> action (4,)`` on the observations of ``task``, flown with the set-point
-    integrator of ``policy``; ``starts``: (position,
+    integrator and the reactive avoidance (of ``airframe``'s rangers) of ``policy``;
+    ``starts``: (position,
     rpy) tuples or :class:`uav_agent.loop.SeededStart` (the world draws start and target from
     the seed). An episode survives when it ends by the time limit (no collision, not too far,
     in arena). The trainer's periodic checks and final test.
     """
-    flown = TaskPolicy(act_fn, task, pwm_map, policy)
+    flown = TaskPolicy(act_fn, task, pwm_map, policy, airframe=airframe)
     recorder = TrajectoryRecorder(task.config)
     stats, steady = [], []
     for i, start in enumerate(starts):
