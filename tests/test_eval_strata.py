@@ -176,3 +176,26 @@ def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
     assert 'reactive avoidance' not in runs['0']['meta']['policy']
     paths = [[e['travelled_path'] for e in runs[g]['episodes']] for g in ('0', '0.5')]
     assert paths[0] != paths[1]
+
+
+def test_trainer_checks_fly_the_policy_configs_avoidance():
+    """``policy.avoid_gain`` of a config reaches the trainer's checks (``protocol.evaluate``,
+    the loop of the periodic checks and final test): the packaged ``sc1`` started in front of
+    SC2's pipe_3 flies another episode with it than without."""
+    from uav_agent.evaluation import protocol
+    from uav_agent.loop import WorldStepper
+    from uav_agent.setpoint import PolicyConfig
+    from uav_sim.world import World, WorldConfig
+    actor = protocol.ActorPolicy('sc1')
+    world = World(WorldConfig(scenario='SC2', rangers=True))
+    starts = [(np.array([-1.3, 2.9, 1.2]), np.zeros(3))]
+    try:
+        results = {}
+        for gain in (0.0, 0.5):
+            world.reset(seed=0)         # the same target is drawn next for both
+            results[gain] = protocol.evaluate(actor.act_fn, WorldStepper(world), actor.task,
+                                              actor.pwm_map, starts,
+                                              PolicyConfig(avoid_gain=gain))
+    finally:
+        world.close()
+    assert results[0.0].mean_distance != results[0.5].mean_distance

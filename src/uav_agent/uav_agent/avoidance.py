@@ -49,9 +49,9 @@ class Avoider:
         self.config = config
         self.position_clip = float(position_clip)
         self.floor = ranger_floor(airframe, 1.0) if self.enabled else None
+        self._axes = None if self.floor is None else self.floor.axes[2:].numpy()
+        """(8, 3) horizontal ranger axes [base_link] (the floor model's)."""
         self._obs = torch.zeros(1, OBS_DIM)
-        from uav_sim.sensors import ranger_axes
-        self._axes = ranger_axes()[2:]                   # (8, 3) horizontal, base_link
         self.side = 0.0
         """Side of the sideways share (+1 left of the push, -1 right, 0 = none chosen)."""
         self.last_shift = np.zeros(3)

@@ -341,8 +341,7 @@ class SAC:
         ``rangers``: a :class:`uav_agent.obstacles.RangerFloor` (what the rangers read without
         obstacles), required by ``anchor_release`` and ``anchor_free_space``.
         """
-        uses = config.anchor_weight > 0 and (config.anchor_release > 0 or
-                                             config.anchor_free_space)
+        uses = config.anchor_release > 0 or config.anchor_free_space   # both need the anchor
         if uses and rangers is None:
             raise AgentConfigError('sac.anchor_release / anchor_free_space need the rangers\' '
                                    'floor model')

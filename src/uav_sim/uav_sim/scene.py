@@ -22,11 +22,14 @@ Pure Python (numpy, yaml, pybullet), no rclpy.
 """
 import bisect
 from dataclasses import dataclass
+import functools
 import math
 from pathlib import Path
 
 import numpy as np
 import yaml
+
+from uav_common.convert import quat_to_matrix, rpy_to_quat
 
 SCENE_DIR = Path(__file__).resolve().parent / 'data' / 'scenes'
 TEXTURE_DIR = Path(__file__).resolve().parent / 'data' / 'textures'
@@ -430,24 +433,9 @@ def body_kind(scene, name):
     return 'obstacle'
 
 
+@functools.lru_cache(maxsize=1)
 def _arena_names():
-    global _ARENA_NAMES
-    if _ARENA_NAMES is None:
-        _ARENA_NAMES = frozenset(b.name for b in load_scene(ARENA_SCENE).bodies)
-    return _ARENA_NAMES
-
-
-_ARENA_NAMES = None
-
-
-def _rpy_matrix(rpy):
-    """Rotation matrix of roll-pitch-yaw (PyBullet's convention: R = Rz Ry Rx)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
-                              math.cos(y), math.sin(y))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    return frozenset(b.name for b in load_scene(ARENA_SCENE).bodies)
 
 
 def body_distance(body, points):
@@ -456,7 +444,7 @@ def body_distance(body, points):
     Planes are the half-space below their top face.
     """
     q = (np.asarray(points, dtype=np.float64) - np.asarray(body.position)) @ \
-        _rpy_matrix(body.rpy)                                     # into the body frame
+        quat_to_matrix(rpy_to_quat(body.rpy))                     # into the body frame
     if body.shape == 'sphere':
         return np.linalg.norm(q, axis=1) - body.size[0]
     if body.shape == 'plane':

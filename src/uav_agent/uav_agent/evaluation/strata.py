@@ -53,10 +53,7 @@ def stratify(trajectories, per_episode, scene):
                      'collision': int(sum(per_episode[i]['collision'] for i in idx)),
                      'spl': float(np.mean([per_episode[i]['spl'] for i in idx])) if idx
                      else float('nan')})
-    kinds = {k: 0 for k in BODY_KINDS}
-    for _, _, kind in info:
-        if kind:
-            kinds[kind] = kinds.get(kind, 0) + 1
+    kinds = {k: sum(1 for _, _, kind in info if kind == k) for k in BODY_KINDS}
     return {'rows': rows, 'collisions': kinds, 'clearance_m': CLEARANCE_M}
 
 
