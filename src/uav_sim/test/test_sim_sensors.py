@@ -146,3 +146,27 @@ def test_people_deterministic_from_seed():
     assert not np.array_equal(_person(a, 'person_1')[1], _person(b, 'person_1')[1])
     a.close()
     b.close()
+
+
+def test_sc3_start_never_overlaps_a_person_and_depends_on_its_seed_alone():
+    """The people take their step-0 poses before the start is drawn: of the SC3 test seeds,
+    7 and 103 drew starts inside a person where the people still stood at the previous
+    episode's end, and 32, 43, 49, 63 drew other starts after another episode than in a
+    fresh world. Now no start touches a person, and each start is its seed's alone."""
+    seeds = (7, 32, 43, 49, 63, 103)
+    w = World(WorldConfig(scenario='SC3', rangers=False), seed=0)
+    people = [uid for uid, name in w.body_names.items() if name.startswith('person_')]
+    after = {}
+    for seed in seeds:
+        state = w.reset(seed=seed)
+        after[seed] = state.position.copy()
+        for uid in people:
+            assert not pb.getClosestPoints(w.vehicle_id, uid, 0.05,
+                                           physicsClientId=w.client_id), (seed, uid)
+        for _ in range(50):
+            w.step(np.full(4, 50.0))
+    w.close()
+    for seed in seeds:
+        fresh = World(WorldConfig(scenario='SC3', rangers=False), seed=0)
+        np.testing.assert_array_equal(fresh.reset(seed=seed).position, after[seed])
+        fresh.close()

@@ -243,6 +243,11 @@ class World:
         return self._rangers
 
     @property
+    def vehicle_id(self):
+        """PyBullet body id of the vehicle (for tests and tools)."""
+        return self._body
+
+    @property
     def client_id(self):
         """Physics client id of this world's PyBullet connection (for tests and tools)."""
         return self._cid
@@ -287,12 +292,19 @@ class World:
         ``start``: a :class:`StartState`, or None to draw one with the configured sampler
         (redrawn while it would overlap an obstacle). ``target`` (3,) [m, world], or None for
         the scene's target (SC0 fixed, else above a base drawn by the RNG).
-        RNG draw order: start, target, people phases.
+        RNG draw order: people phases, start, target. The people are placed at their step-0
+        poses before the start is drawn, so a drawn start never overlaps a person and an
+        episode's draws depend on its seed alone, not on where the previous episode ended
+        (scenes without people draw no phases: their episodes are those of the order
+        start, target).
         """
         if seed is not None:
             self._seed(seed)
         if scenario is not None and scenario != self.scenario:
             self._load(scenario)
+        self._phases = [self._rng.uniform(0.0, path.length) for _, _, path in self._people]
+        self._step = 0
+        self._move_people()
         zero = np.zeros(3)
         if start is not None:
             position = _finite3(start.position, 'start.position')
@@ -312,9 +324,6 @@ class World:
                                    f'draws of {self.config.sampler}')
         drawn = sample_target(self._scene, self._base_tops, self.config.sampler, self._rng)
         self._target = drawn if target is None else _finite3(target, 'target')
-        self._phases = [self._rng.uniform(0.0, path.length) for _, _, path in self._people]
-        self._step = 0
-        self._move_people()
         self._episode += 1
         self._time_ns = self._time_ns + self.dt_ns
         self._pwm = np.zeros(4, dtype=np.float64)
