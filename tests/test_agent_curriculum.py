@@ -206,11 +206,12 @@ def test_previous_stage_check_starts_with_the_previous_actor_on_its_own_check(tm
         curve.main(['--previous', str(tmp_path), str(tmp_path / 'q.png')])
 
 
-def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=240):
+def _run_stage(spawn, tmp_path, stage, steps, learning_starts, final, timeout=240, **sac):
     """Run ``config/trainer_<stage>.yaml`` through the trainer executable, shortened to
-    ``steps`` steps; returns its output (asserting exit 0). Run ``stage``, bags under tmp."""
+    ``steps`` steps (``sac`` keys overridden too); returns its output (asserting exit 0).
+    Run ``stage``, bags under tmp."""
     cfg = yaml.safe_load((ROOT / 'config' / f'trainer_{stage}.yaml').read_text())
-    cfg['sac'].update(learning_starts=learning_starts, batch_size=32)
+    cfg['sac'].update(learning_starts=learning_starts, batch_size=32, **sac)
     cfg['trainer'].update(total_steps=steps, time_budget_s=0, eval_every_steps=0,
                           eval_starts=2, final_eval_starts=final,
                           run_dir=str(tmp_path / 'runs'), log_every_s=1.0)
@@ -423,7 +424,7 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
     data['sac']['anchor_release'] = 0.5
     agent_config_from_dict(data)                       # SC1 has the rangers: accepted
     data['observation']['stage'] = 'SC0'
-    with pytest.raises(AgentConfigError, match='anchor_free_space need the rangers'):
+    with pytest.raises(AgentConfigError, match='anchor_avoid_gain need the rangers'):
         agent_config_from_dict(data)
     data['sac']['anchor_release'] = 1.5
     with pytest.raises(AgentConfigError, match='anchor_release must be in'):
@@ -461,6 +462,72 @@ def test_anchor_free_space_holds_the_obstacle_free_state_and_frees_the_rest():
                                  (lr.sac.actor(removed) - start(removed)).abs().mean().item())
     (plain_seen, _), (free_seen, free_removed) = drift[False], drift[True]
     assert free_seen > 4 * plain_seen and free_seen > 4 * free_removed, drift
+
+
+def _front_obstacle_batch(seed):
+    """A random batch, level at 1 m, whose front ranger reads 0.8 (an obstacle ~0.6 m ahead)
+    and the other rangers nothing; position errors of 1-2.5 m."""
+    from uav_agent.observation import AROUND_RANGERS, SLICES
+    obs, act, rew, nxt, term = _batch(seed=seed)
+    for o in (obs, nxt):
+        _level(o)
+        o[:, SLICES['UAV_Ultrasonic_Sensors']] = 0.0
+        o[:, AROUND_RANGERS[0]] = 0.8
+        size = 1.0 + 1.5 * o[:, 3:4].abs().clamp(max=1.0)
+        o[:, 0:3] = o[:, 0:3] / o[:, 0:3].norm(dim=-1, keepdim=True) * size
+    return obs, act, rew, nxt, term
+
+
+def test_anchor_avoid_gain_teaches_the_actor_its_start_flown_with_the_avoidance():
+    """sac.anchor_avoid_gain: the anchor's target is the start actor on the observation the
+    reactive avoidance shows it (uav_agent.avoidance.ObservationShift). Trained on batches
+    with an obstacle ahead, the actor moves from what its start does there to what its start
+    does on the shifted observation; the plain anchor keeps it where it started. The config
+    refuses it without an anchor, beside anchor_free_space, and without the rangers."""
+    from uav_agent.avoidance import ObservationShift
+    from uav_agent.config import agent_config_from_dict
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.learner import Learner
+    from uav_agent.sac import preset
+    cfg = _sc1_config()
+    teacher = ObservationShift(0.5, cfg.policy, cfg.observation, cfg.airframe)
+    seen = _front_obstacle_batch(seed=99)[0]
+    shown = teacher(seen)
+    assert (shown[:, 0:3] - seen[:, 0:3]).norm(dim=-1).min() > 0.2     # the avoidance acts
+    gap = {}
+    for gain in (0.0, 0.5):
+        c = dataclasses.replace(cfg, sac=dataclasses.replace(
+            cfg.sac, anchor_weight=1000.0, anchor_avoid_gain=gain, actor_delay_updates=0,
+            lr=1e-3))
+        lr = Learner(c)
+        lr.start_from('sc0')
+        start = _start_actor([p.detach().clone() for p in lr.sac.actor.parameters()], lr)
+        for i in range(200):
+            lr.sac.update(_front_obstacle_batch(seed=i))
+        with torch.no_grad():
+            now = lr.sac.actor(seen)
+            gap[gain] = ((now - start(shown)).abs().mean().item(),
+                         (now - start(seen)).abs().mean().item())
+    with torch.no_grad():
+        apart = (start(shown) - start(seen)).abs().mean().item()
+    assert apart > 0.05, apart
+    teacher_gap, moved = gap[0.5]
+    assert teacher_gap < 0.6 * apart and moved > 0.5 * apart, (gap, apart)   # towards it
+    assert gap[0.0][1] < 0.1 * apart, (gap, apart)                          # plain: held
+    data = yaml.safe_load(SC1_CONFIG.read_text())
+    data['sac']['anchor_avoid_gain'] = 0.5
+    agent_config_from_dict(data)                       # SC1 has the rangers: accepted
+    data['sac']['anchor_free_space'] = True
+    with pytest.raises(AgentConfigError, match='does not combine'):
+        agent_config_from_dict(data)
+    data['sac']['anchor_free_space'] = False
+    data['observation']['stage'] = 'SC0'
+    with pytest.raises(AgentConfigError, match='anchor_avoid_gain need the rangers'):
+        agent_config_from_dict(data)
+    with pytest.raises(AgentConfigError, match='need anchor_weight > 0'):
+        preset('fast', anchor_avoid_gain=0.5)
+    with pytest.raises(AgentConfigError, match='anchor_avoid_gain must be >= 0'):
+        preset('fast', anchor_weight=1.0, anchor_avoid_gain=-0.5)
 
 
 def _start_actor(params, learner):
@@ -519,6 +586,31 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts.get('/uav/encoder/codes', 0) >= 150 and nonzero >= 150
     assert counts.get('/uav/camera/front/image_raw', 0) >= 150
+
+
+@pytest.mark.ros
+def test_trainer_sc2_teacher_config_trains_sc2_towards_its_avoidance(spawn, tmp_path):
+    """``config/trainer_sc2_teacher.yaml`` (README, "SC2 and SC3"): through SC2's graph from
+    the packaged sc2, the anchor's teacher on (sac.anchor_avoid_gain 0.5, w = 100); with the
+    critics' warm-up cut to 0 its actor updates run and move the actor off sc2."""
+    from uav_agent import checkpoint
+    from uav_agent.avoidance import ObservationShift
+    from uav_agent.learner import Learner
+    out = _run_stage(spawn, tmp_path, 'sc2_teacher', steps=150, learning_starts=60, final=1,
+                     actor_delay_updates=0)
+    assert 'started from sc2 (SC2' in out and 'training SC2' in out
+    run = tmp_path / 'runs' / 'sc2_teacher'
+    saved = json.loads((run / 'config.json').read_text())
+    saved = saved.get('config', saved)
+    assert saved['sac']['anchor_avoid_gain'] == 0.5 and saved['sac']['anchor_weight'] == 100.0
+    learner, _ = checkpoint.load_trainer(run / 'trainer.pt', Learner)
+    assert isinstance(learner.sac._teacher, ObservationShift)
+    assert learner.sac.updates > learner.sac.config.actor_delay_updates
+    start, _, _, _ = checkpoint.load_actor('sc2')
+    moved = max((a - b).abs().max().item() for a, b in
+                zip(learner.sac.actor.parameters(), start.parameters()))
+    assert moved > 1e-4, moved           # the online actor took anchored steps off sc2
+    assert all(torch.isfinite(p).all() for p in learner.sac.actor.parameters())
 
 
 def test_dropped_groups_are_folded_into_the_first_layer_biases(tmp_path):

@@ -199,3 +199,60 @@ def test_trainer_checks_fly_the_policy_configs_avoidance():
     finally:
         world.close()
     assert results[0.0].mean_distance != results[0.5].mean_distance
+
+
+def test_the_anchors_avoidance_teacher_shifts_observations_as_the_avoider_shifts_states():
+    """uav_agent.avoidance.ObservationShift (``sac.anchor_avoid_gain``'s teacher, batched on
+    observations) gives the position error the Avoider's shifted target gives, on the real
+    rangers of sc2 flying SC2 test episodes (the Avoider reset at each state: a side chosen
+    afresh, as the teacher does); every other input is untouched; where no ranger sees an
+    obstacle the observation is unchanged; it refuses a knee and a fade beyond the clip."""
+    import pytest
+    import torch
+    from dataclasses import replace
+    from uav_agent import checkpoint
+    from uav_agent.avoidance import Avoider, ObservationShift
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.evaluation import protocol
+    from uav_agent.observation import SLICES
+    from uav_agent.setpoint import PolicyConfig
+    from uav_sim.world import World, WorldConfig
+    _, cfg, _, _ = checkpoint.load_actor('sc2')
+    oc = cfg.observation
+    policy = PolicyConfig(avoid_gain=0.5)
+    teacher = ObservationShift(0.5, policy, oc)
+    avoider = Avoider(policy, 'thesis', oc.position_clip)
+    actor = protocol.ActorPolicy('sc2')
+    world = World(WorldConfig(scenario='SC2', rangers=True))
+    obs, want, seen = [], [], 0
+    try:
+        for seed in (7, 8, 9, 10):
+            state = world.reset(seed=seed)
+            actor.reset(state)
+            for _ in range(120):
+                o = actor.task.builder.build(state).copy()
+                avoider.reset()
+                shown = avoider.shift(state)
+                err = state.position - shown.target
+                if np.linalg.norm(err) > oc.position_clip:
+                    err = err * (oc.position_clip / np.linalg.norm(err))
+                obs.append(o)
+                want.append(err * oc.position_scale)
+                seen += int(np.abs(avoider.last_shift).max() > 0.05)
+                state = world.step(actor.act(state))
+                if state.collision or not state.inside_arena:
+                    break
+    finally:
+        world.close()
+    obs = torch.tensor(np.array(obs), dtype=torch.float32)
+    got = teacher(obs)
+    assert seen >= 20                                     # the avoidance acted on many states
+    np.testing.assert_allclose(got[:, 0:3].numpy(), np.array(want), atol=2e-4)
+    assert torch.equal(got[:, 3:], obs[:, 3:])
+    free = obs.clone()
+    free[:, SLICES['UAV_Ultrasonic_Sensors']] = 0.0      # the rangers read nothing
+    assert torch.equal(teacher(free), free)
+    with pytest.raises(AgentConfigError, match='position_knee'):
+        ObservationShift(0.5, policy, replace(oc, position_knee=1.0))
+    with pytest.raises(AgentConfigError, match='avoid_fade'):
+        ObservationShift(0.5, replace(policy, avoid_fade=3.0), oc)

@@ -76,3 +76,23 @@ def test_a_silent_driver_gets_no_commands_and_a_named_warning(spawn, tmp_path):
     result = json.loads(out.read_text())
     assert result['answered'] == 0 and result['trajectory'] == []
     assert agent.output.count("waiting for ['imu']") == 1      # logged once
+
+
+@pytest.mark.ros
+def test_the_policys_avoidance_waits_for_the_rangers_whatever_the_actors_stage(spawn, tmp_path):
+    """``policy -p avoid_gain:=0.5`` in real time: the avoidance reads the rangers even where
+    the actor's stage does not (sc0, which flies this driver without them, above), so a driver
+    that publishes no ``range`` gets no command and one warning naming the topic."""
+    out = tmp_path / 'driver.json'
+    driver = spawn([sys.executable, str(DRIVER), '--out', str(out), '--wait-for-command', '8',
+                    '--ros-args', '-r', '__ns:=/uav'])
+    agent = spawn(AGENT['policy'] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
+                                     '-p', 'use_sim_time:=false', '-p', 'checkpoint:=sc0',
+                                     '-p', 'avoid_gain:=0.5'])
+    agent.wait_line("waiting for ['range']", timeout=30)
+    assert driver.wait(timeout=60) == 0, driver.output[-2000:]
+    agent.signal()
+    assert agent.wait(timeout=30) == 0
+    result = json.loads(out.read_text())
+    assert result['answered'] == 0 and result['trajectory'] == []
+    assert 'reactive avoidance 0.5 m' in agent.output

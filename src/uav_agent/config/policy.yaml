@@ -4,6 +4,7 @@
   ros__parameters:
     checkpoint: ''            # a packaged name (sc0, sc1, sc2) or an actor checkpoint path
     integral_gain: -1.0       # set-point integrator [1/s]: -1 = the checkpoint's, 0 = raw actor
+    avoid_gain: -1.0          # reactive obstacle avoidance [m]: -1 = the checkpoint's, 0 = off
     mode: lockstep            # lockstep: sim/reset + every observation; realtime: any driver
     episodes: 0               # lock-step episodes to fly then exit (0 = until Ctrl-C)
     observation_timeout_s: 5.0

@@ -108,3 +108,68 @@ class Avoider:
             aim = goal * (self.position_clip / dist)
         aim = aim * (1.0 - fade * float(excess.max()))                      # brake
         return replace(state, target=position + aim + self.last_shift)
+
+
+class ObservationShift:
+    """The avoidance on a batch of observations (torch), memoryless: the anchor's teacher.
+
+    ``sac.anchor_avoid_gain`` compares the actor with its start actor flown with the
+    avoidance: a_0(shift(s)). This is :meth:`Avoider.shift` written on what the observation
+    holds (position error, rotation, rangers as proximity, altitude), its target turned back
+    into the observation's position error; ``side`` is chosen afresh at each state (the rule
+    :class:`Avoider` applies when an obstacle comes into view: towards the target's side),
+    since a replayed state carries no memory. Needs ``position_knee`` 0 and, with a
+    ``position_clip`` c > 0, ``avoid_fade`` <= c (the fade reads the clipped distance).
+    """
+
+    def __init__(self, gain, config: PolicyConfig, observation, airframe='thesis'):
+        """Shift by ``gain`` [m] (``config``'s turn and fade) the vectors of ``observation``.
+
+        ``observation``: the :class:`uav_agent.observation.ObservationConfig` they were built
+        with.
+        """
+        from uav_agent.errors import AgentConfigError
+        if observation.position_knee > 0:
+            raise AgentConfigError('the avoidance teacher needs observation.position_knee 0, '
+                                   f'got {observation.position_knee}')
+        if observation.position_clip > 0 and config.avoid_fade > observation.position_clip:
+            raise AgentConfigError(f'the avoidance teacher needs policy.avoid_fade '
+                                   f'({config.avoid_fade} m) <= observation.position_clip '
+                                   f'({observation.position_clip} m)')
+        if observation.ranger_encoding != 'proximity':
+            raise AgentConfigError('the avoidance teacher needs rangers as proximity, got '
+                                   f'{observation.ranger_encoding!r}')
+        self.gain = float(gain)
+        self.turn = float(config.avoid_turn)
+        self.fade = float(config.avoid_fade)
+        self.scale = float(observation.position_scale)
+        self.clip = float(observation.position_clip)
+        self.floor = ranger_floor(airframe, observation.env_position_scale)
+        self._axes = self.floor.axes[2:]                    # (8, 3) horizontal axes
+
+    def __call__(self, obs):
+        """Return a copy of ``obs`` (B, 54) whose position error is the shifted target's."""
+        every = self.floor.excess(obs, list(range(10)))          # (B, 10)
+        excess = every[:, 2:]
+        rot = obs[:, _R].reshape(-1, 3, 3)
+        dirs = (rot @ self._axes.T)[:, :2]                        # (B, 2, 8) world xy
+        dirs = dirs / dirs.norm(dim=1, keepdim=True).clamp(min=1e-6)
+        push = -(dirs * excess.unsqueeze(1)).sum(-1)              # (B, 2)
+        goal = -obs[:, 0:3] / self.scale                          # target - position (clipped)
+        perp = torch.stack([-push[:, 1], push[:, 0]], -1)
+        side = torch.where((perp * goal[:, :2]).sum(-1) >= 0.0, 1.0, -1.0)
+        side = torch.where(push.norm(dim=-1) > 1e-9, side, torch.zeros_like(side))
+        dist = goal.norm(dim=-1)
+        fade = ((dist - FADE_END_M) / max(self.fade - FADE_END_M, 1e-6)).clamp(0.0, 1.0)
+        shift = torch.cat([self.gain * fade.unsqueeze(-1) *
+                           (push + self.turn * side.unsqueeze(-1) * perp),
+                           (self.gain * fade * (every[:, 1] - every[:, 0])).unsqueeze(-1)], -1)
+        aim = goal * (1.0 - fade * excess.max(-1).values).unsqueeze(-1)       # brake
+        err = -(aim + shift)
+        if self.clip > 0:
+            norm = err.norm(dim=-1, keepdim=True)
+            err = torch.where(norm > self.clip, err * (self.clip / norm.clamp(min=1e-9)), err)
+        out = obs.clone()
+        out[:, 0:3] = torch.where((every.max(-1).values > 0).unsqueeze(-1),
+                                  err * self.scale, obs[:, 0:3])
+        return out

@@ -199,14 +199,15 @@ def agent_config_from_dict(data, source='<dict>'):
     if cfg.trainer.tilted_starts > 0 and cfg.scenario != 'SC0':
         raise AgentConfigError(f'{source}: trainer.tilted_starts: SC0 only (its starts are '
                                f'drawn in the SC0 corners\' box), scenario is {cfg.scenario}')
-    if cfg.sac.anchor_release > 0 or cfg.sac.anchor_free_space:
+    if cfg.sac.shapes_anchor:
         from uav_agent.observation import stage_mask, SLICES
         mask = stage_mask(cfg.observation.stage)
         if (not mask[SLICES['UAV_Ultrasonic_Sensors']].all() or
                 not mask[SLICES['UAV_Position_Env']].all() or
                 cfg.observation.ranger_encoding != 'proximity'):
-            raise AgentConfigError(f'{source}: sac.anchor_release / anchor_free_space need '
-                                   f'the rangers as proximity and UAV_Position_Env (stage '
+            raise AgentConfigError(f'{source}: sac.anchor_release / anchor_free_space / '
+                                   f'anchor_avoid_gain need the rangers as proximity and '
+                                   f'UAV_Position_Env (stage '
                                    f'{cfg.observation.stage}, encoding '
                                    f'{cfg.observation.ranger_encoding!r})')
     return cfg

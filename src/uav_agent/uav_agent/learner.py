@@ -46,6 +46,15 @@ def _ranger_floor(config: AgentConfig):
     return ranger_floor(config.airframe, config.observation.env_position_scale)
 
 
+def _teacher(config: AgentConfig):
+    """Return the avoidance's observation shift of ``sac.anchor_avoid_gain`` (None if off)."""
+    if config.sac.anchor_avoid_gain == 0:
+        return None
+    from uav_agent.avoidance import ObservationShift
+    return ObservationShift(config.sac.anchor_avoid_gain, config.policy, config.observation,
+                            config.airframe)
+
+
 class Learner:
     """SAC learner with its replay buffer, RNGs and counters."""
 
@@ -59,7 +68,8 @@ class Learner:
             self.torch_gen.manual_seed(int(seed))
         else:
             self.torch_gen.seed()
-        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen, _ranger_floor(config))
+        self.sac = SAC(config.sac, OBS_DIM, ACT_DIM, self.torch_gen, _ranger_floor(config),
+                       _teacher(config))
         self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
                                    np.random.default_rng(self.np_rng.integers(2 ** 63)))
         self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)

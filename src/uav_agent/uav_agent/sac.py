@@ -104,6 +104,13 @@ class SACConfig:
     the floor set to the floor's reading (uav_agent.obstacles). The flight the start actor
     knew is held at every state; what the actor does beyond it where the rangers see an
     obstacle, pi(s) - pi(s~), is free to learn. Needs what ``anchor_release`` needs."""
+    anchor_avoid_gain: float = 0.0
+    """0 = off. g > 0: the anchor's teacher is the start actor flown with the reactive
+    avoidance of gain g [m] (uav_agent.avoidance.ObservationShift: the policy config's
+    ``avoid_turn`` and ``avoid_fade``, the side chosen afresh at each state): the anchor term
+    is w * ||tanh(mu(s)) - a_0(shift(s))||^2, so the actor learns to do on its own what the
+    avoidance makes of its start, on the states it flies itself (DAgger-like). Equal to the
+    plain anchor where no ranger sees an obstacle. Needs what ``anchor_release`` needs."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -127,6 +134,11 @@ class SACConfig:
     off). When on, the averaged actor is the deterministic policy: evaluation, the best-actor
     selection and the deployment checkpoint use it; exploration keeps the online actor."""
 
+    @property
+    def shapes_anchor(self):
+        """True when an option shapes the anchor (each needs the rangers' floor model)."""
+        return self.anchor_release > 0 or self.anchor_free_space or self.anchor_avoid_gain > 0
+
     def __post_init__(self):
         """Validate values."""
         if self.variant not in ('modern', 'thesis'):
@@ -136,9 +148,15 @@ class SACConfig:
         if not 0.0 <= self.anchor_release <= 1.0:
             raise AgentConfigError(f'sac.anchor_release must be in [0, 1], got '
                                    f'{self.anchor_release}')
-        if (self.anchor_release > 0 or self.anchor_free_space) and self.anchor_weight == 0:
-            raise AgentConfigError('sac.anchor_release / anchor_free_space shape the anchor: '
-                                   'they need anchor_weight > 0')
+        if not self.anchor_avoid_gain >= 0:
+            raise AgentConfigError(f'sac.anchor_avoid_gain must be >= 0, got '
+                                   f'{self.anchor_avoid_gain}')
+        if self.shapes_anchor and self.anchor_weight == 0:
+            raise AgentConfigError('sac.anchor_release / anchor_free_space / anchor_avoid_gain '
+                                   'shape the anchor: they need anchor_weight > 0')
+        if self.anchor_avoid_gain > 0 and (self.anchor_release > 0 or self.anchor_free_space):
+            raise AgentConfigError('sac.anchor_avoid_gain replaces the anchor\'s target: it '
+                                   'does not combine with anchor_release / anchor_free_space')
         for key in ('lr', 'alpha'):
             if not getattr(self, key) > 0:
                 raise AgentConfigError(f'sac.{key} must be > 0, got {getattr(self, key)}')
@@ -335,18 +353,24 @@ class SAC:
     """The learner: networks, optimisers, temperature, ``act`` and ``update``."""
 
     def __init__(self, config: SACConfig, obs_dim, act_dim, generator: torch.Generator,
-                 rangers=None):
+                 rangers=None, teacher=None):
         """Build every network from ``generator`` (seeded by the caller).
 
         ``rangers``: a :class:`uav_agent.obstacles.RangerFloor` (what the rangers read without
-        obstacles), required by ``anchor_release`` and ``anchor_free_space``.
+        obstacles), required by ``anchor_release`` and ``anchor_free_space``; ``teacher``: the
+        observation shift of ``anchor_avoid_gain`` (obs -> obs, e.g.
+        :class:`uav_agent.avoidance.ObservationShift`), required by it.
         """
-        uses = config.anchor_release > 0 or config.anchor_free_space   # both need the anchor
+        uses = config.anchor_release > 0 or config.anchor_free_space
         if uses and rangers is None:
             raise AgentConfigError('sac.anchor_release / anchor_free_space need the rangers\' '
                                    'floor model')
+        if config.anchor_avoid_gain > 0 and teacher is None:
+            raise AgentConfigError('sac.anchor_avoid_gain needs the avoidance\'s observation '
+                                   'shift')
         self.config = config
         self._rangers = rangers if uses else None
+        self._teacher = teacher if config.anchor_avoid_gain > 0 else None
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = generator
         c = config
@@ -497,7 +521,7 @@ class SAC:
                     at = self._rangers.without_obstacles(obs)
                     now = self.actor(at)
                 with torch.no_grad():
-                    a0 = self.anchor(at)
+                    a0 = self.anchor(at if self._teacher is None else self._teacher(obs))
                 anchor = (now - a0).pow(2).sum(-1)
                 if c.anchor_release > 0:
                     anchor = anchor * self.anchor_gate(obs)

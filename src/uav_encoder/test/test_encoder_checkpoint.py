@@ -101,3 +101,29 @@ def test_shipped_default_checkpoint_loads_small_and_2x2():
     _, meta = read_checkpoint(DEFAULT_CHECKPOINT)
     model, _ = load_checkpoint(DEFAULT_CHECKPOINT, code_size=2)
     assert meta['code_size'] == 2 and model.config.image_size == 64
+
+
+def test_the_shipped_encoders_model_card_gives_its_held_out_figures(tmp_path, capsys):
+    """The card beside the shipped checkpoint: its training metadata, and the held-out row
+    that ``generate_images --seed 1 --episodes-per-scenario 25`` + ``encoder_report`` give."""
+    import json
+    import re
+    from uav_encoder import cli
+    from uav_encoder.checkpoint import DEFAULT_CHECKPOINT
+    card = DEFAULT_CHECKPOINT.with_suffix('.md').read_text()
+    meta = json.loads(torch.load(DEFAULT_CHECKPOINT, weights_only=True)['metadata'])
+    history = meta['training']['history']
+    assert f"{history['config']['epochs']} epochs" in card and \
+        f"{history['train_images']:,} training and {history['val_images']} validation" in card
+    assert f"accuracy {meta['training']['validation']['accuracy']:.2f} %" in card
+    data = tmp_path / 'test.npz'
+    assert cli.generate_main(['--out', str(data), '--seed', '1',
+                              '--episodes-per-scenario', '25']) == 0
+    capsys.readouterr()
+    assert cli.report_main(['--data', str(data), '--out-dir', str(tmp_path / 'rep')]) == 0
+    out = capsys.readouterr().out
+    measured = re.search(r'held-out: (\d+) images, MSE ([\d.]+), accuracy ([\d.]+) %', out)
+    row = re.search(r'^\| all \| (\d+) \| ([\d.]+) % \| [\d.]+ % \| ([\d.]+) \|', card, re.M)
+    assert measured and row, out
+    assert int(measured.group(1)) == 2 * int(row.group(1))
+    assert measured.group(3) == row.group(2) and measured.group(2) == row.group(3)

@@ -244,7 +244,7 @@ class World:
 
     @property
     def vehicle_id(self):
-        """PyBullet body id of the vehicle (for tests and tools)."""
+        """Body id of the vehicle in its PyBullet client (for tests and tools)."""
         return self._body
 
     @property

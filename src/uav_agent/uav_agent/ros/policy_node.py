@@ -36,17 +36,23 @@ class PolicyNode(Node):
         gain = p('integral_gain', -1.0, 'set-point integrator gain [1/s] (uav_agent.setpoint); '
                  "-1 = the checkpoint's policy.integral_gain, 0 = the raw actor",
                  floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=100.0)])
+        avoid = p('avoid_gain', -1.0, 'reactive obstacle avoidance gain [m] '
+                  "(uav_agent.avoidance); -1 = the checkpoint's policy.avoid_gain, 0 = off",
+                  floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=10.0)])
         (self.mode, self.episodes, self.seed, self.timeout_s,
          self.realtime) = declare_flight_parameters(self, p)
         if not self.ckpt:
             raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
         torch.set_num_threads(1)
         # the one deployable policy object: actor + its checkpoint's PWM map + observation
-        self.policy = ActorPolicy(self.ckpt, integral_gain=None if gain < 0 else gain)
+        self.policy = ActorPolicy(self.ckpt, integral_gain=None if gain < 0 else gain,
+                                  avoid_gain=None if avoid < 0 else avoid)
         gain = self.policy.integrator.config.integral_gain
+        avoid = self.policy.avoider.config.avoid_gain
         self.get_logger().info(f'policy {self.ckpt} ({self.policy.meta.get("env_steps", "?")} '
                                f'training steps), {self.policy.pwm_map.describe()}, set-point '
-                               f'integrator {f"{gain:g}/s" if gain > 0 else "off"}, mode '
+                               f'integrator {f"{gain:g}/s" if gain > 0 else "off"}, reactive '
+                               f'avoidance {f"{avoid:g} m" if avoid > 0 else "off"}, mode '
                                f'{self.mode}')
 
 
@@ -56,8 +62,9 @@ def _spin(node: PolicyNode):
     if node.mode == qos.LOCKSTEP:
         return episodes.fly_lockstep(node, node.policy, required_topics(stage), config.task,
                                      node.episodes, node.seed, node.timeout_s)
-    required = realtime_topics(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage],
-                               codes=needs_images(stage))
+    # the avoidance reads the rangers as measured, whatever the actor's stage reads
+    required = realtime_topics(rangers='UAV_Ultrasonic_Sensors' in STAGES[stage] or
+                               node.policy.avoider.enabled, codes=needs_images(stage))
     return realtime.run(node, node.policy, required, node.realtime)
 
 
