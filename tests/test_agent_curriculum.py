@@ -424,13 +424,13 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
     data['sac']['anchor_release'] = 0.5
     agent_config_from_dict(data)                       # SC1 has the rangers: accepted
     data['observation']['stage'] = 'SC0'
-    with pytest.raises(AgentConfigError, match='anchor_avoid_gain need the rangers'):
+    with pytest.raises(AgentConfigError, match='sac.anchor_release needs the rangers'):
         agent_config_from_dict(data)
     data['sac']['anchor_release'] = 1.5
     with pytest.raises(AgentConfigError, match='anchor_release must be in'):
         agent_config_from_dict(data)
     from uav_agent.sac import preset
-    with pytest.raises(AgentConfigError, match='need anchor_weight > 0'):
+    with pytest.raises(AgentConfigError, match='anchor_free_space shapes the anchor: it needs'):
         preset('fast', anchor_free_space=True)
 
 
@@ -466,14 +466,14 @@ def test_anchor_free_space_holds_the_obstacle_free_state_and_frees_the_rest():
 
 def _front_obstacle_batch(seed):
     """A random batch, level at 1 m, whose front ranger reads 0.8 (an obstacle ~0.6 m ahead)
-    and the other rangers nothing; position errors of 1-2.5 m."""
+    and the other rangers nothing; position errors of 0.1-2.5 m (position_scale 1)."""
     from uav_agent.observation import AROUND_RANGERS, SLICES
     obs, act, rew, nxt, term = _batch(seed=seed)
     for o in (obs, nxt):
         _level(o)
         o[:, SLICES['UAV_Ultrasonic_Sensors']] = 0.0
         o[:, AROUND_RANGERS[0]] = 0.8
-        size = 1.0 + 1.5 * o[:, 3:4].abs().clamp(max=1.0)
+        size = 0.1 + 2.4 * o[:, 12:13].abs().clamp(max=1.0)     # from a body rate's draw
         o[:, 0:3] = o[:, 0:3] / o[:, 0:3].norm(dim=-1, keepdim=True) * size
     return obs, act, rew, nxt, term
 
@@ -493,7 +493,11 @@ def test_anchor_avoid_gain_teaches_the_actor_its_start_flown_with_the_avoidance(
     teacher = ObservationShift(0.5, cfg.policy, cfg.observation, cfg.airframe)
     seen = _front_obstacle_batch(seed=99)[0]
     shown = teacher(seen)
-    assert (shown[:, 0:3] - seen[:, 0:3]).norm(dim=-1).min() > 0.2     # the avoidance acts
+    size, moved = seen[:, 0:3].norm(dim=-1), (shown[:, 0:3] - seen[:, 0:3]).norm(dim=-1)
+    assert moved[size >= 1.5].min() > 0.2                  # the avoidance acts in full ...
+    assert (moved[size <= 0.3] == 0).all() and (size <= 0.3).any()   # ... faded out near it
+    mid = (size > 0.4) & (size < 1.4)
+    assert mid.any() and (moved[mid] < moved[size >= 1.5].max()).all()
     gap = {}
     for gain in (0.0, 0.5):
         c = dataclasses.replace(cfg, sac=dataclasses.replace(
@@ -502,7 +506,7 @@ def test_anchor_avoid_gain_teaches_the_actor_its_start_flown_with_the_avoidance(
         lr = Learner(c)
         lr.start_from('sc0')
         start = _start_actor([p.detach().clone() for p in lr.sac.actor.parameters()], lr)
-        for i in range(200):
+        for i in range(400):
             lr.sac.update(_front_obstacle_batch(seed=i))
         with torch.no_grad():
             now = lr.sac.actor(seen)
@@ -522,12 +526,23 @@ def test_anchor_avoid_gain_teaches_the_actor_its_start_flown_with_the_avoidance(
         agent_config_from_dict(data)
     data['sac']['anchor_free_space'] = False
     data['observation']['stage'] = 'SC0'
-    with pytest.raises(AgentConfigError, match='anchor_avoid_gain need the rangers'):
+    with pytest.raises(AgentConfigError, match='sac.anchor_avoid_gain needs the rangers'):
         agent_config_from_dict(data)
-    with pytest.raises(AgentConfigError, match='need anchor_weight > 0'):
+    with pytest.raises(AgentConfigError, match='anchor_avoid_gain shapes the anchor: it needs'):
         preset('fast', anchor_avoid_gain=0.5)
     with pytest.raises(AgentConfigError, match='anchor_avoid_gain must be >= 0'):
         preset('fast', anchor_weight=1.0, anchor_avoid_gain=-0.5)
+    data['observation']['stage'] = 'SC1'          # refused when the config is read, by name
+    for section, key, value, message in (
+            ('policy', 'avoid_fade', 0.2, 'anchor_avoid_gain: policy.avoid_fade must exceed'),
+            ('policy', 'avoid_fade', 3.0, 'anchor_avoid_gain needs policy.avoid_fade'),
+            ('observation', 'position_knee', 1.0, 'anchor_avoid_gain needs observation.posi')):
+        bad = yaml.safe_load(yaml.safe_dump(data))
+        bad.setdefault(section, {})[key] = value
+        with pytest.raises(AgentConfigError, match=message):
+            agent_config_from_dict(bad)
+    with pytest.raises(AgentConfigError, match="variant 'thesis' has none"):
+        preset('thesis', anchor_weight=1.0)
 
 
 def _start_actor(params, learner):

@@ -171,7 +171,7 @@ def test_policy_node_avoid_gain_parameter_flies_the_avoidance(spawn):
     """``policy -p avoid_gain:=G`` (config/policy.yaml): the node flies the checkpoint with the
     reactive avoidance (uav_agent.avoidance). sc1 among SC2's obstacles flies the same seeded
     episode otherwise than with ``avoid_gain:=0.0``; a negative gain other than -1 (the
-    checkpoint's) is refused by name."""
+    checkpoint's), or between -1 and 0, is refused by name."""
     import re
     sim = spawn([str(ROOT / 'install/uav_sim/lib/uav_sim/sim_node'), '--ros-args', '-r',
                  '__ns:=/uav', '-p', 'scenario:=SC2', '-p', 'rangers:=true'])
@@ -186,7 +186,8 @@ def test_policy_node_avoid_gain_parameter_flies_the_avoidance(spawn):
         assert ('reactive avoidance 0.5 m' if gain == '0.5' else 'reactive avoidance off') \
             in policy.output
     assert lines['0.0'] != lines['0.5'], lines
-    bad = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/policy'), '--ros-args', '-r',
-                 '__ns:=/uav', '-p', 'checkpoint:=sc1', '-p', 'avoid_gain:=-3.0'])
-    assert bad.wait(timeout=60) != 0
-    assert 'avoid_gain' in bad.output and 'Traceback' not in bad.output
+    for value in ('-3.0', '-0.5'):
+        bad = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/policy'), '--ros-args', '-r',
+                     '__ns:=/uav', '-p', 'checkpoint:=sc1', '-p', f'avoid_gain:={value}'])
+        assert bad.wait(timeout=60) != 0
+        assert 'avoid_gain' in bad.output and 'Traceback' not in bad.output

@@ -205,8 +205,9 @@ def test_the_anchors_avoidance_teacher_shifts_observations_as_the_avoider_shifts
     """uav_agent.avoidance.ObservationShift (``sac.anchor_avoid_gain``'s teacher, batched on
     observations) gives the position error the Avoider's shifted target gives, on the real
     rangers of sc2 flying SC2 test episodes (the Avoider reset at each state: a side chosen
-    afresh, as the teacher does); every other input is untouched; where no ranger sees an
-    obstacle the observation is unchanged; it refuses a knee and a fade beyond the clip."""
+    afresh, as the teacher does), within the fade and where the bottom ranger lifts the
+    target too; every other input is untouched; where no ranger sees an obstacle the
+    observation is unchanged; it refuses a knee and a fade beyond the clip."""
     import pytest
     import torch
     from dataclasses import replace
@@ -224,7 +225,7 @@ def test_the_anchors_avoidance_teacher_shifts_observations_as_the_avoider_shifts
     avoider = Avoider(policy, 'thesis', oc.position_clip)
     actor = protocol.ActorPolicy('sc2')
     world = World(WorldConfig(scenario='SC2', rangers=True))
-    obs, want, seen = [], [], 0
+    obs, want, seen, faded, lifted = [], [], 0, 0, 0
     try:
         for seed in (7, 8, 9, 10):
             state = world.reset(seed=seed)
@@ -239,6 +240,9 @@ def test_the_anchors_avoidance_teacher_shifts_observations_as_the_avoider_shifts
                 obs.append(o)
                 want.append(err * oc.position_scale)
                 seen += int(np.abs(avoider.last_shift).max() > 0.05)
+                faded += int(np.abs(avoider.last_shift).max() > 0 and
+                             np.linalg.norm(state.target - state.position) < policy.avoid_fade)
+                lifted += int(abs(avoider.last_shift[2]) > 0.01)
                 state = world.step(actor.act(state))
                 if state.collision or not state.inside_arena:
                     break
@@ -247,6 +251,7 @@ def test_the_anchors_avoidance_teacher_shifts_observations_as_the_avoider_shifts
     obs = torch.tensor(np.array(obs), dtype=torch.float32)
     got = teacher(obs)
     assert seen >= 20                                     # the avoidance acted on many states
+    assert faded >= 10 and lifted >= 10                   # ... fading near the target, and up
     np.testing.assert_allclose(got[:, 0:3].numpy(), np.array(want), atol=2e-4)
     assert torch.equal(got[:, 3:], obs[:, 3:])
     free = obs.clone()

@@ -18,23 +18,25 @@ an obstacle straight ahead). The avoidance reads the rangers as measured, also w
 ablation (``evaluate --zero rangers``) hides them from the actor.
 The fade runs from ``avoid_fade`` to 0.3 m, so a target beside an obstacle is still reached.
 Only what the actor sees changes: reward, metrics and the recorded target stay the true ones.
-Off unless ``PolicyConfig.avoid_gain`` > 0; training never uses it. No rclpy.
+Off unless ``PolicyConfig.avoid_gain`` > 0. Training uses it only as a teacher, where
+``sac.anchor_avoid_gain`` > 0: :class:`ObservationShift`, the same shift on a batch of
+observations, gives the anchor's target. No rclpy.
 """
 from dataclasses import replace
 
 import numpy as np
 import torch
 
+from uav_agent.errors import AgentConfigError
 from uav_agent.observation import OBS_DIM, RANGE_MAX, SLICES
 from uav_agent.obstacles import ranger_floor
-from uav_agent.setpoint import PolicyConfig
+from uav_agent.setpoint import FADE_END_M, PolicyConfig
 from uav_common.convert import quat_to_matrix
 
+_POS = SLICES['UAV_Position_X_Y_Z']
 _R = SLICES['UAV_Rotation_Matrix']
 _ENV_Z = SLICES['UAV_Position_Env'].stop - 1
 _RANGERS = SLICES['UAV_Ultrasonic_Sensors']
-FADE_END_M = 0.3
-"""Distance to the target [m] at which the avoidance shift has faded to 0."""
 
 
 class Avoider:
@@ -118,8 +120,9 @@ class ObservationShift:
     holds (position error, rotation, rangers as proximity, altitude), its target turned back
     into the observation's position error; ``side`` is chosen afresh at each state (the rule
     :class:`Avoider` applies when an obstacle comes into view: towards the target's side),
-    since a replayed state carries no memory. Needs ``position_knee`` 0 and, with a
-    ``position_clip`` c > 0, ``avoid_fade`` <= c (the fade reads the clipped distance).
+    since a replayed state carries no memory. Needs the rangers as proximity,
+    ``position_knee`` 0 and, with a ``position_clip`` c > 0, FADE_END_M < ``avoid_fade`` <= c
+    (the fade reads the clipped distance): :func:`check_teacher`.
     """
 
     def __init__(self, gain, config: PolicyConfig, observation, airframe='thesis'):
@@ -128,17 +131,7 @@ class ObservationShift:
         ``observation``: the :class:`uav_agent.observation.ObservationConfig` they were built
         with.
         """
-        from uav_agent.errors import AgentConfigError
-        if observation.position_knee > 0:
-            raise AgentConfigError('the avoidance teacher needs observation.position_knee 0, '
-                                   f'got {observation.position_knee}')
-        if observation.position_clip > 0 and config.avoid_fade > observation.position_clip:
-            raise AgentConfigError(f'the avoidance teacher needs policy.avoid_fade '
-                                   f'({config.avoid_fade} m) <= observation.position_clip '
-                                   f'({observation.position_clip} m)')
-        if observation.ranger_encoding != 'proximity':
-            raise AgentConfigError('the avoidance teacher needs rangers as proximity, got '
-                                   f'{observation.ranger_encoding!r}')
+        check_teacher(config, observation)
         self.gain = float(gain)
         self.turn = float(config.avoid_turn)
         self.fade = float(config.avoid_fade)
@@ -155,7 +148,7 @@ class ObservationShift:
         dirs = (rot @ self._axes.T)[:, :2]                        # (B, 2, 8) world xy
         dirs = dirs / dirs.norm(dim=1, keepdim=True).clamp(min=1e-6)
         push = -(dirs * excess.unsqueeze(1)).sum(-1)              # (B, 2)
-        goal = -obs[:, 0:3] / self.scale                          # target - position (clipped)
+        goal = -obs[:, _POS] / self.scale                         # target - position (clipped)
         perp = torch.stack([-push[:, 1], push[:, 0]], -1)
         side = torch.where((perp * goal[:, :2]).sum(-1) >= 0.0, 1.0, -1.0)
         side = torch.where(push.norm(dim=-1) > 1e-9, side, torch.zeros_like(side))
@@ -170,6 +163,22 @@ class ObservationShift:
             norm = err.norm(dim=-1, keepdim=True)
             err = torch.where(norm > self.clip, err * (self.clip / norm.clamp(min=1e-9)), err)
         out = obs.clone()
-        out[:, 0:3] = torch.where((every.max(-1).values > 0).unsqueeze(-1),
-                                  err * self.scale, obs[:, 0:3])
+        out[:, _POS] = torch.where((every.max(-1).values > 0).unsqueeze(-1),
+                                   err * self.scale, obs[:, _POS])
         return out
+
+
+def check_teacher(policy: PolicyConfig, observation):
+    """Refuse a config :class:`ObservationShift` cannot read (``sac.anchor_avoid_gain``)."""
+    user = 'sac.anchor_avoid_gain'
+    if observation.ranger_encoding != 'proximity':
+        raise AgentConfigError(f'{user} needs observation.ranger_encoding proximity, got '
+                               f'{observation.ranger_encoding!r}')
+    if observation.position_knee > 0:
+        raise AgentConfigError(f'{user} needs observation.position_knee 0 (it reads the '
+                               f'position error back), got {observation.position_knee}')
+    policy.check_fade(user)
+    if observation.position_clip > 0 and policy.avoid_fade > observation.position_clip:
+        raise AgentConfigError(f'{user} needs policy.avoid_fade ({policy.avoid_fade} m) <= '
+                               f'observation.position_clip ({observation.position_clip} m): '
+                               f'the fade reads the clipped distance')

@@ -205,11 +205,16 @@ def agent_config_from_dict(data, source='<dict>'):
         if (not mask[SLICES['UAV_Ultrasonic_Sensors']].all() or
                 not mask[SLICES['UAV_Position_Env']].all() or
                 cfg.observation.ranger_encoding != 'proximity'):
-            raise AgentConfigError(f'{source}: sac.anchor_release / anchor_free_space / '
-                                   f'anchor_avoid_gain need the rangers as proximity and '
-                                   f'UAV_Position_Env (stage '
+            raise AgentConfigError(f'{source}: sac.{cfg.sac.shapes_anchor} needs the rangers '
+                                   f'as proximity and UAV_Position_Env (stage '
                                    f'{cfg.observation.stage}, encoding '
                                    f'{cfg.observation.ranger_encoding!r})')
+        if cfg.sac.anchor_avoid_gain > 0:
+            from uav_agent.avoidance import check_teacher
+            try:
+                check_teacher(cfg.policy, cfg.observation)
+            except AgentConfigError as exc:
+                raise AgentConfigError(f'{source}: {exc}') from None
     return cfg
 
 

@@ -110,7 +110,9 @@ class SACConfig:
     ``avoid_turn`` and ``avoid_fade``, the side chosen afresh at each state): the anchor term
     is w * ||tanh(mu(s)) - a_0(shift(s))||^2, so the actor learns to do on its own what the
     avoidance makes of its start, on the states it flies itself (DAgger-like). Equal to the
-    plain anchor where no ranger sees an obstacle. Needs what ``anchor_release`` needs."""
+    plain anchor where no ranger sees an obstacle. Needs what ``anchor_release`` needs, and
+    ``observation.position_knee`` 0 and 0.3 m < ``policy.avoid_fade`` <= ``position_clip``
+    (uav_agent.avoidance.check_teacher)."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -136,8 +138,11 @@ class SACConfig:
 
     @property
     def shapes_anchor(self):
-        """True when an option shapes the anchor (each needs the rangers' floor model)."""
-        return self.anchor_release > 0 or self.anchor_free_space or self.anchor_avoid_gain > 0
+        """Name of the option that shapes the anchor ('' if none; each needs the rangers)."""
+        for name in ('anchor_release', 'anchor_free_space', 'anchor_avoid_gain'):
+            if getattr(self, name):
+                return name
+        return ''
 
     def __post_init__(self):
         """Validate values."""
@@ -152,8 +157,11 @@ class SACConfig:
             raise AgentConfigError(f'sac.anchor_avoid_gain must be >= 0, got '
                                    f'{self.anchor_avoid_gain}')
         if self.shapes_anchor and self.anchor_weight == 0:
-            raise AgentConfigError('sac.anchor_release / anchor_free_space / anchor_avoid_gain '
-                                   'shape the anchor: they need anchor_weight > 0')
+            raise AgentConfigError(f'sac.{self.shapes_anchor} shapes the anchor: it needs '
+                                   f'anchor_weight > 0')
+        if self.anchor_weight > 0 and self.variant == 'thesis':
+            raise AgentConfigError("sac.anchor_weight: the anchor is a term of the 'modern' "
+                                   "variant's actor loss; variant 'thesis' has none")
         if self.anchor_avoid_gain > 0 and (self.anchor_release > 0 or self.anchor_free_space):
             raise AgentConfigError('sac.anchor_avoid_gain replaces the anchor\'s target: it '
                                    'does not combine with anchor_release / anchor_free_space')

@@ -26,6 +26,9 @@ NOMINAL_DT_S = 0.05
 """Step used when states carry no stamps [s] (the sim's default control period, 20 Hz)."""
 MAX_DT_S = 0.2
 """A step longer than this (a gap in real time) integrates as this long [s]."""
+FADE_END_M = 0.3
+"""Distance to the target [m] at which the reactive avoidance's shift has faded to 0
+(uav_agent.avoidance)."""
 
 
 @dataclass(frozen=True)
@@ -42,14 +45,16 @@ class PolicyConfig:
     """Reactive obstacle avoidance (uav_agent.avoidance), 0 = off: the gain [m] of the shift
     of the target the actor sees, away from what the rangers see beyond the floor (times the
     sum of the horizontal rangers' obstacle proximities, and up from the bottom ranger's).
-    Engineered, not learnt: the gradients never see it; where a trainer config sets it, its
-    checks, selection and final test fly with it."""
+    Engineered, not learnt: the flown policy's gradients never see it (``sac.anchor_avoid_gain``
+    is the one training use: a teacher the actor is anchored to); where a trainer config sets
+    it, its checks, selection and final test fly with it."""
     avoid_turn: float = 1.0
     """Share of the avoidance shift taken sideways, round the obstacle (towards the target's
     side, kept while the obstacle stays in view)."""
     avoid_fade: float = 1.5
-    """Within this distance of the target [m] the avoidance fades out (to 0 at 0.3 m), so a
-    target beside an obstacle is still reached; > 0.3 m when the avoidance is on."""
+    """Within this distance of the target [m] the avoidance fades out (to 0 at
+    :data:`FADE_END_M`), so a target beside an obstacle is still reached; > FADE_END_M when
+    the avoidance is on."""
 
     def __post_init__(self):
         """Refuse negative or non-finite settings, naming the field."""
@@ -59,9 +64,15 @@ class PolicyConfig:
             if not np.isfinite(value) or value < 0:
                 raise AgentConfigError(f'policy.{name}: expected a finite number >= 0, got '
                                        f'{value!r}')
-        if self.avoid_gain > 0 and not self.avoid_fade > 0.3:
-            raise AgentConfigError(f'policy.avoid_fade must exceed 0.3 m (where the avoidance '
-                                   f'has faded out), got {self.avoid_fade!r}')
+        if self.avoid_gain > 0:
+            self.check_fade('policy.avoid_gain')
+
+    def check_fade(self, user):
+        """Refuse an ``avoid_fade`` that leaves no fade for ``user`` (an option's name)."""
+        if not self.avoid_fade > FADE_END_M:
+            raise AgentConfigError(f'{user}: policy.avoid_fade must exceed {FADE_END_M} m '
+                                   f'(where the avoidance has faded out), got '
+                                   f'{self.avoid_fade!r}')
 
 
 class SetpointIntegrator:

@@ -43,6 +43,9 @@ class PolicyNode(Node):
          self.realtime) = declare_flight_parameters(self, p)
         if not self.ckpt:
             raise ValueError('parameter checkpoint is empty: give -p checkpoint:=<actor.pt>')
+        for name, value in (('integral_gain', gain), ('avoid_gain', avoid)):
+            if -1.0 < value < 0.0:
+                raise ValueError(f'parameter {name} = {value}: -1 (the checkpoint\'s) or >= 0')
         torch.set_num_threads(1)
         # the one deployable policy object: actor + its checkpoint's PWM map + observation
         self.policy = ActorPolicy(self.ckpt, integral_gain=None if gain < 0 else gain,
