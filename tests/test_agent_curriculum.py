@@ -604,27 +604,32 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
 
 
 @pytest.mark.ros
-def test_trainer_sc2_teacher_config_trains_sc2_towards_its_avoidance(spawn, tmp_path):
-    """``config/trainer_sc2_teacher.yaml`` (README, "SC2 and SC3"): through SC2's graph from
-    the packaged sc2, the anchor's teacher on (sac.anchor_avoid_gain 0.5, w = 100); with the
-    critics' warm-up cut to 0 its actor updates run and move the actor off sc2."""
+@pytest.mark.parametrize('stage', ['sc2', 'sc3'])
+def test_trainer_teacher_configs_train_the_stage_actor_towards_its_avoidance(
+        spawn, tmp_path, stage):
+    """``config/trainer_sc2_teacher.yaml`` and ``trainer_sc3_teacher.yaml`` (README, "SC2 and
+    SC3"): through the stage's graph from its packaged actor, the anchor's teacher on
+    (sac.anchor_avoid_gain 0.5, w = 100); with the critics' warm-up cut to 0 the actor updates
+    run and move the actor off its start."""
     from uav_agent import checkpoint
     from uav_agent.avoidance import ObservationShift
     from uav_agent.learner import Learner
-    out = _run_stage(spawn, tmp_path, 'sc2_teacher', steps=150, learning_starts=60, final=1,
+    name = f'{stage}_teacher'
+    out = _run_stage(spawn, tmp_path, name, steps=150, learning_starts=60, final=1,
                      actor_delay_updates=0)
-    assert 'started from sc2 (SC2' in out and 'training SC2' in out
-    run = tmp_path / 'runs' / 'sc2_teacher'
+    assert f'started from {stage} ({stage.upper()}' in out
+    assert f'training {stage.upper()}' in out
+    run = tmp_path / 'runs' / name
     saved = json.loads((run / 'config.json').read_text())
     saved = saved.get('config', saved)
     assert saved['sac']['anchor_avoid_gain'] == 0.5 and saved['sac']['anchor_weight'] == 100.0
     learner, _ = checkpoint.load_trainer(run / 'trainer.pt', Learner)
     assert isinstance(learner.sac._teacher, ObservationShift)
     assert learner.sac.updates > learner.sac.config.actor_delay_updates
-    start, _, _, _ = checkpoint.load_actor('sc2')
+    start, _, _, _ = checkpoint.load_actor(stage)
     moved = max((a - b).abs().max().item() for a, b in
                 zip(learner.sac.actor.parameters(), start.parameters()))
-    assert moved > 1e-4, moved           # the online actor took anchored steps off sc2
+    assert moved > 1e-4, moved           # the online actor took anchored steps off its start
     assert all(torch.isfinite(p).all() for p in learner.sac.actor.parameters())
 
 

@@ -60,22 +60,28 @@ def test_policy_flies_a_contract_only_driver_in_real_time(spawn, tmp_path):
     assert 'answering each odom when' in out
 
 
-@pytest.mark.ros
-def test_a_silent_driver_gets_no_commands_and_a_named_warning(spawn, tmp_path):
-    """The watchdog: imu missing -> no command at all, one warning naming the topic; the
-    driver's command timeout is what cuts the motors."""
+def _unanswered(spawn, tmp_path, driver_args, executable, extra, topic):
+    """Fly a driver that lacks ``topic``: no command at all, one warning naming it."""
     out = tmp_path / 'driver.json'
-    driver = spawn([sys.executable, str(DRIVER), '--out', str(out), '--omit', 'imu',
+    driver = spawn([sys.executable, str(DRIVER), '--out', str(out), *driver_args,
                     '--wait-for-command', '8', '--ros-args', '-r', '__ns:=/uav'])
-    agent = spawn(AGENT['pid'] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
-                                  '-p', 'use_sim_time:=false'])
-    agent.wait_line("waiting for ['imu']", timeout=30)
+    agent = spawn(AGENT[executable] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
+                                       '-p', 'use_sim_time:=false', *extra])
+    agent.wait_line(f"waiting for ['{topic}']", timeout=30)
     assert driver.wait(timeout=60) == 0, driver.output[-2000:]
     agent.signal()
     assert agent.wait(timeout=30) == 0
     result = json.loads(out.read_text())
     assert result['answered'] == 0 and result['trajectory'] == []
-    assert agent.output.count("waiting for ['imu']") == 1      # logged once
+    assert agent.output.count(f"waiting for ['{topic}']") == 1      # logged once
+    return agent.output
+
+
+@pytest.mark.ros
+def test_a_silent_driver_gets_no_commands_and_a_named_warning(spawn, tmp_path):
+    """The watchdog: imu missing -> no command at all, one warning naming the topic; the
+    driver's command timeout is what cuts the motors."""
+    _unanswered(spawn, tmp_path, ['--omit', 'imu'], 'pid', [], 'imu')
 
 
 @pytest.mark.ros
@@ -83,16 +89,6 @@ def test_the_policys_avoidance_waits_for_the_rangers_whatever_the_actors_stage(s
     """``policy -p avoid_gain:=0.5`` in real time: the avoidance reads the rangers even where
     the actor's stage does not (sc0, which flies this driver without them, above), so a driver
     that publishes no ``range`` gets no command and one warning naming the topic."""
-    out = tmp_path / 'driver.json'
-    driver = spawn([sys.executable, str(DRIVER), '--out', str(out), '--wait-for-command', '8',
-                    '--ros-args', '-r', '__ns:=/uav'])
-    agent = spawn(AGENT['policy'] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
-                                     '-p', 'use_sim_time:=false', '-p', 'checkpoint:=sc0',
-                                     '-p', 'avoid_gain:=0.5'])
-    agent.wait_line("waiting for ['range']", timeout=30)
-    assert driver.wait(timeout=60) == 0, driver.output[-2000:]
-    agent.signal()
-    assert agent.wait(timeout=30) == 0
-    result = json.loads(out.read_text())
-    assert result['answered'] == 0 and result['trajectory'] == []
-    assert 'reactive avoidance 0.5 m' in agent.output
+    out = _unanswered(spawn, tmp_path, [], 'policy',
+                      ['-p', 'checkpoint:=sc0', '-p', 'avoid_gain:=0.5'], 'range')
+    assert 'reactive avoidance 0.5 m' in out
