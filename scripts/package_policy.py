@@ -183,7 +183,10 @@ def _stage_card(args, run, out, cfg, meta, date):
         ('SAC', f'preset {cfg.preset}; layer-normalised critics {sac.critic_layer_norm}; '
                 f'averaged actor {sac.actor_ema}; lr {sac.lr}; critic warm-up '
                 f'{sac.actor_delay_updates} updates; anchor to the start actor '
-                f'{sac.anchor_weight}'),
+                f'{sac.anchor_weight}' + (f', its teacher the start actor flown with the '
+                                          f'reactive avoidance {sac.anchor_avoid_gain} m '
+                                          f'(sac.anchor_avoid_gain)'
+                                          if sac.anchor_avoid_gain > 0 else '')),
         ('critics', 'stored too: the next stage starts from them (`trainer.init_from`)'),
         ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
     lines = [f'# Packaged policy `{args.name}`: curriculum stage {cfg.scenario}', '',

@@ -53,7 +53,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc2, sc3' in bad.stderr and 'Traceback' not in bad.stderr
+    assert 'packaged: sc0, sc1, sc2, sc2t, sc3' in bad.stderr and 'Traceback' not in bad.stderr
 
 
 @pytest.mark.ros
@@ -106,7 +106,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2', 'sc3')
+    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2', 'sc2t', 'sc3')
             for ext in ('pt', 'md')} <= names
 
 
@@ -142,10 +142,12 @@ def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
     assert cfg.trainer.init_from == 'sc0'
 
 
-def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
-    """sc2 (the SC2 stage's last actor, from sc1): it reads the image codes, and the first 10
-    of its card's 100 seeded SC2 episodes, flown with the encoder in the loop, give the card's
-    success count (the 100 take minutes with the cameras; ``package_policy.py`` flies them)."""
+@pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
+def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes(name, start):
+    """sc2 (the SC2 stage's last actor, from sc1) and sc2t (from sc2, taught by the reactive
+    avoidance): each reads the image codes, and the first 10 of its card's 100 seeded SC2
+    episodes, flown with the encoder in the loop, give the card's success count (the 100 take
+    minutes with the cameras; ``package_policy.py`` flies them)."""
     import re
     from uav_agent import checkpoint
     from uav_agent.codes import InProcessEncoder
@@ -153,13 +155,13 @@ def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes():
     from uav_agent.observation import needs_images
     from uav_agent.task import TaskConfig
     from uav_sim.world import World, WorldConfig
-    card = (checkpoint.POLICY_DIR / 'sc2.md').read_text()
+    card = (checkpoint.POLICY_DIR / f'{name}.md').read_text()
     first = re.search(r'First 10 of these episodes \(seeds 7\.\.16\): (\d+)/10', card)
-    assert first and re.search(r'^\| `sc2` \| \d+ % \|', card, re.M), card[:2000]
-    _, cfg, _, meta = checkpoint.load_actor('sc2')
-    assert cfg.scenario == 'SC2' and cfg.trainer.init_from == 'sc1'
+    assert first and re.search(rf'^\| `{name}` \| \d+ % \|', card, re.M), card[:2000]
+    _, cfg, _, meta = checkpoint.load_actor(name)
+    assert cfg.scenario == 'SC2' and cfg.trainer.init_from == start
     assert needs_images(cfg.observation.stage) and 'obs_mean' in meta
-    policy = protocol.ActorPolicy('sc2')
+    policy = protocol.ActorPolicy(name)
     world = World(WorldConfig(scenario='SC2', airframe=cfg.airframe, rangers=True,
                               cameras=True))
     specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC2', sampled=10))
