@@ -53,7 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc2, sc2t, sc3' in bad.stderr and 'Traceback' not in bad.stderr
+    assert 'packaged: sc0, sc1, sc2, sc2t, sc3, sc3t' in bad.stderr
+    assert 'Traceback' not in bad.stderr
 
 
 @pytest.mark.ros
@@ -106,7 +107,8 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {f'uav_agent/data/policies/{n}.{ext}' for n in ('sc0', 'sc1', 'sc2', 'sc2t', 'sc3')
+    policies = ('sc0', 'sc1', 'sc2', 'sc2t', 'sc3', 'sc3t')
+    assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
 
@@ -178,6 +180,13 @@ def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
     from uav_agent.observation import needs_images
     cfg = _flies_its_card_row('sc3', 'SC3')
     assert cfg.trainer.init_from == 'sc2' and not needs_images(cfg.observation.stage)
+
+
+def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
+    """sc3t (sc3 taught by the reactive avoidance, config/trainer_sc3_teacher.yaml): the card's
+    row on the 100 seeded SC3 episodes, and its start from sc3."""
+    cfg = _flies_its_card_row('sc3t', 'SC3')
+    assert cfg.trainer.init_from == 'sc3' and cfg.sac.anchor_avoid_gain == 0.5
 
 
 def test_hold_at_start_flies_the_test_starts_with_the_target_on_them():
