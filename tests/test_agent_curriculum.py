@@ -605,12 +605,13 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
 
 @pytest.mark.ros
 @pytest.mark.parametrize('stage', ['sc2', 'sc3'])
-def test_trainer_teacher_configs_train_the_stage_actor_towards_its_avoidance(
+def test_trainer_teacher_configs_run_their_stage_with_the_avoidance_teacher(
         spawn, tmp_path, stage):
     """``config/trainer_sc2_teacher.yaml`` and ``trainer_sc3_teacher.yaml`` (README, "SC2 and
-    SC3"): through the stage's graph from its packaged actor, the anchor's teacher on
+    SC3"): through the stage's graph from its packaged actor, the anchor's teacher built
     (sac.anchor_avoid_gain 0.5, w = 100); with the critics' warm-up cut to 0 the actor updates
-    run and move the actor off its start."""
+    run and move the actor off its start. (That the teacher's anchor pulls the actor towards
+    the avoidance's actions: test_anchor_avoid_gain_teaches_the_actor_... above.)"""
     from uav_agent import checkpoint
     from uav_agent.avoidance import ObservationShift
     from uav_agent.learner import Learner

@@ -162,6 +162,7 @@ def test_packaged_sc2_reads_the_codes_and_flies_its_cards_first_episodes(name, s
     assert first and re.search(rf'^\| `{name}` \| \d+ % \|', card, re.M), card[:2000]
     _, cfg, _, meta = checkpoint.load_actor(name)
     assert cfg.scenario == 'SC2' and cfg.trainer.init_from == start
+    assert cfg.sac.anchor_avoid_gain == (0.5 if name == 'sc2t' else 0.0)
     assert needs_images(cfg.observation.stage) and 'obs_mean' in meta
     policy = protocol.ActorPolicy(name)
     world = World(WorldConfig(scenario='SC2', airframe=cfg.airframe, rangers=True,
@@ -187,6 +188,9 @@ def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     row on the 100 seeded SC3 episodes, and its start from sc3."""
     cfg = _flies_its_card_row('sc3t', 'SC3')
     assert cfg.trainer.init_from == 'sc3' and cfg.sac.anchor_avoid_gain == 0.5
+    from uav_agent import checkpoint
+    card = (checkpoint.POLICY_DIR / 'sc3t.md').read_text()
+    assert 'its teacher the start actor flown with the reactive avoidance 0.5 m' in card
 
 
 def test_hold_at_start_flies_the_test_starts_with_the_target_on_them():
