@@ -39,6 +39,38 @@ _ENV_Z = SLICES['UAV_Position_Env'].stop - 1
 _RANGERS = SLICES['UAV_Ultrasonic_Sensors']
 
 
+def shifted_aim(every, rot, goal, side, axes, config: PolicyConfig, gain, clip):
+    """Compute the avoidance on a batch (numpy float64); both users below call it.
+
+    ``every`` (B, 10) the rangers' proximity less the floor's (RangeArray order: 0 top,
+    1 bottom, 2..9 around); ``rot`` (B, 3, 3) base_link -> world; ``goal`` (B, 3) target -
+    position [m, world]; ``side`` (B,) the side kept so far (0 = choose now: towards the
+    target's side of the push); ``axes`` (8, 3) the horizontal ranger axes [base_link];
+    ``config``'s turn and fade; ``gain`` [m]; ``clip`` the actor's position clip (0 = none).
+    Returns (aim + shift (B, 3), side (B,), shift (B, 3)); the caller keeps ``goal`` where no
+    ranger sees anything.
+    """
+    excess = every[:, 2:]
+    dirs = (rot @ axes.T)[:, :2]                           # (B, 2, 8) world xy of each axis
+    dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-6)
+    push = -(dirs * excess[:, None, :]).sum(axis=2)         # (B, 2) away from what is seen
+    perp = np.stack([-push[:, 1], push[:, 0]], axis=1)
+    choose = (side == 0.0) & (np.linalg.norm(push, axis=1) > 1e-9)
+    towards = np.where((perp * goal[:, :2]).sum(axis=1) >= 0.0, 1.0, -1.0)
+    side = np.where(choose, towards, side)
+    dist = np.linalg.norm(goal, axis=1)
+    fade = np.clip((dist - FADE_END_M) / max(config.avoid_fade - FADE_END_M, 1e-6), 0.0, 1.0)
+    shift = np.empty_like(goal)
+    shift[:, :2] = gain * fade[:, None] * (push + config.avoid_turn * side[:, None] * perp)
+    shift[:, 2] = gain * fade * (every[:, 1] - every[:, 0])          # seen below: up
+    aim = goal
+    if clip > 0.0:
+        far = dist > clip
+        aim = np.where(far[:, None], goal * (clip / np.where(far, dist, 1.0))[:, None], goal)
+    aim = aim * (1.0 - fade * excess.max(axis=1))[:, None]          # brake
+    return aim + shift, side, shift
+
+
 class Avoider:
     """The avoidance of :class:`uav_agent.setpoint.PolicyConfig` over one episode's states."""
 
@@ -84,41 +116,30 @@ class Avoider:
         """Return ``state`` with the target the actor should see (``state`` if off)."""
         if not self.enabled:
             return state
-        cfg = self.config
         every, rot = self.excess(state)
-        excess = every[2:]
         self.last_shift[:] = 0.0
-        if excess.max() <= 0.0:
+        if every[2:].max() <= 0.0:
             self.side = 0.0             # nothing around: the next obstacle chooses afresh
         if every.max() <= 0.0:
             return state
-        dirs = (rot @ self._axes.T)[:2]                  # (2, 8) world xy of each axis
-        norms = np.linalg.norm(dirs, axis=0)
-        dirs = dirs / np.maximum(norms, 1e-6)
-        push = -(dirs * excess).sum(axis=1)
         position = np.asarray(state.position, dtype=np.float64)
         goal = np.asarray(state.target, dtype=np.float64) - position
-        perp = np.array([-push[1], push[0]])
-        if self.side == 0.0 and float(np.linalg.norm(push)) > 1e-9:
-            self.side = 1.0 if float(perp @ goal[:2]) >= 0.0 else -1.0
-        dist = float(np.linalg.norm(goal))
-        fade = min(max((dist - FADE_END_M) / max(cfg.avoid_fade - FADE_END_M, 1e-6), 0.0), 1.0)
-        self.last_shift[:2] = cfg.avoid_gain * fade * (push + cfg.avoid_turn * self.side * perp)
-        self.last_shift[2] = cfg.avoid_gain * fade * (every[1] - every[0])   # below: up
-        aim = goal
-        if self.position_clip > 0.0 and dist > self.position_clip:
-            aim = goal * (self.position_clip / dist)
-        aim = aim * (1.0 - fade * float(excess.max()))                      # brake
-        return replace(state, target=position + aim + self.last_shift)
+        aim, side, shift = shifted_aim(every[None], rot[None], goal[None],
+                                       np.array([self.side]), self._axes, self.config,
+                                       self.config.avoid_gain, self.position_clip)
+        self.side = float(side[0])
+        self.last_shift[:] = shift[0]
+        return replace(state, target=position + aim[0])
 
 
 class ObservationShift:
     """The avoidance on a batch of observations (torch), memoryless: the anchor's teacher.
 
     ``sac.anchor_avoid_gain`` compares the actor with its start actor flown with the
-    avoidance: a_0(shift(s)). This is :meth:`Avoider.shift` written on what the observation
-    holds (position error, rotation, rangers as proximity, altitude), its target turned back
-    into the observation's position error; ``side`` is chosen afresh at each state (the rule
+    avoidance: a_0(shift(s)). The arithmetic of :meth:`Avoider.shift` (:func:`shifted_aim`)
+    on what the observation holds (position error, rotation, rangers as proximity,
+    altitude), its target turned back into the observation's position error; ``side`` is
+    chosen afresh at each state (the rule
     :class:`Avoider` applies when an obstacle comes into view: towards the target's side),
     since a replayed state carries no memory. Needs the rangers as proximity,
     ``position_knee`` 0 and, with a ``position_clip`` c > 0, FADE_END_M < ``avoid_fade`` <= c
@@ -132,39 +153,28 @@ class ObservationShift:
         with.
         """
         check_teacher(config, observation)
+        self.config = config
         self.gain = float(gain)
-        self.turn = float(config.avoid_turn)
-        self.fade = float(config.avoid_fade)
         self.scale = float(observation.position_scale)
         self.clip = float(observation.position_clip)
         self.floor = ranger_floor(airframe, observation.env_position_scale)
-        self._axes = self.floor.axes[2:]                    # (8, 3) horizontal axes
+        self._axes = self.floor.axes[2:].double().numpy()   # (8, 3) horizontal axes
 
     def __call__(self, obs):
         """Return a copy of ``obs`` (B, 54) whose position error is the shifted target's."""
-        every = self.floor.excess(obs, list(range(10)))          # (B, 10)
-        excess = every[:, 2:]
-        rot = obs[:, _R].reshape(-1, 3, 3)
-        dirs = (rot @ self._axes.T)[:, :2]                        # (B, 2, 8) world xy
-        dirs = dirs / dirs.norm(dim=1, keepdim=True).clamp(min=1e-6)
-        push = -(dirs * excess.unsqueeze(1)).sum(-1)              # (B, 2)
-        goal = -obs[:, _POS] / self.scale                         # target - position (clipped)
-        perp = torch.stack([-push[:, 1], push[:, 0]], -1)
-        side = torch.where((perp * goal[:, :2]).sum(-1) >= 0.0, 1.0, -1.0)
-        side = torch.where(push.norm(dim=-1) > 1e-9, side, torch.zeros_like(side))
-        dist = goal.norm(dim=-1)
-        fade = ((dist - FADE_END_M) / max(self.fade - FADE_END_M, 1e-6)).clamp(0.0, 1.0)
-        shift = torch.cat([self.gain * fade.unsqueeze(-1) *
-                           (push + self.turn * side.unsqueeze(-1) * perp),
-                           (self.gain * fade * (every[:, 1] - every[:, 0])).unsqueeze(-1)], -1)
-        aim = goal * (1.0 - fade * excess.max(-1).values).unsqueeze(-1)       # brake
-        err = -(aim + shift)
+        every = self.floor.excess(obs, list(range(10))).double().numpy()      # (B, 10)
+        o = obs.detach().double().numpy()
+        rot = o[:, _R].reshape(-1, 3, 3)
+        goal = -o[:, _POS] / self.scale                           # target - position (clipped)
+        aim, _, _ = shifted_aim(every, rot, goal, np.zeros(len(o)), self._axes, self.config,
+                                self.gain, self.clip)
+        err = -aim
         if self.clip > 0:
-            norm = err.norm(dim=-1, keepdim=True)
-            err = torch.where(norm > self.clip, err * (self.clip / norm.clamp(min=1e-9)), err)
+            norm = np.linalg.norm(err, axis=1, keepdims=True)
+            err = np.where(norm > self.clip, err * (self.clip / np.maximum(norm, 1e-9)), err)
+        err = np.where((every.max(axis=1) > 0)[:, None], err * self.scale, o[:, _POS])
         out = obs.clone()
-        out[:, _POS] = torch.where((every.max(-1).values > 0).unsqueeze(-1),
-                                   err * self.scale, obs[:, _POS])
+        out[:, _POS] = torch.from_numpy(err).to(obs.dtype)
         return out
 
 
