@@ -24,9 +24,10 @@ lint: setup
 train: setup
 	@$(ENV) && RUN=$(RUN) bash scripts/train.sh $(ARGS)
 
-## set up, then the curriculum: packaged sc0 -> SC1 -> SC2 -> SC3 through their graphs (resumable)
+## set up, then the curriculum: packaged sc0 -> SC1 -> SC2 -> SC3 through their graphs (resumable;
+## TEACHER=1: a teacher stage after SC2 and after SC3)
 curriculum: setup
-	@$(ENV) && RUN=$(RUN) bash scripts/curriculum.sh $(ARGS)
+	@$(ENV) && RUN=$(RUN) TEACHER=$(TEACHER) bash scripts/curriculum.sh $(ARGS)
 
 ## set up, then bring up the demo graph for a few seconds (talker + listener via the launcher)
 demo: setup

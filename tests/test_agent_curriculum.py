@@ -738,6 +738,44 @@ def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
+def test_make_train_script_on_sc0_reports_the_corners_and_fresh_starts(tmp_path):
+    """scripts/train.sh with the main job's config (config/trainer_sc0.yaml, cut to 300
+    steps): the SC0 branch of the report, the 216 corner starts and 100 fresh continuous
+    starts, each a report, and the lines the README's quick start shows."""
+    import shutil
+    import subprocess
+    import uuid
+    cfg = yaml.safe_load((ROOT / 'config' / 'trainer_sc0.yaml').read_text())
+    cfg['sac'].update(learning_starts=100, batch_size=32)
+    cfg['trainer'].update(total_steps=300, time_budget_s=0, eval_every_steps=0,
+                          eval_starts=2, final_eval_starts=2, final_continuous_starts=0,
+                          log_every_s=1.0)
+    path = tmp_path / 'trainer_sc0.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    run = f'pytest-sc0-{uuid.uuid4().hex[:8]}'
+    try:
+        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
+                              f'config:={path}'], env=dict(os.environ, RUN=run),
+                             capture_output=True, text=True, timeout=280)
+        out = res.stdout + res.stderr
+        assert res.returncode == 0, out[-4000:]
+        assert f'[train] run {run} finished' in out
+        report = ROOT / 'runs' / run / 'report'
+        assert f'runs/{run}/report/report.md (216 corners), runs/{run}/report/continuous/' \
+            'report.md (100 fresh starts)' in out
+        assert json.loads((report / 'metrics.json').read_text())['summary']['episodes'] == 216
+        assert json.loads((report / 'continuous' / 'metrics.json').read_text())[
+            'summary']['episodes'] == 100
+        assert f'resume: make train RUN={run}' in out
+        assert (ROOT / 'runs' / run / 'learning_curve.png').stat().st_size > 10_000
+        assert list((ROOT / 'bags' / run).glob('*.mcap'))
+    finally:
+        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
+        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
+
+
+@pytest.mark.ros
 def test_trainer_sc3_stage_starts_from_sc2_folding_the_image_groups(spawn, tmp_path):
     """SC3 (walking people, no images in Table 5.1) from the packaged sc2: the 17 image and
     loss values it drops are folded into the biases; its graph runs no cameras or encoder."""
@@ -797,11 +835,14 @@ def test_make_train_script_still_reports_when_the_trainer_is_stopped(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.timeout(900)       # six stages of 200 steps, each with its graph and report
 def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_done_stages():
     """scripts/curriculum.sh (what ``make curriculum`` runs), every stage cut to 200 steps: SC1
     starts from the packaged sc0, SC2 from SC1's last actor, SC3 from SC2's, each through its
     own graph with its run, bag and report; then the curve over the stages. The same command
-    again finds every stage done and skips it."""
+    again finds every stage done and skips it. With TEACHER=1 on those runs it stops before
+    training (SC3 started from SC2, not from the teacher stage); with SC3 removed it trains the
+    SC2 teacher stage from SC2, SC3 from it and the SC3 teacher stage from SC3."""
     import shutil
     import subprocess
     import uuid
@@ -810,26 +851,35 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
             'time_budget_s:=0', '-p', 'eval_every_steps:=0', '-p', 'final_eval_starts:=2',
             '-p', 'eval_starts:=2']
     env = dict(os.environ, RUN=run, REPORT_EPISODES='2')
-    runs = {s: ROOT / 'runs' / f'{run}-{s}' for s in ('sc1', 'sc2', 'sc3')}
+    runs = {s: ROOT / 'runs' / f'{run}-{s}' for s in ('sc1', 'sc2', 'sc3', 'sc2t', 'sc3t')}
+
+    def check_stage(stage, start, previous):
+        path = runs[stage]
+        cfg = json.loads((path / 'config.json').read_text())
+        scenario = stage[:3].upper()
+        assert cfg['scenario'] == scenario and cfg['observation']['stage'] == scenario
+        assert cfg['trainer']['init_from'] == start
+        assert (cfg['sac']['anchor_avoid_gain'] > 0) == stage.endswith('t')
+        final = json.loads((path / 'final_eval.json').read_text())
+        assert final['last']['env_steps'] == 200 and final['last']['episodes'] == 2
+        assert (path / 'report' / 'report.md').is_file()
+        assert list((ROOT / 'bags' / path.name).glob('*.mcap'))
+        if previous is None:       # the config flies no previous-stage check
+            assert not (path / 'previous_checks.csv').exists()
+            return
+        prev = list(csv.DictReader(open(path / 'previous_checks.csv')))    # the switch
+        assert [(r['env_steps'], r['scenario'], r['episodes']) for r in prev] == [
+            ('0', previous, '2')]
+
     try:
         res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
         out = res.stdout + res.stderr
         assert res.returncode == 0, out[-5000:]
         starts = {'sc1': 'sc0', 'sc2': f'runs/{run}-sc1/actor.pt',
                   'sc3': f'runs/{run}-sc2/actor.pt'}
-        for stage, path in runs.items():
-            cfg = json.loads((path / 'config.json').read_text())
-            assert cfg['scenario'] == stage.upper() and cfg['observation']['stage'] == \
-                stage.upper()
-            assert cfg['trainer']['init_from'] == starts[stage]
+        for stage in ('sc1', 'sc2', 'sc3'):
+            check_stage(stage, starts[stage], f'SC{int(stage[2]) - 1}')
             assert f'started from {starts[stage]} (' in out
-            final = json.loads((path / 'final_eval.json').read_text())
-            assert final['last']['env_steps'] == 200 and final['last']['episodes'] == 2
-            assert (path / 'report' / 'report.md').is_file()
-            assert list((ROOT / 'bags' / path.name).glob('*.mcap'))
-            prev = list(csv.DictReader(open(path / 'previous_checks.csv')))    # the switch
-            assert [(r['env_steps'], r['scenario'], r['episodes']) for r in prev] == [
-                ('0', f'SC{int(stage[2]) - 1}', '2')]
         assert 'started from sc0 (SC0' in out and 'started from ' \
             f'runs/{run}-sc1/actor.pt (SC1' in out and f'runs/{run}-sc2/actor.pt (SC2' in out
         assert '17 dropped (17 folded into the biases)' in out      # SC3 drops the images
@@ -843,6 +893,32 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
         for stage in ('SC1', 'SC2', 'SC3'):
             assert f'[curriculum] stage {stage} is done' in out2
         assert 'make train RUN=' not in out2 and 'training finished' not in out2
+
+        teacher = dict(env, TEACHER='1')        # SC3 started from SC2: refused up front
+        mixed = subprocess.run(argv, env=teacher, capture_output=True, text=True, timeout=120)
+        out3 = mixed.stdout + mixed.stderr
+        assert mixed.returncode == 2, out3[-3000:]
+        assert f'runs/{run}-sc3 is done but started from runs/{run}-sc2/actor.pt, and this ' \
+            f'chain starts stage SC3 from runs/{run}-sc2t/actor.pt' in out3
+        assert 'make train RUN=' not in out3 and not runs['sc2t'].exists()
+        bad = subprocess.run(argv, env=dict(env, TEACHER='yes'), capture_output=True,
+                             text=True, timeout=60)
+        assert bad.returncode == 2 and "TEACHER must be 0 or 1, got 'yes'" in bad.stderr
+
+        shutil.rmtree(runs['sc3'])
+        full = subprocess.run(argv, env=teacher, capture_output=True, text=True, timeout=900)
+        out4 = full.stdout + full.stderr
+        assert full.returncode == 0, out4[-5000:]
+        for stage in ('SC1', 'SC2'):
+            assert f'[curriculum] stage {stage} is done' in out4
+        for stage, start, previous in (('sc2t', 'sc2', 'SC2'), ('sc3', 'sc2t', 'SC2'),
+                                       ('sc3t', 'sc3', None)):
+            check_stage(stage, f'runs/{run}-{start}/actor.pt', previous)
+            assert f'[curriculum] stage {stage[:3].upper()}{" teacher" * (len(stage) > 3)}: ' \
+                f'make train RUN={run}-{stage} from runs/{run}-{start}/actor.pt' in out4
+        assert f'runs/{run}-sc2t/actor.pt (SC2' in out4 and \
+            '17 dropped (17 folded into the biases)' in out4
+        assert out4.count(', SPL ') >= 5
     finally:
         for path in runs.values():
             shutil.rmtree(path, ignore_errors=True)

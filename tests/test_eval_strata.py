@@ -48,9 +48,10 @@ def test_body_distance_equals_pybullets_closest_points():
 def test_blocked_start_collides_with_the_named_obstacle_and_is_stratified(tmp_path):
     """Real PyBullet flights of the obstacle-blind PID in SC2: a start whose straight line
     runs through pipe_3 is blocked and ends in a collision reported as pipe_3 (an obstacle); a
-    clear one is not; the strata and the report say so."""
+    clear one is not; a start 0.6 m before the pipe hits it within the first second (an early
+    end), the one 2 m before it after 1.45 s (not); the strata and the report say so."""
     from uav_agent.evaluation import metrics, protocol, report
-    from uav_agent.evaluation.strata import CLEARANCE_M, stratify
+    from uav_agent.evaluation.strata import CLEARANCE_M, EARLY_S, early_ends, stratify
     from uav_sim.airframe import load_airframe
     from uav_sim.world import World, WorldConfig
     scene = load_scene('SC2')
@@ -59,14 +60,29 @@ def test_blocked_start_collides_with_the_named_obstacle_and_is_stratified(tmp_pa
     beside = (np.array([-2.0, -1.8, 1.5]), np.array([-2.0, 0.2, 1.5]))
     assert segment_clearance(scene, *through) < 0 < CLEARANCE_M
     assert segment_clearance(scene, *beside) > CLEARANCE_M
+    close = (pipe - [0.6, 0.0, 0.0], pipe + [2.0, 0.0, 0.0])
     specs = [protocol.EpisodeSpec(label=name, seed=0, start=(a, np.zeros(3)), target=b)
-             for name, (a, b) in (('through', through), ('beside', beside))]
+             for name, (a, b) in (('through', through), ('beside', beside), ('close', close))]
     world = World(WorldConfig(scenario='SC2', rangers=True))
     policy = protocol.PidPolicy(load_airframe('thesis'), world.dt)
     trajs = protocol.run_in_process(policy, specs, world)
     world.close()
     assert trajs[0].end_reason == 'collision' and trajs[0].collision_with == 'pipe_3'
     assert trajs[1].end_reason == 'time_limit' and trajs[1].collision_with == ''
+    assert trajs[2].end_reason == 'collision' and trajs[2].collision_with == 'pipe_3'
+    assert trajs[0].t[-1] - trajs[0].t[0] > EARLY_S > trajs[2].t[-1] - trajs[2].t[0]
+    assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 0}
+    assert early_ends(trajs, window_s=2.0)['collision'] == 2
+    per_c, summary_c = metrics.evaluate_episodes(trajs[2:])
+    closer = stratify(trajs[2:], per_c, scene)
+    assert closer['early'] == {'window_s': EARLY_S, 'ends': early_ends(trajs[2:]),
+                               'collisions': {'obstacle': 1, 'person': 0, 'floor': 0,
+                                              'arena': 0}}
+    text = open(report.write_report(tmp_path / 'close', summary_c, per_c, trajs[2:],
+                                    {'policy': 'pid'}, strata=closer)).read()
+    assert 'Terminal ends within 1 s of the start (the start\'s recovery): collision: 1, ' \
+        'too_far: 0, outside_arena: 0 (collisions with obstacle: 1).' in text
+    trajs = trajs[:2]
     per, summary = metrics.evaluate_episodes(trajs)
     strata = stratify(trajs, per, scene)
     rows = {r['stratum']: r for r in strata['rows']}
@@ -82,6 +98,8 @@ def test_blocked_start_collides_with_the_named_obstacle_and_is_stratified(tmp_pa
     text = open(path).read()
     assert '| straight line blocked | 1 | 0 (0 %) | 1 (100 %) | 0.000 |' in text
     assert 'obstacle: 1, person: 0' in text
+    assert 'Terminal ends within 1 s of the start (the start\'s recovery): collision: 0, ' \
+        'too_far: 0, outside_arena: 0.' in text
     data = json.loads((tmp_path / 'metrics.json').read_text())
     assert data['strata']['collisions']['obstacle'] == 1
     assert 'pipe_3' in (tmp_path / 'episodes.csv').read_text()

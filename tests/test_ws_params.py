@@ -1,5 +1,5 @@
 """Every node refuses a parameter it does not declare (rclpy would ignore it silently): the
-process exits non-zero naming it, before it does any work. The sim, recorder and player have
+process exits non-zero naming it, before it does any work. The sim and the recorder have
 their own tests (test_sim_node, test_bag_ros)."""
 import pytest
 
@@ -11,6 +11,7 @@ NODES = {
     'pid': ROOT / 'install/uav_agent/lib/uav_agent/pid',
     'encoder': ROOT / 'install/uav_encoder/lib/uav_encoder/encoder_node',
     'contract_check': ROOT / 'install/uav_common/lib/uav_common/contract_check',
+    'player': ROOT / 'install/uav_bag/lib/uav_bag/player',
 }
 
 
@@ -19,7 +20,7 @@ NODES = {
 def test_node_exits_naming_an_unknown_parameter(spawn, name, tmp_path):
     # a typo of a real parameter: 'total_step' for the trainer's total_steps, etc.
     typo = {'trainer': 'total_step', 'policy': 'checkpiont', 'pid': 'episode',
-            'encoder': 'code_sise', 'contract_check': 'duration'}[name]
+            'encoder': 'code_sise', 'contract_check': 'duration', 'player': 'rat'}[name]
     proc = spawn([str(NODES[name]), '--ros-args', '-r', '__ns:=/typo', '-p', f'{typo}:=3'],
                  cwd=tmp_path)
     assert proc.wait(60) != 0

@@ -2,7 +2,7 @@
 # (a ROS parameter file; every key is a declared parameter of the policy node, a typo fails).
 /**:
   ros__parameters:
-    checkpoint: ''            # a packaged name (sc0, sc1, sc2) or an actor checkpoint path
+    checkpoint: ''            # a packaged name (sc0, sc1, sc2, sc2t, sc3, sc3t) or a checkpoint
     integral_gain: -1.0       # set-point integrator [1/s]: -1 = the checkpoint's, 0 = raw actor
     avoid_gain: -1.0          # reactive obstacle avoidance [m]: -1 = the checkpoint's, 0 = off
     mode: lockstep            # lockstep: sim/reset + every observation; realtime: any driver

@@ -92,3 +92,28 @@ def test_zeroed_groups_reach_the_actor_as_zero_and_unknown_ones_are_refused(tmp_
                           str(path), '--zero', 'sonar', '--out', str(tmp_path / 'rep')],
                          capture_output=True, text=True, timeout=240)
     assert res.returncode == 2 and "unknown observation group 'sonar'" in res.stderr, res.stderr
+
+
+def test_evaluate_seed_picks_the_sampled_episodes_and_zero_takes_several_groups(tmp_path):
+    """``evaluate --seed S``: sampled episode i is world draw S + i (the README's 200 other
+    episodes are ``--seed 300 --episodes 200``); ``--zero rangers,codes`` on the command line
+    reaches a camera stage's actor (the report names both groups); ``sc0`` flies SC1."""
+    import csv
+    from uav_agent.evaluation.cli import main
+
+    def episodes(name, *extra):
+        out = tmp_path / name
+        assert main(['--policy', 'pid', '--scenario', 'SC1', '--out', str(out), *extra]) == 0
+        return [(r['end_reason'], r['steps'], r['episode_return'], r['shortest_path'])
+                for r in csv.DictReader(open(out / 'episodes.csv'))]
+
+    from_300 = episodes('s300', '--seed', '300', '--episodes', '2')
+    assert episodes('s301', '--seed', '301', '--episodes', '1') == from_300[1:]
+    assert episodes('s7', '--episodes', '2') != from_300                # default seed 7
+    assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '1', '--zero',
+                 'rangers,codes', '--out', str(tmp_path / 'zero')]) == 0
+    assert 'SAC actor sc2, rangers+codes zeroed' in (tmp_path / 'zero' / 'report.md').read_text()
+    # an earlier stage's actor on a later scenario (the README's sc0 on SC1: its observation)
+    assert main(['--policy', 'sc0', '--scenario', 'SC1', '--episodes', '1', '--out',
+                 str(tmp_path / 'sc0')]) == 0
+    assert 'SAC actor sc0' in (tmp_path / 'sc0' / 'report.md').read_text()

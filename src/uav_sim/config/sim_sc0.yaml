@@ -1,7 +1,8 @@
 # Parameters of uav_sim/sim_node for scenario SC0 (ros2 run uav_sim sim_node --ros-args
 # --params-file config/sim_sc0.yaml). Every key is a declared parameter (a typo fails).
-# SC0 (thesis 4.6.2 item 1): empty scene, target (0, 0, 1.7), the reference code's start grid. No cameras
-# (stage 1 of the curriculum observes the 22 base values and the rangers).
+# SC0 (thesis 4.6.2 item 1): empty scene, target (0, 0, 1.7), the reference code's start grid. No cameras.
+# The rangers publish `range` here; the SC0 stage does not observe them (22 base values), and the
+# SC0 training graph (config/graph_sc0.yaml) turns them off.
 /**:
   ros__parameters:
     scenario: SC0
