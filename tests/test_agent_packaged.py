@@ -113,7 +113,9 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
 
 
 def _flies_its_card_row(name, scenario):
-    """Fly packaged ``name`` on its card's 100 seeded episodes; assert the card's row."""
+    """Fly packaged ``name`` on its card's 100 seeded episodes; assert the card's row.
+
+    Returns (its config, the 100 trajectories)."""
     import re
     from uav_agent import checkpoint
     from uav_agent.evaluation import metrics, protocol
@@ -134,14 +136,17 @@ def _flies_its_card_row(name, scenario):
     assert round(100 * summary.rates['success_rate']) == int(row.group(1))
     assert round(100 * summary.rates['collision_rate']) == int(row.group(3))
     assert summary.mean['spl'] == pytest.approx(float(row.group(4)), abs=5e-4)
-    return cfg
+    return cfg, trajs
 
 
 def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
     """sc1 (the SC1 stage's last actor): the card's row on the 100 seeded SC1 episodes (seeds
-    7..106, never used in training or selection), and its start from sc0."""
-    cfg = _flies_its_card_row('sc1', 'SC1')
+    7..106, never used in training or selection), and its start from sc0; every failure ends
+    within the first second (README, "Where they fail: the first second")."""
+    from uav_agent.evaluation.strata import early_ends
+    cfg, trajs = _flies_its_card_row('sc1', 'SC1')
     assert cfg.trainer.init_from == 'sc0'
+    assert early_ends(trajs) == {'collision': 2, 'too_far': 0, 'outside_arena': 10}
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
@@ -185,8 +190,15 @@ def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
 
 def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     """sc3t (sc3 taught by the reactive avoidance, config/trainer_sc3_teacher.yaml): the card's
-    row on the 100 seeded SC3 episodes, and its start from sc3."""
-    cfg = _flies_its_card_row('sc3t', 'SC3')
+    row on the 100 seeded SC3 episodes, and its start from sc3; 24 of its 44 failures end within
+    the first second, 9 of them with people (README, "Where they fail: the first second")."""
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends, stratify
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc3t', 'SC3')
+    assert early_ends(trajs) == {'collision': 14, 'too_far': 0, 'outside_arena': 10}
+    early = stratify(trajs, metrics.evaluate_episodes(trajs)[0], load_scene('SC3'))['early']
+    assert early['collisions'] == {'obstacle': 3, 'person': 9, 'floor': 0, 'arena': 2}
     assert cfg.trainer.init_from == 'sc3' and cfg.sac.anchor_avoid_gain == 0.5
     from uav_agent import checkpoint
     card = (checkpoint.POLICY_DIR / 'sc3t.md').read_text()
