@@ -82,6 +82,11 @@ for stage in "${stages[@]}"; do
     RUN="$run" bash scripts/train.sh -p "config:=$(config_of "$stage")" "${init[@]}" "$@" ||
         rc=$?
     if [ ! -f "runs/$run/final_eval.json" ]; then
+      if [ "$rc" -eq 2 ]; then     # refused input (config, parameter, checkpoint): named above
+        echo "[curriculum] stage $label was refused (trainer code 2, the error above): fix it," \
+             "then the same command runs it (make curriculum RUN=$RUN$again)" >&2
+        exit 2
+      fi
       echo "[curriculum] stage $label stopped before its budget ended (trainer code $rc):" \
            "the same command resumes it (make curriculum RUN=$RUN$again)"
       exit 1

@@ -925,3 +925,22 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
             shutil.rmtree(ROOT / 'bags' / path.name, ignore_errors=True)
         (ROOT / 'runs' / f'{run}-curriculum.png').unlink(missing_ok=True)
         (ROOT / 'runs' / f'{run}-no-collapse.png').unlink(missing_ok=True)
+
+
+@pytest.mark.ros
+def test_make_curriculum_names_a_refused_stage_and_how_to_run_it_again():
+    """A stage whose trainer refuses its input (here a parameter out of range) stops the
+    curriculum with code 2, the trainer's error and the command to run once fixed; nothing is
+    trained and no later stage starts."""
+    import subprocess
+    import uuid
+    run = f'pytest-curbad-{uuid.uuid4().hex[:8]}'
+    res = subprocess.run(['bash', str(ROOT / 'scripts' / 'curriculum.sh'), '-p',
+                          'total_steps:=-5'], env=dict(os.environ, RUN=run, TEACHER='1'),
+                         capture_output=True, text=True, timeout=120)
+    out = res.stdout + res.stderr
+    assert res.returncode == 2, out[-3000:]
+    assert 'Parameter total_steps out of range' in out
+    assert '[curriculum] stage SC1 was refused (trainer code 2, the error above): fix it, then ' \
+        f'the same command runs it (make curriculum RUN={run} TEACHER=1)' in out
+    assert 'stage SC2' not in out and not list((ROOT / 'runs').glob(f'{run}*'))
