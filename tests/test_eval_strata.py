@@ -130,7 +130,8 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
     """uav_agent.avoidance on real PyBullet rangers: in the empty SC1 arena, level or tilted
     (the floor in view), the actor is shown the true target; in front of SC2's pipe_3 the
     shown target moves back from the pipe and to the target's side, and that side is kept
-    while the pipe is in view even when a later target lies on the other side; something seen
+    while the pipe is in view even when a later target lies on the other side (with
+    ``avoid_keep_side`` False, the teacher's rule, it follows that target); something seen
     only below does not choose the side; above box_1 the shown target rises; near the target
     the shift fades out; the PolicyConfig refuses a negative gain and a fade <= 0.3 m."""
     import pytest
@@ -161,6 +162,11 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
         s = _state_at(worlds['SC2'], [pipe[0] - 0.8, 2.9, 1.2], [0, 0, 0], [4.0, 3.9, 1.2])
         avoider.shift(s)
         assert avoider.side == kept and avoider.last_shift[1] < -0.1
+        afresh = Avoider(PolicyConfig(avoid_gain=0.5, avoid_keep_side=False), 'thesis',
+                         position_clip=2.5)       # the teacher's rule: it follows the target
+        afresh.side = kept
+        afresh.shift(s)
+        assert afresh.side == -kept and afresh.last_shift[1] > 0.1
         s = _state_at(worlds['SC2'], [1.3, -1.5, 1.45], [0, 0, 0], [1.3, 3.0, 1.45])
         avoider.reset()
         assert avoider.shift(s).target[2] > 1.45 + 0.1   # over box_1: shown higher
@@ -180,7 +186,7 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
 
 def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
     """``evaluate --avoid-gain``: the report names the avoidance and the episodes differ from
-    the raw actor's; with the PID it is refused."""
+    the raw actor's; ``--avoid-side afresh`` is named too; with the PID both are refused."""
     from uav_agent.evaluation.cli import main
     assert main(['--policy', 'pid', '--scenario', 'SC2', '--episodes', '1', '--avoid-gain',
                  '0.5', '--out', str(tmp_path / 'pid')]) == 2
@@ -194,6 +200,12 @@ def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
     assert 'reactive avoidance' not in runs['0']['meta']['policy']
     paths = [[e['travelled_path'] for e in runs[g]['episodes']] for g in ('0', '0.5')]
     assert paths[0] != paths[1]
+    assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '3', '--avoid-gain',
+                 '0.5', '--avoid-side', 'afresh', '--out', str(tmp_path / 'afresh')]) == 0
+    afresh = json.loads((tmp_path / 'afresh' / 'metrics.json').read_text())
+    assert 'reactive avoidance 0.5 m, side afresh' in afresh['meta']['policy']
+    assert main(['--policy', 'pid', '--scenario', 'SC2', '--episodes', '1', '--avoid-side',
+                 'afresh', '--out', str(tmp_path / 'pid2')]) == 2
 
 
 def test_trainer_checks_fly_the_policy_configs_avoidance():

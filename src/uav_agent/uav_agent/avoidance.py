@@ -13,8 +13,9 @@ e_top and e_bottom::
     target' = position + aim + shift
 
 ``side`` (+-1) is chosen when an obstacle comes into view of the horizontal rangers, towards
-the target's side of the push, and kept until none is in their view (no dithering in front of
-an obstacle straight ahead). The avoidance reads the rangers as measured, also where an
+the target's side of the push, and kept until none is in their view (``avoid_keep_side``;
+False chooses it afresh at each step, as the teacher does: on SC2's test episodes the two
+score alike). The avoidance reads the rangers as measured, also where an
 ablation (``evaluate --zero rangers``) hides them from the actor.
 The fade runs from ``avoid_fade`` to 0.3 m, so a target beside an obstacle is still reached.
 Only what the actor sees changes: reward, metrics and the recorded target stay the true ones.
@@ -118,7 +119,7 @@ class Avoider:
             return state
         every, rot = self.excess(state)
         self.last_shift[:] = 0.0
-        if every[2:].max() <= 0.0:
+        if every[2:].max() <= 0.0 or not self.config.avoid_keep_side:
             self.side = 0.0             # nothing around: the next obstacle chooses afresh
         if every.max() <= 0.0:
             return state

@@ -55,6 +55,11 @@ class PolicyConfig:
     """Within this distance of the target [m] the avoidance fades out (to 0 at
     :data:`FADE_END_M`), so a target beside an obstacle is still reached; > FADE_END_M when
     the avoidance is on."""
+    avoid_keep_side: bool = True
+    """True: the side is chosen when an obstacle comes into view and kept while one is in
+    view. False: chosen afresh at each step, the rule of the anchor's teacher
+    (:class:`uav_agent.avoidance.ObservationShift`, which has no memory): the layer flown as
+    the teacher sees it (``evaluate --avoid-side afresh``)."""
 
     def __post_init__(self):
         """Refuse negative or non-finite settings, naming the field."""

@@ -3,7 +3,8 @@
     evaluate --policy pid|sc0|<actor.pt> --scenario SC0 --out DIR [--bag FILE]
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
-             [--integral-gain G] [--avoid-gain A] [--zero rangers,codes]
+             [--integral-gain G] [--avoid-gain A] [--avoid-side kept|afresh]
+             [--zero rangers,codes]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -46,6 +47,10 @@ def _parser():
     p.add_argument('--avoid-gain', type=float, default=None,
                    help="reactive obstacle avoidance of the SAC actor [m] (uav_agent.avoidance; "
                         "default: the checkpoint's policy.avoid_gain; 0 = off)")
+    p.add_argument('--avoid-side', default=None, choices=('kept', 'afresh'),
+                   help="the avoidance's side: kept while an obstacle is in view, or chosen "
+                        "afresh at each step as the anchor's teacher does (default: the "
+                        "checkpoint's policy.avoid_keep_side)")
     p.add_argument('--integral-gain', type=float, default=None,
                    help="actor only: gain of the set-point integrator [1/s] (default: the "
                         "checkpoint's policy.integral_gain; 0 = the raw actor)")
@@ -125,10 +130,10 @@ def main(argv=None):
             world.close()
         try:
             if args.policy == 'pid':
-                if args.avoid_gain:
-                    raise ValueError('--avoid-gain: the reactive avoidance flies SAC actors '
-                                     '(it shifts the target their observation reads), not '
-                                     'the PID')
+                if args.avoid_gain or args.avoid_side:
+                    raise ValueError('--avoid-gain, --avoid-side: the reactive avoidance flies '
+                                     'SAC actors (it shifts the target their observation '
+                                     'reads), not the PID')
                 from uav_agent.evaluation.pid import load_pid_config, PidConfig
                 pid_cfg = load_pid_config(args.pid_config) if args.pid_config else PidConfig()
                 policy = protocol.PidPolicy(load_airframe(args.airframe), dt, pid_cfg)
@@ -139,13 +144,17 @@ def main(argv=None):
                 policy = protocol.ActorPolicy(args.policy, stage=args.stage,
                                               integral_gain=args.integral_gain, zero=zero,
                                               avoid_gain=args.avoid_gain,
-                                              airframe=args.airframe)
+                                              airframe=args.airframe,
+                                              avoid_keep_side=None if args.avoid_side is None
+                                              else args.avoid_side == 'kept')
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
                 avoid = policy.avoider.config.avoid_gain
                 policy_name = f'SAC actor {args.policy}' + (
                     f' + set-point integrator {gain:g}/s' if gain > 0 else '') + (
-                    f' + reactive avoidance {avoid:g} m' if avoid > 0 else '') + (
+                    f' + reactive avoidance {avoid:g} m' + (
+                        '' if policy.avoider.config.avoid_keep_side else ', side afresh')
+                    if avoid > 0 else '') + (
                     f', {"+".join(zero)} zeroed' if zero else '')
         except (ValueError, CheckpointError) as exc:
             sys.stderr.write(f'evaluate: {exc}\n')

@@ -295,15 +295,15 @@ class ActorPolicy(TaskPolicy):
     set-point integrator and reactive avoidance (the checkpoint's ``policy`` config;
     ``integral_gain`` overrides the integrator's gain, 0 = the raw actor; ``avoid_gain`` the
     avoidance's, uav_agent.avoidance; ``airframe`` the vehicle flown, whose rangers the
-    avoidance reads: default the checkpoint's). ``zero``: observation groups read as 0 by the
-    actor (an ablation: ``rangers``, ``codes`` or Table 4.1 names;
-    :func:`uav_agent.observation.zero_mask`).
+    avoidance reads: default the checkpoint's; ``avoid_keep_side`` its side rule). ``zero``:
+    observation groups read as 0 by the actor (an ablation: ``rangers``, ``codes`` or Table
+    4.1 names; :func:`uav_agent.observation.zero_mask`).
     """
 
     name = 'sac'
 
     def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None,
-                 airframe=None):
+                 airframe=None, avoid_keep_side=None):
         """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
         import dataclasses
 
@@ -326,6 +326,8 @@ class ActorPolicy(TaskPolicy):
             policy = dataclasses.replace(policy, integral_gain=float(integral_gain))
         if avoid_gain is not None:
             policy = dataclasses.replace(policy, avoid_gain=float(avoid_gain))
+        if avoid_keep_side is not None:
+            policy = dataclasses.replace(policy, avoid_keep_side=bool(avoid_keep_side))
         super().__init__(self._forward, task, pwm_map, policy,
                          airframe=airframe or self.config.airframe)
         self._torch = torch
