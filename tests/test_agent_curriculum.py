@@ -434,6 +434,54 @@ def test_anchor_release_frees_the_actor_only_near_obstacles():
         preset('fast', anchor_free_space=True)
 
 
+def _tilted(obs, deg):
+    """Set ``obs``'s rotation to a roll of ``deg`` degrees (base_link -> world, row-major)."""
+    from uav_agent.observation import SLICES
+    r = np.radians(deg)
+    rot = torch.tensor([[1.0, 0.0, 0.0], [0.0, np.cos(r), -np.sin(r)],
+                        [0.0, np.sin(r), np.cos(r)]], dtype=obs.dtype)
+    obs[:, SLICES['UAV_Rotation_Matrix']] = rot.flatten()
+    return obs
+
+
+def test_anchor_release_tilt_frees_the_actor_only_in_tilted_states():
+    """sac.anchor_release_tilt: the anchor's factor is 1 up to half the angle, falls linearly
+    to 0 at the angle (the tilt read from the observation's rotation matrix); trained on
+    batches tilted 45 deg the actor drifts from its start as freely as with no anchor, level
+    ones it holds; refused outside [0, 180] deg and without an anchor weight."""
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.learner import Learner
+    from uav_agent.sac import preset
+    cfg = _sc1_config()
+    drift = {}
+    for w, tilt in ((0.0, 45.0), (1000.0, 45.0), (1000.0, 0.0)):
+        c = dataclasses.replace(cfg, sac=dataclasses.replace(
+            cfg.sac, anchor_weight=w, anchor_release_tilt=30.0 if w else 0.0,
+            actor_delay_updates=0, lr=1e-3))
+        lr = Learner(c)
+        lr.start_from('sc0')
+        start = _start_actor([p.detach().clone() for p in lr.sac.actor.parameters()], lr)
+        if w:
+            obs = torch.cat([_tilted(torch.zeros(1, 54), d) for d in (0, 10, 15, 22.5, 30, 60)])
+            gate = lr.sac.tilt_gate(obs)
+            assert torch.allclose(gate, torch.tensor([1.0, 1.0, 1.0, 0.5, 0.0, 0.0]),
+                                  atol=1e-5), gate
+        for i in range(30):
+            batch = _ranger_batch(0.0, seed=i)
+            for o in (batch[0], batch[3]):
+                _tilted(o, tilt)
+            lr.sac.update(batch)
+        test = _tilted(_ranger_batch(0.0, seed=99)[0], tilt)
+        with torch.no_grad():
+            drift[(w, tilt)] = (lr.sac.actor(test) - start(test)).abs().mean().item()
+    free, tilted, level = drift[(0.0, 45.0)], drift[(1000.0, 45.0)], drift[(1000.0, 0.0)]
+    assert tilted > 0.5 * free and level < 0.25 * free, drift
+    with pytest.raises(AgentConfigError, match=r'anchor_release_tilt must be in \[0, 180\]'):
+        preset('fast', anchor_weight=1.0, anchor_release_tilt=200.0)
+    with pytest.raises(AgentConfigError, match='anchor_release_tilt shapes the anchor: it needs'):
+        preset('fast', anchor_release_tilt=30.0)
+
+
 def test_anchor_free_space_holds_the_obstacle_free_state_and_frees_the_rest():
     """sac.anchor_free_space: trained on batches whose horizontal rangers see an obstacle, the
     actor stays near its start on the same states with the obstacle removed (the anchor

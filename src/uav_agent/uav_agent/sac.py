@@ -20,6 +20,10 @@ import torch
 from torch import nn
 
 from uav_agent.errors import AgentConfigError
+from uav_agent.observation import SLICES
+
+_COS_TILT = SLICES['UAV_Rotation_Matrix'].stop - 1
+"""Index of R[2][2] = cos(tilt) in an observation (the rotation matrix is row-major)."""
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 ACTIVATIONS = {'tanh': nn.Tanh, 'relu': nn.ReLU}
@@ -113,6 +117,13 @@ class SACConfig:
     plain anchor where no ranger sees an obstacle. Needs what ``anchor_release`` needs, and
     ``observation.position_knee`` 0 and 0.3 m < ``policy.avoid_fade`` <= ``position_clip``
     (uav_agent.avoidance.check_teacher)."""
+    anchor_release_tilt: float = 0.0
+    """0 = off. theta > 0 [deg]: the anchor lets go of tilted states. Its weight on a sample
+    is ``anchor_weight`` up to a tilt of theta / 2 (the angle between the body's z axis and
+    the world's, from the observation's rotation matrix), falling linearly to 0 at theta and
+    beyond: the recovery from a tilted start (SC1-SC3 start up to 45 deg in roll and pitch)
+    is left to the critic while the near-level flight stays held. Multiplies the other
+    shapes' weights; needs ``anchor_weight`` > 0."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -156,6 +167,12 @@ class SACConfig:
         if not self.anchor_avoid_gain >= 0:
             raise AgentConfigError(f'sac.anchor_avoid_gain must be >= 0, got '
                                    f'{self.anchor_avoid_gain}')
+        if not 0.0 <= self.anchor_release_tilt <= 180.0:
+            raise AgentConfigError(f'sac.anchor_release_tilt must be in [0, 180] deg, got '
+                                   f'{self.anchor_release_tilt}')
+        if self.anchor_release_tilt > 0 and self.anchor_weight == 0:
+            raise AgentConfigError('sac.anchor_release_tilt shapes the anchor: it needs '
+                                   'anchor_weight > 0')
         if self.shapes_anchor and self.anchor_weight == 0:
             raise AgentConfigError(f'sac.{self.shapes_anchor} shapes the anchor: it needs '
                                    f'anchor_weight > 0')
@@ -439,6 +456,17 @@ class SAC:
         near = self._rangers.obstacle_proximity(obs)
         return (1.0 - near / self.config.anchor_release).clamp(0.0, 1.0)
 
+    def tilt_gate(self, obs):
+        """Per-sample factor (B,) of the anchor's weight from the tilt (``anchor_release_tilt``).
+
+        1 up to half the angle, 0 from the angle on; the cosine of the tilt is the rotation
+        matrix's (base_link -> world, row-major in the observation) last entry.
+        """
+        cos_tilt = obs[:, _COS_TILT].clamp(-1.0, 1.0)
+        tilt = torch.rad2deg(torch.acos(cos_tilt))
+        full = self.config.anchor_release_tilt
+        return ((full - tilt) / (0.5 * full)).clamp(0.0, 1.0)
+
     def set_anchor(self):
         """Freeze the current actor as the anchor of ``anchor_weight`` (no-op when off)."""
         if self.anchor is not None:
@@ -533,6 +561,8 @@ class SAC:
                 anchor = (now - a0).pow(2).sum(-1)
                 if c.anchor_release > 0:
                     anchor = anchor * self.anchor_gate(obs)
+                if c.anchor_release_tilt > 0:
+                    anchor = anchor * self.tilt_gate(obs)
                 anchor = anchor.mean()
                 actor_loss = actor_loss + c.anchor_weight * anchor
             self._step(self.actor_opt, actor_loss, self.actor.parameters())
