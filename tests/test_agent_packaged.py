@@ -205,17 +205,19 @@ def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     assert 'its teacher the start actor flown with the reactive avoidance 0.5 m' in card
 
 
-def test_hold_at_start_flies_the_test_starts_with_the_target_on_them():
+@pytest.mark.parametrize('policy, steps', [('sc1', (7, 12)), ('pid', (6, 12))])
+def test_hold_at_start_flies_the_test_starts_with_the_target_on_them(policy, steps):
     """scripts/hold_at_start.py (README, SC1): the first 12 SC1 test starts with the target at
-    the start; sc1 loses grid-edge starts 9 and 10 there, as in the README's list."""
+    the start; sc1 and the PID both lose grid-edge starts 9 and 10 there, as in the README's
+    list."""
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
-                          '--policy', 'sc1', '--episodes', '12'],
+                          '--policy', policy, '--episodes', '12'],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     out = res.stdout
-    assert 'sc1 on 12 SC1 test starts, target = start:' in out
-    assert 'sampled 9: collision after 7 steps' in out
-    assert 'sampled 10: outside_arena after 12 steps' in out
+    assert f'{policy} on 12 SC1 test starts, target = start:' in out
+    assert f'sampled 9: collision after {steps[0]} steps' in out
+    assert f'sampled 10: outside_arena after {steps[1]} steps' in out
     assert '0.50 m from the flight limit' in out and 'sampled 0:' not in out
 
 

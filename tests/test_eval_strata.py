@@ -184,6 +184,33 @@ def test_reactive_avoidance_steps_the_shown_target_aside_only_for_obstacles():
         PolicyConfig(avoid_gain=0.5, avoid_fade=0.2)
 
 
+def test_the_avoidance_reads_the_real_rangers_when_the_actor_reads_them_as_zero():
+    """``evaluate --zero rangers --avoid-gain 0.5`` (README, sensor ablations): in front of
+    SC2's pipe_3 the actor's rangers read 0, yet the target it is shown steps aside, as with
+    the rangers on: the avoidance reads the measured ranges, not the observation."""
+    from uav_agent.evaluation import protocol
+    from uav_agent.observation import SLICES
+    from uav_sim.world import World, WorldConfig
+    world = World(WorldConfig(scenario='SC2', rangers=True))
+    try:
+        s = _state_at(world, [0.7 - 0.8, 2.9, 1.2], [0, 0, 0], [4.0, 3.9, 1.2])
+        shown, seen = {}, {}
+        for zero in ((), ('rangers',)):
+            policy = protocol.ActorPolicy('sc2', zero=zero, avoid_gain=0.5)
+            inputs = []
+            actor = policy.actor
+            policy.actor = lambda x, actor=actor: (inputs.append(x.clone()), actor(x))[1]
+            policy.reset(s)
+            policy.act(s)
+            shown[zero] = policy.avoider.last_shift.copy()
+            seen[zero] = inputs[-1][0, SLICES['UAV_Ultrasonic_Sensors']]
+    finally:
+        world.close()
+    assert (seen[('rangers',)] == 0).all() and (seen[()] > 0).any()
+    assert np.linalg.norm(shown[()]) > 0.1
+    assert np.allclose(shown[('rangers',)], shown[()])
+
+
 def test_evaluate_avoid_gain_flies_the_actor_with_the_avoidance(tmp_path):
     """``evaluate --avoid-gain``: the report names the avoidance and the episodes differ from
     the raw actor's; ``--avoid-side afresh`` is named too; with the PID both are refused."""
