@@ -54,6 +54,21 @@ def test_environment_points_at_the_profile():
     assert 'FASTRTPS_DEFAULT_PROFILES_FILE=' in env_sh and 'fastdds_loopback.xml' in env_sh
 
 
+def test_env_sh_sets_the_profile_and_domain_42_and_keeps_a_domain_already_set():
+    """Sourcing env.sh in a fresh shell: the loopback profile, ROS_DOMAIN_ID 42 when none is
+    set, and a domain the user set is kept (README, quick start)."""
+    import subprocess
+    script = (f'source {ROOT / "env.sh"} >/dev/null 2>&1; '
+              'echo "$FASTRTPS_DEFAULT_PROFILES_FILE $ROS_DOMAIN_ID"')
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    fresh = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
+                           timeout=60)
+    assert fresh.stdout.split() == [str(PROFILE), '42'], fresh.stdout + fresh.stderr
+    kept = subprocess.run(['bash', '-c', script], env=dict(env, ROS_DOMAIN_ID='7'),
+                          capture_output=True, text=True, timeout=60)
+    assert kept.stdout.split() == [str(PROFILE), '7'], kept.stdout + kept.stderr
+
+
 @pytest.mark.ros
 def test_a_node_binds_only_loopback(spawn):
     talker = spawn([ROOT / 'install/uav_common/lib/uav_common/demo_talker'])
