@@ -1,5 +1,6 @@
 """Curriculum stage SC1: the switch from the packaged SC0 actor, the stage's reward and
 observation options, its protocol checks and final test, and its training graph."""
+import contextlib
 import csv
 import dataclasses
 import json
@@ -754,35 +755,44 @@ def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
     assert 'stage SC2 reads the image codes: --graph' in capsys.readouterr().err
 
 
+@contextlib.contextmanager
+def _train_script(tmp_path, config, prefix, timeout, **trainer):
+    """Run scripts/train.sh (what ``make train`` runs) on ``config`` with a small learner and
+    the ``trainer`` overrides; yield (run name, its output), then remove its run and bag."""
+    import shutil
+    import subprocess
+    import uuid
+    cfg = yaml.safe_load(config.read_text())
+    cfg['sac'].update(learning_starts=100, batch_size=32)
+    cfg['trainer'].update(time_budget_s=0, eval_starts=2, final_eval_starts=2,
+                          log_every_s=1.0, **trainer)
+    path = tmp_path / config.name
+    path.write_text(yaml.safe_dump(cfg))
+    run = f'{prefix}-{uuid.uuid4().hex[:8]}'
+    try:
+        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
+                              f'config:={path}'], env=dict(os.environ, RUN=run),
+                             capture_output=True, text=True, timeout=timeout)
+        out = res.stdout + res.stderr
+        assert res.returncode == 0, out[-4000:]
+        assert f'[train] run {run} finished' in out
+        yield run, out
+    finally:
+        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
+        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
+
+
 @pytest.mark.ros
 def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
     """scripts/train.sh (what ``make train`` runs) with a stage config: it trains, then writes
     the report on the stage's protocol (100 seeded SC1 episodes) and the learning curve."""
-    import shutil
-    import subprocess
-    import uuid
-    cfg = yaml.safe_load(SC1_CONFIG.read_text())
-    cfg['sac'].update(learning_starts=100, batch_size=32)
-    cfg['trainer'].update(total_steps=600, time_budget_s=0, eval_every_steps=300,
-                          eval_starts=2, final_eval_starts=2, log_every_s=1.0)
-    path = tmp_path / 'trainer_sc1.yaml'
-    path.write_text(yaml.safe_dump(cfg))
-    run = f'pytest-train-{uuid.uuid4().hex[:8]}'
-    try:
-        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
-                              f'config:={path}'], env=dict(os.environ, RUN=run),
-                             capture_output=True, text=True, timeout=400)
-        out = res.stdout + res.stderr
-        assert res.returncode == 0, out[-4000:]
-        assert f'[train] run {run} finished' in out
+    with _train_script(tmp_path, SC1_CONFIG, 'pytest-train', 400, total_steps=600,
+                       eval_every_steps=300) as (run, out):
         assert f'runs/{run}/report/report.md (100 seeded SC1 episodes)' in out
         report = (ROOT / 'runs' / run / 'report' / 'report.md').read_text()
         assert '100 episodes' in report and 'SC1' in report
         assert (ROOT / 'runs' / run / 'learning_curve.png').stat().st_size > 10_000
         assert list((ROOT / 'bags' / run).glob('*.mcap'))
-    finally:
-        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
-        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
 
 
 @pytest.mark.ros
@@ -791,24 +801,9 @@ def test_make_train_script_on_sc0_reports_the_corners_and_fresh_starts(tmp_path)
     """scripts/train.sh with the main job's config (config/trainer_sc0.yaml, cut to 300
     steps): the SC0 branch of the report, the 216 corner starts and 100 fresh continuous
     starts, each a report, and the lines the README's quick start shows."""
-    import shutil
-    import subprocess
-    import uuid
-    cfg = yaml.safe_load((ROOT / 'config' / 'trainer_sc0.yaml').read_text())
-    cfg['sac'].update(learning_starts=100, batch_size=32)
-    cfg['trainer'].update(total_steps=300, time_budget_s=0, eval_every_steps=0,
-                          eval_starts=2, final_eval_starts=2, final_continuous_starts=0,
-                          log_every_s=1.0)
-    path = tmp_path / 'trainer_sc0.yaml'
-    path.write_text(yaml.safe_dump(cfg))
-    run = f'pytest-sc0-{uuid.uuid4().hex[:8]}'
-    try:
-        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
-                              f'config:={path}'], env=dict(os.environ, RUN=run),
-                             capture_output=True, text=True, timeout=280)
-        out = res.stdout + res.stderr
-        assert res.returncode == 0, out[-4000:]
-        assert f'[train] run {run} finished' in out
+    with _train_script(tmp_path, ROOT / 'config' / 'trainer_sc0.yaml', 'pytest-sc0', 280,
+                       total_steps=300, eval_every_steps=0,
+                       final_continuous_starts=0) as (run, out):
         report = ROOT / 'runs' / run / 'report'
         assert f'runs/{run}/report/report.md (216 corners), runs/{run}/report/continuous/' \
             'report.md (100 fresh starts)' in out
@@ -818,9 +813,6 @@ def test_make_train_script_on_sc0_reports_the_corners_and_fresh_starts(tmp_path)
         assert f'resume: make train RUN={run}' in out
         assert (ROOT / 'runs' / run / 'learning_curve.png').stat().st_size > 10_000
         assert list((ROOT / 'bags' / run).glob('*.mcap'))
-    finally:
-        shutil.rmtree(ROOT / 'runs' / run, ignore_errors=True)
-        shutil.rmtree(ROOT / 'bags' / run, ignore_errors=True)
 
 
 @pytest.mark.ros
