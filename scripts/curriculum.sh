@@ -10,9 +10,9 @@
 # SC1 -> SC2 -> SC2 teacher (runs/<RUN>-sc2t) -> SC3 from it -> SC3 teacher (runs/<RUN>-sc3t).
 # Resumable: a stage whose final test was written (runs/<RUN>-<stage>/final_eval.json) is done and
 # skipped; one that was stopped (Ctrl-C, kill -9) resumes from its checkpoint when the same
-# command runs again. A done stage that started from another actor than this chain gives it
-# (a TEACHER=1 command on the runs of a plain one: SC3 started from SC2, not from the SC2
-# teacher stage) stops the command before anything trains. Extra arguments go to every stage's
+# command runs again. A stage already started (done or stopped) from another actor than this
+# chain gives it (a TEACHER=1 command on the runs of a plain one: SC3 started from SC2, not from
+# the SC2 teacher stage) stops the command before anything trains. Extra arguments go to every stage's
 # trainer (e.g. `-p time_budget_s:=600`); REPORT_EPISODES sets the episodes of each stage's
 # report (default 100).
 # Expects env.sh to be sourced (the Makefile does it).
@@ -44,15 +44,16 @@ label_of() {    # sc2 -> SC2, sc2t -> SC2 teacher
   esac
 }
 
-# every done stage must have started from the actor this chain gives it
+# every stage already started (done or stopped) must have started from the actor this chain
+# gives it (a resume would carry on from another start)
 prev=""
 for stage in "${stages[@]}"; do
   run="$RUN-$stage"
-  if [ -n "$prev" ] && [ -f "runs/$run/final_eval.json" ]; then
+  if [ -n "$prev" ] && [ -f "runs/$run/config.json" ]; then
     started="$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["trainer"]["init_from"])' \
         "runs/$run/config.json")"
     if [ "$started" != "$prev" ]; then
-      echo "[curriculum] runs/$run is done but started from $started, and this chain starts" \
+      echo "[curriculum] runs/$run was started from $started, and this chain starts" \
            "stage $(label_of "$stage") from $prev: use another RUN=, or remove runs/$run" >&2
       exit 2
     fi

@@ -797,11 +797,12 @@ def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.timeout(600)       # 300 steps, then 316 report episodes
 def test_make_train_script_on_sc0_reports_the_corners_and_fresh_starts(tmp_path):
     """scripts/train.sh with the main job's config (config/trainer_sc0.yaml, cut to 300
     steps): the SC0 branch of the report, the 216 corner starts and 100 fresh continuous
     starts, each a report, and the lines the README's quick start shows."""
-    with _train_script(tmp_path, ROOT / 'config' / 'trainer_sc0.yaml', 'pytest-sc0', 280,
+    with _train_script(tmp_path, ROOT / 'config' / 'trainer_sc0.yaml', 'pytest-sc0', 560,
                        total_steps=300, eval_every_steps=0,
                        final_continuous_starts=0) as (run, out):
         report = ROOT / 'runs' / run / 'report'
@@ -938,7 +939,7 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
         mixed = subprocess.run(argv, env=teacher, capture_output=True, text=True, timeout=120)
         out3 = mixed.stdout + mixed.stderr
         assert mixed.returncode == 2, out3[-3000:]
-        assert f'runs/{run}-sc3 is done but started from runs/{run}-sc2/actor.pt, and this ' \
+        assert f'runs/{run}-sc3 was started from runs/{run}-sc2/actor.pt, and this ' \
             f'chain starts stage SC3 from runs/{run}-sc2t/actor.pt' in out3
         assert 'make train RUN=' not in out3 and not runs['sc2t'].exists()
         bad = subprocess.run(argv, env=dict(env, TEACHER='yes'), capture_output=True,

@@ -60,7 +60,9 @@ def test_env_sh_sets_the_profile_and_domain_42_and_keeps_a_domain_already_set():
     import subprocess
     script = (f'source {ROOT / "env.sh"} >/dev/null 2>&1; '
               'echo "$FASTRTPS_DEFAULT_PROFILES_FILE $ROS_DOMAIN_ID"')
-    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    env = {k: v for k, v in os.environ.items() if k not in (
+        'ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+        'UAV_DDS_PROFILE')}
     fresh = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
                            timeout=60)
     assert fresh.stdout.split() == [str(PROFILE), '42'], fresh.stdout + fresh.stderr

@@ -1,4 +1,5 @@
 """`evaluate` on a real SAC actor checkpoint: the report's figures equal the trainer's own eval."""
+import json
 import subprocess
 import sys
 
@@ -113,6 +114,13 @@ def test_evaluate_seed_picks_the_sampled_episodes_and_zero_takes_several_groups(
     assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '1', '--zero',
                  'rangers,codes', '--out', str(tmp_path / 'zero')]) == 0
     assert 'SAC actor sc2, rangers+codes zeroed' in (tmp_path / 'zero' / 'report.md').read_text()
+    assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '1', '--out',
+                 str(tmp_path / 'all')]) == 0
+    paths = [json.loads((tmp_path / d / 'metrics.json').read_text())['episodes'][0][
+        'travelled_path'] for d in ('zero', 'all')]
+    assert paths[0] != paths[1]                 # the actor flew other inputs
+    assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '1', '--avoid-side',
+                 'afresh', '--out', str(tmp_path / 'side')]) == 2     # no avoidance to rule
     # an earlier stage's actor on a later scenario (the README's sc0 on SC1: its observation)
     assert main(['--policy', 'sc0', '--scenario', 'SC1', '--episodes', '1', '--out',
                  str(tmp_path / 'sc0')]) == 0

@@ -150,6 +150,9 @@ def main(argv=None):
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
                 avoid = policy.avoider.config.avoid_gain
+                if args.avoid_side and avoid <= 0:
+                    raise ValueError('--avoid-side: the avoidance is off (its gain is 0: '
+                                     'set --avoid-gain)')
                 policy_name = f'SAC actor {args.policy}' + (
                     f' + set-point integrator {gain:g}/s' if gain > 0 else '') + (
                     f' + reactive avoidance {avoid:g} m' + (
