@@ -683,6 +683,26 @@ def test_trainer_teacher_configs_run_their_stage_with_the_avoidance_teacher(
     assert all(torch.isfinite(p).all() for p in learner.sac.actor.parameters())
 
 
+@pytest.mark.ros
+def test_trainer_sc1_recovery_config_runs_from_sc1_with_the_tilt_release(spawn, tmp_path):
+    """``config/trainer_sc1_recovery.yaml`` (README, SC1): through SC1's graph from the
+    packaged sc1 and its critics, the anchor gated by the tilt (30 deg) and failed starts
+    retried; with the critics' warm-up cut to 0 the actor updates run."""
+    from uav_agent import checkpoint
+    from uav_agent.learner import Learner
+    out = _run_stage(spawn, tmp_path, 'sc1_recovery', steps=150, learning_starts=60, final=1,
+                     actor_delay_updates=0)
+    assert 'started from sc1 (SC1' in out and 'training SC1' in out
+    run = tmp_path / 'runs' / 'sc1_recovery'
+    saved = json.loads((run / 'config.json').read_text())
+    saved = saved.get('config', saved)
+    assert saved['sac']['anchor_release_tilt'] == 30.0 and saved['sac']['anchor_weight'] == 10.0
+    assert saved['trainer']['retry_failed'] == 0.75
+    learner, _ = checkpoint.load_trainer(run / 'trainer.pt', Learner)
+    assert learner.sac.config.anchor_release_tilt == 30.0 and learner.sac.anchor is not None
+    assert learner.sac.updates > 0
+
+
 def test_dropped_groups_are_folded_into_the_first_layer_biases(tmp_path):
     """SC2 -> SC3 drops the image codes: at their mean over the source's replay, the new
     networks compute exactly what the old ones did with those inputs live."""
