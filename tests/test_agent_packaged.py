@@ -184,7 +184,7 @@ def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
     """sc3 (the SC3 stage's last actor, from sc2 with the image groups folded): the card's row
     on the 100 seeded SC3 episodes (walking people; seeds 7..106)."""
     from uav_agent.observation import needs_images
-    cfg = _flies_its_card_row('sc3', 'SC3')
+    cfg, _ = _flies_its_card_row('sc3', 'SC3')
     assert cfg.trainer.init_from == 'sc2' and not needs_images(cfg.observation.stage)
 
 
