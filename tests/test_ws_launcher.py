@@ -312,7 +312,9 @@ def test_nodes_do_not_outlive_a_killed_launcher(spawn, tmp_path):
                         timeout=40)
     pids = [_pid_of(out, n) for n in ('talker', 'listener', 'listener2')]
     os.kill(proc.popen.pid, signal.SIGKILL)
-    deadline = time.monotonic() + 10
+    # an orphan would live on for good; a node that got its SIGTERM (PR_SET_PDEATHSIG) shuts
+    # rclpy and DDS down, which took over 10 s once on the 2 cores beside a training run
+    deadline = time.monotonic() + 30
     alive = pids
     while alive and time.monotonic() < deadline:
         alive = []
