@@ -21,8 +21,10 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 RUN="${RUN:-curriculum}"
+again=""       # what the resume hint adds to `make curriculum RUN=...`
 if [ "${TEACHER:-0}" = 1 ]; then
   stages=(sc1 sc2 sc2t sc3 sc3t)
+  again=" TEACHER=1"
 elif [ "${TEACHER:-0}" = 0 ]; then
   stages=(sc1 sc2 sc3)
 else
@@ -38,10 +40,8 @@ config_of() {   # sc2 -> config/trainer_sc2.yaml, sc2t -> config/trainer_sc2_tea
 }
 
 label_of() {    # sc2 -> SC2, sc2t -> SC2 teacher
-  case "$1" in
-    *t) echo "${1%t}" | tr a-z A-Z | sed 's/$/ teacher/' ;;
-    *) echo "$1" | tr a-z A-Z ;;
-  esac
+  local base="${1%t}"
+  if [ "$base" = "$1" ]; then echo "${1^^}"; else echo "${base^^} teacher"; fi
 }
 
 # every stage already started (done or stopped) must have started from the actor this chain
@@ -61,10 +61,6 @@ for stage in "${stages[@]}"; do
   prev="runs/$run/actor.pt"
 done
 
-again=""       # what the resume hint adds to `make curriculum RUN=...`
-if [ "${TEACHER:-0}" = 1 ]; then
-  again=" TEACHER=1"
-fi
 prev=""
 runs=()
 for stage in "${stages[@]}"; do

@@ -990,15 +990,16 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
 
 @pytest.mark.ros
 def test_make_curriculum_names_a_refused_stage_and_how_to_run_it_again():
-    """A stage whose trainer refuses its input (here a parameter out of range) stops the
-    curriculum with code 2, the trainer's error and the command to run once fixed; nothing is
-    trained and no later stage starts."""
+    """``make curriculum TEACHER=1`` (the Makefile passes RUN, TEACHER and ARGS on): a stage
+    whose trainer refuses its input (here a parameter out of range) stops the curriculum with
+    code 2, the trainer's error and the command to run once fixed; nothing is trained and no
+    later stage starts."""
     import subprocess
     import uuid
     run = f'pytest-curbad-{uuid.uuid4().hex[:8]}'
-    res = subprocess.run(['bash', str(ROOT / 'scripts' / 'curriculum.sh'), '-p',
-                          'total_steps:=-5'], env=dict(os.environ, RUN=run, TEACHER='1'),
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(['make', '-s', 'curriculum', f'RUN={run}', 'TEACHER=1',
+                          'ARGS=-p total_steps:=-5'], cwd=ROOT, capture_output=True,
+                         text=True, timeout=180)
     out = res.stdout + res.stderr
     assert res.returncode == 2, out[-3000:]
     assert 'Parameter total_steps out of range' in out
