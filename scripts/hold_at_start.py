@@ -52,6 +52,7 @@ def main(argv=None):
     from uav_sim.scene import load_scene
     from uav_sim.world import World, WorldConfig
     from uav_agent.evaluation import protocol
+    from uav_agent.evaluation.recovery import search_recovery
     from uav_agent.task import TaskConfig
     world = World(WorldConfig(scenario=args.scenario, rangers=True))
     specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=args.scenario,
@@ -102,68 +103,6 @@ def main(argv=None):
               f'seed {args.seed})')
     world.close()
     return 0
-
-
-class OpenLoopThenPid:
-    """Fly a fixed PWM sequence (N, 4) first, then the PID baseline (protocol Policy interface)."""
-
-    name = 'open-loop+pid'
-
-    def __init__(self, sequence, pid):
-        """``sequence``: PWM [%] (N, 4); ``pid``: the protocol's PidPolicy that flies on."""
-        self.sequence = np.clip(np.asarray(sequence, dtype=np.float32), 0.0, 100.0)
-        self.pid = pid
-        self.i = 0
-
-    def reset(self, state):
-        """Start the sequence again; clear the PID's integrators."""
-        self.i = 0
-        self.pid.reset(state)
-
-    def warm_up(self):
-        """Nothing to warm up."""
-
-    def act(self, state):
-        """The next command of the sequence, then the PID's."""
-        pwm = self.pid.act(state)
-        if self.i < len(self.sequence):
-            pwm = self.sequence[self.i]
-        self.i += 1
-        return pwm
-
-
-def search_recovery(world, task, pid, spec, rng, iterations, horizon, samples=96, elites=12,
-                    score_steps=80, max_pwm=100.0):
-    """Cross-entropy search of the first ``horizon`` commands of one start (module doc).
-
-    The searched commands stay in [0, ``max_pwm``] (the PID flying on after them does not).
-
-    Returns (best sequence (horizon, 4), its trajectory over the task's whole episode).
-    """
-    from uav_agent.evaluation import protocol
-    short = dataclasses.replace(task, max_steps=score_steps)
-
-    def score(seq):
-        t = protocol.run_in_process(OpenLoopThenPid(seq, pid), [spec], world, short)[0]
-        if t.end_reason != 'time_limit':
-            return 1000.0 - 10.0 * t.steps
-        return float(np.linalg.norm(t.position[-1] - spec.target))
-
-    mean = np.full((horizon, 4), min(20.0, max_pwm / 2))
-    std = np.full((horizon, 4), 0.35 * max_pwm)
-    best, best_cost = mean.copy(), score(mean)
-    for _ in range(iterations):
-        draws = np.clip(mean + std * rng.standard_normal((samples, horizon, 4)), 0.0, max_pwm)
-        costs = np.array([score(d) for d in draws])
-        order = np.argsort(costs, kind='stable')
-        if costs[order[0]] < best_cost:
-            best, best_cost = draws[order[0]], costs[order[0]]
-        top = draws[order[:elites]]
-        mean, std = top.mean(axis=0), top.std(axis=0) + 2.0
-        if best_cost < 0.3:
-            break
-    traj = protocol.run_in_process(OpenLoopThenPid(best, pid), [spec], world, task)[0]
-    return best, traj
 
 
 if __name__ == '__main__':

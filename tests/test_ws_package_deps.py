@@ -126,3 +126,20 @@ def test_colcon_test_runs_the_unit_tests_beside_each_package(tmp_path):
                             summary.stdout))
     assert set(found) == {'uav_common', 'uav_sim'}, summary.stdout
     assert all(int(n) >= 5 for n in found.values()), summary.stdout
+
+
+def test_setup_run_again_only_checks_its_hashes():
+    """README quick start: ``scripts/setup.sh`` is idempotent; run again on a set-up tree it
+    installs and builds nothing (its two stamps match) and leaves the install space as it
+    was. (The first call here builds only if the tree changed since the last setup.)"""
+    import subprocess
+    setup = ['bash', str(ROOT / 'scripts' / 'setup.sh')]
+    first = subprocess.run(setup, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    stamp = (ROOT / 'install' / 'setup.bash').stat().st_mtime_ns
+    again = subprocess.run(setup, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    assert '[setup] requirements up to date' in again.stdout
+    assert '[setup] workspace build up to date' in again.stdout
+    assert 'Starting >>>' not in again.stdout + again.stderr       # no colcon build
+    assert (ROOT / 'install' / 'setup.bash').stat().st_mtime_ns == stamp

@@ -47,3 +47,51 @@ def test_a_typo_in_a_parameter_file_is_refused_and_other_nodes_entries_are_not(s
                 'mode:=realtime'], cwd=tmp_path)
     ok.wait_line('real-time: answering', timeout=60)
     assert 'unknown parameters' not in ok.output
+
+
+#: long-lived nodes whose parameters are asked for over ROS: argv, extra arguments
+DESCRIBED = {
+    'sim': ([str(ROOT / 'install/uav_sim/lib/uav_sim/sim_node')], []),
+    'encoder': ([str(NODES['encoder'])], []),
+    'pid': ([str(NODES['pid'])], ['-p', 'mode:=realtime']),
+    'policy': ([str(NODES['policy'])], ['-p', 'checkpoint:=sc1', '-p', 'mode:=realtime']),
+}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', sorted(DESCRIBED))
+def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tmp_path):
+    """README "Configuration": every ROS parameter is declared with a ParameterDescriptor
+    (description, range, read-only for rates and shapes), as ``ros2 param describe`` reads
+    it: asked for through the node's own describe_parameters service."""
+    from rcl_interfaces.srv import DescribeParameters, ListParameters
+    from conftest import spin_until
+    argv, extra = DESCRIBED[name]
+    proc = spawn(argv + ['--ros-args', '-r', '__ns:=/desc', '-r', '__node:=described', *extra],
+                 cwd=tmp_path)
+    node = ros_node('describer')
+    lister = node.create_client(ListParameters, '/desc/described/list_parameters')
+    describer = node.create_client(DescribeParameters, '/desc/described/describe_parameters')
+    assert spin_until(node, lambda: lister.service_is_ready() and describer.service_is_ready(),
+                      60), proc.output[-2000:]
+
+    def call(client, request):
+        future = client.call_async(request)
+        assert spin_until(node, future.done, 30), proc.output[-2000:]
+        return future.result()
+    names = [n for n in call(lister, ListParameters.Request()).result.names
+             if n != 'use_sim_time']
+    assert len(names) >= 4, names
+    descriptors = call(describer, DescribeParameters.Request(names=names)).descriptors
+    assert [d.name for d in descriptors] == names
+    assert [d.name for d in descriptors if not d.description.strip()] == []
+    ranged = {d.name for d in descriptors if d.floating_point_range or d.integer_range}
+    assert ranged, 'no parameter carries its range'
+    read_only = {d.name for d in descriptors if d.read_only}
+    settable = {'sim': {'command_timeout', 'lockstep_warn_after'},
+                'encoder': {'log_period'}}.get(name, set())
+    assert set(names) - read_only == settable    # only the run-time knobs stay settable
+    if name == 'sim':
+        assert {'physics_hz', 'control_hz', 'camera_hz'} <= read_only & ranged
+    if name == 'encoder':
+        assert 'code_size' in read_only & ranged

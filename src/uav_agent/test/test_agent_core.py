@@ -230,6 +230,34 @@ def test_pwm_map_smooth_is_one_cubic_with_the_hover_points():
         PwmMap(PwmMapConfig('smooth', 60.0, hover_slope=80.0), hover_pwm=9.0)
 
 
+def test_pwm_map_boost_stretches_only_the_top_of_the_hover_map():
+    """pwm_map.boost_from / boost_pwm: up to a = k the hover map itself; from k to 1 a line
+    to boost_pwm; the inverse undoes both; a checkpoint's params rebuild it with its config."""
+    from uav_agent.action import PwmMap, PwmMapConfig
+    from uav_agent.errors import AgentConfigError
+    plain = PwmMap(PwmMapConfig('hover', 60.0), hover_pwm=9.0)
+    boost = PwmMap(PwmMapConfig('hover', 60.0, boost_from=0.9, boost_pwm=100.0), hover_pwm=9.0)
+    grid = np.linspace(-1, 1, 2000, dtype=np.float32).reshape(-1, 4)
+    below = grid <= 0.9
+    p_plain = np.stack([plain.to_pwm(g) for g in grid])
+    p_boost = np.stack([boost.to_pwm(g) for g in grid])
+    np.testing.assert_array_equal(p_boost[below], p_plain[below])
+    np.testing.assert_allclose(boost.to_pwm(np.array([0.9, 0.95, 1.0, 2.0], np.float32)),
+                               [54.9, 77.45, 100.0, 100.0], rtol=1e-5)
+    assert np.all(np.diff(p_boost.ravel()) >= 0)
+    np.testing.assert_allclose(np.stack([boost.to_action(p) for p in p_boost]), grid,
+                               atol=2e-5)
+    again = PwmMap.from_params(boost.config, boost.params)
+    np.testing.assert_array_equal(again.to_pwm(grid[-1]), boost.to_pwm(grid[-1]))
+    assert 'a = -1, 0, 0.9, +1 -> PWM 0, 9, 54.9, 100 (boosted above 0.9)' in boost.describe()
+    with pytest.raises(AgentConfigError, match=r'boost_from=0.9: a boost needs mode hover'):
+        PwmMap(PwmMapConfig('smooth', 60.0, boost_from=0.9), hover_pwm=9.0)
+    with pytest.raises(AgentConfigError, match=r'boost_from=1.5: .* k in \(0, 1\)'):
+        PwmMap(PwmMapConfig('hover', 60.0, boost_from=1.5), hover_pwm=9.0)
+    with pytest.raises(AgentConfigError, match=r'boost_pwm=50.0 must be in \(PWM 54.9 at'):
+        PwmMap(PwmMapConfig('hover', 60.0, boost_from=0.9, boost_pwm=50.0), hover_pwm=9.0)
+
+
 def test_thesis_preset_is_table_4_2():
     from uav_agent.sac import preset
     t = preset('thesis')

@@ -31,6 +31,16 @@ Modes (``PwmMapConfig.mode``):
   same sigma), and keeps the range of ``hover``. The config is refused if the cubic is not
   increasing on [-1, 1].
 
+``boost_from`` k in (0, 1) (hover mode; 0 = off): the top of the range is stretched. Up to
+a = k the map is the hover map; from k to 1 it rises linearly from there to ``boost_pwm``::
+
+      pwm = pwm_k + (a - k) (boost_pwm - pwm_k) / (1 - k)   for a > k,  pwm_k = h + k (high - h)
+
+An actor trained with the plain map and switched to the boosted one acts as before wherever
+it commands a <= k (``sc1`` exceeds 0.9 in 37 of 21,392 steps from the steep starts), and
+gains thrust beyond: the recovery from a 45 deg start needs more than PWM 60 for about half of
+the starts that fail (README, SC1).
+
 Output is always clipped to [0, 100]. :meth:`PwmMap.to_action` inverts the map (used to put the
 last command back into action units for the observation).
 """
@@ -56,6 +66,11 @@ class PwmMapConfig:
     """Hover and smooth modes: PWM at a = +1 [%]; 0 = min(4.5 x hover PWM, 100)."""
     hover_slope: float = 0.0
     """Smooth mode only: d PWM / d a at a = 0 [PWM per unit action]; 0 = the hover PWM."""
+    boost_from: float = 0.0
+    """Hover mode only: 0 = off; k in (0, 1): above a = k the map rises linearly to
+    ``boost_pwm`` at a = 1 (module doc)."""
+    boost_pwm: float = 100.0
+    """PWM at a = 1 with ``boost_from`` [%], above the hover map's value at k, <= 100."""
 
 
 class PwmMap:
@@ -88,6 +103,18 @@ class PwmMap:
         self._neg = self.mid - self.low
         self._pos = self.high - self.mid
         self._cubic = None
+        self._boost = None
+        if config.boost_from:
+            k = float(config.boost_from)
+            if config.mode != 'hover' or not 0.0 < k < 1.0:
+                raise AgentConfigError(f'pwm_map.boost_from={config.boost_from!r}: a boost '
+                                       f'needs mode hover (got {config.mode!r}) and k in (0, 1)')
+            at_k = self.mid + k * self._pos
+            if not at_k < config.boost_pwm <= PWM_MAX:
+                raise AgentConfigError(f'pwm_map.boost_pwm={config.boost_pwm!r} must be in '
+                                       f'(PWM {at_k:.4g} at a = {k:g}, 100]')
+            self._boost = (np.float32(k), np.float32(at_k),
+                           np.float32((config.boost_pwm - at_k) / (1.0 - k)))
         if config.mode == 'smooth':
             c1 = config.hover_slope if config.hover_slope > 0 else self.mid - self.low
             c2 = (self.high + self.low - 2.0 * self.mid) / 2.0
@@ -127,6 +154,9 @@ class PwmMap:
         else:
             np.multiply(a, np.where(a < 0.0, self._neg, self._pos), out=out, casting='unsafe')
         out += self.mid
+        if self._boost is not None:
+            k, at_k, slope = self._boost
+            np.copyto(out, at_k + (a - k) * slope, where=a > k, casting='unsafe')
         np.clip(out, PWM_MIN, PWM_MAX, out=out)
         return out
 
@@ -138,13 +168,24 @@ class PwmMap:
         if self._cubic is not None:
             return np.interp(np.asarray(pwm, dtype=np.float64), self._grid_pwm,
                              self._grid_a).astype(np.float32)
-        d = np.asarray(pwm, dtype=np.float32) - self.mid
-        return (d / np.where(d < 0.0, self._neg, self._pos)).astype(np.float32)
+        pwm = np.asarray(pwm, dtype=np.float32)
+        d = pwm - self.mid
+        a = (d / np.where(d < 0.0, self._neg, self._pos)).astype(np.float32)
+        if self._boost is not None:
+            k, at_k, slope = self._boost
+            np.copyto(a, k + (pwm - at_k) / slope, where=pwm > at_k, casting='unsafe')
+        return a
 
     def describe(self):
         """Short text for logs."""
-        text = (f'{self.config.mode}: a = -1, 0, +1 -> PWM {self.low:.4g}, {self.mid:.4g}, '
-                f'{self.high:.4g}')
+        if self._boost is not None:
+            k, at_k, _ = self._boost
+            text = (f'{self.config.mode}: a = -1, 0, {float(k):g}, +1 -> PWM {self.low:.4g}, '
+                    f'{self.mid:.4g}, {float(at_k):.4g}, {self.config.boost_pwm:.4g} (boosted '
+                    f'above {float(k):g})')
+        else:
+            text = (f'{self.config.mode}: a = -1, 0, +1 -> PWM {self.low:.4g}, {self.mid:.4g}, '
+                    f'{self.high:.4g}')
         if self._cubic is not None:
             text += f' (cubic, slope {float(self._cubic[0]):.4g} at a = 0)'
         return text + ' (clipped to [0, 100])'

@@ -73,6 +73,18 @@ class Learner:
         self.buffer = ReplayBuffer(config.sac.buffer_size, OBS_DIM, ACT_DIM,
                                    np.random.default_rng(self.np_rng.integers(2 ** 63)))
         self.pwm_map = pwm_map if pwm_map is not None else make_pwm_map(config)
+        self.demos = None
+        """Demonstrations (a full ReplayBuffer) of ``sac.demos``, or None."""
+        self._demo_rows = 0
+        if config.sac.demos:
+            from uav_agent import demos
+            self.demos, meta = demos.load(config.sac.demos, config, self.pwm_map.params,
+                                          np.random.default_rng(self.np_rng.integers(2 ** 63)))
+            self._demo_rows = int(round(config.sac.demo_ratio * config.sac.batch_size))
+            self.demos_text = (f'demonstrations: {len(self.demos)} transitions of '
+                               f'{meta.get("demonstrations", "?")} episodes from '
+                               f'{config.sac.demos} ({self._demo_rows} of each batch of '
+                               f'{config.sac.batch_size})')
         self.augment = None
         if config.sac.augment_mirror:
             from uav_agent.symmetry import check_stage, MirrorAugmenter
@@ -106,14 +118,17 @@ class Learner:
         warm-up; updates still wait for ``learning_starts`` transitions). Networks,
         observation scaling, PWM map and airframe must match, except
         ``observation.position_clip``, which a next stage may add (it saturates only errors
-        beyond the clip, which SC0 starts do not reach).
+        beyond the clip, which SC0 starts do not reach), and the PWM map's boost
+        (``pwm_map.boost_from``: the actions below the knee command what they commanded).
         """
         from uav_agent import checkpoint
         src, weights, meta = checkpoint.load_start(source)
         c = self.config
         problems = []
+        unboosted = {'boost_from': 0.0, 'boost_pwm': 100.0}
         for what, old, new in (('airframe', src.airframe, c.airframe),
-                               ('pwm_map', src.pwm_map, c.pwm_map),
+                               ('pwm_map', replace(src.pwm_map, **unboosted),
+                                replace(c.pwm_map, **unboosted)),
                                ('observation scaling',
                                 layout_id(replace(src.observation, position_clip=0.0)),
                                 layout_id(replace(c.observation, position_clip=0.0)))):
@@ -206,8 +221,11 @@ class Learner:
         self.sac.target_entropy = target_entropy_at(c, self.env_steps)
         if c.lr_decay_steps:
             self.sac.set_lr(lr_at(c, self.env_steps))
+        k = self._demo_rows
         while self._update_credit >= 1.0:
-            batch = self.buffer.sample(c.batch_size)
+            batch = self.buffer.sample(c.batch_size - k)
+            if k:
+                batch = tuple(torch.cat(pair) for pair in zip(batch, self.demos.sample(k)))
             self.sac.update(self.augment(batch) if self.augment is not None else batch)
             self._update_credit -= 1.0
             n += 1

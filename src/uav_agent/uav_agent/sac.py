@@ -124,6 +124,16 @@ class SACConfig:
     beyond: the recovery from a tilted start (SC1-SC3 start up to 45 deg in roll and pitch)
     is left to the critic while the near-level flight stays held. Multiplies the other
     shapes' weights; needs ``anchor_weight`` > 0."""
+    demos: str = ''
+    """'' = off. A demonstrations file (uav_agent.demos, made by scripts/recovery_demos.py
+    for this run's layout, PWM map and task): ``demo_ratio`` of every update's batch is drawn
+    from it, the rest from the replay (RLPD's symmetric sampling of prior data), so
+    transitions the actor cannot produce yet (recoveries from steep starts) reach the critic
+    from the first update. A bare name is one of the packaged files (uav_agent/data/demos,
+    ``sc1_recoveries``), a relative path is taken from the working directory; read when the
+    learner is built (again on resume)."""
+    demo_ratio: float = 0.25
+    """Share of each batch drawn from ``demos``, in (0, 1) (unused without them)."""
     augment_mirror: bool = False
     """Replace each sampled transition by a random one of its four mirror images
     (uav_agent.symmetry: reflections through the vertical planes of the target; SC0 groups
@@ -170,6 +180,14 @@ class SACConfig:
         if not 0.0 <= self.anchor_release_tilt <= 180.0:
             raise AgentConfigError(f'sac.anchor_release_tilt must be in [0, 180] deg, got '
                                    f'{self.anchor_release_tilt}')
+        if not 0.0 < self.demo_ratio < 1.0:
+            raise AgentConfigError(f'sac.demo_ratio must be in (0, 1), got {self.demo_ratio}')
+        if not isinstance(self.demos, str):
+            raise AgentConfigError(f'sac.demos must be a file path or \'\', got '
+                                   f'{self.demos!r}')
+        if self.demos and not 1 <= round(self.demo_ratio * self.batch_size) < self.batch_size:
+            raise AgentConfigError(f'sac.demo_ratio {self.demo_ratio} of a batch of '
+                                   f'{self.batch_size} draws no demonstration or no replay row')
         if self.anchor_release_tilt > 0 and self.anchor_weight == 0:
             raise AgentConfigError('sac.anchor_release_tilt shapes the anchor: it needs '
                                    'anchor_weight > 0')

@@ -154,6 +154,8 @@ class TrainingSession:
             self.learner = Learner(config)
             if config.trainer.init_from:
                 self.log(self.learner.start_from(config.trainer.init_from))
+        if self.learner.demos is not None:
+            self.log(self.learner.demos_text)
         self.config = self.learner.config
         tc = self.config.trainer
         if not run_name:
