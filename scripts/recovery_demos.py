@@ -8,14 +8,16 @@ leaving the arena, searches the first ``--horizon`` PWM commands (uav_agent.eval
 recovery: cross-entropy, the PID flying on after them, all commands within the actor's PWM
 range) and flies the best sequence with the PID on for the whole episode. A draw whose episode
 then survives gives a demonstration: its first ``--demo-steps`` transitions, observed,
-rewarded and ended as the trainer does (the actor's config) and with each command in the
-actor's action units. Written to ``--out`` (an .npz read by ``sac.demos``, uav_agent.demos).
+rewarded and ended as the trainer does (the config of ``--config``, by default the actor's)
+and with each command in that config's action units. Written to ``--out`` (an .npz read
+by ``sac.demos``, uav_agent.demos).
 
 Usage: ``source env.sh && python scripts/recovery_demos.py --policy sc1 --draws 400
 --out sc1_recoveries.npz [--seed 500000] [--search 30] [--horizon 12] [--demo-steps 60]``.
-Prints one line per failed draw (found or not, elapsed, ETA) and a summary. Draws are
-independent: several runs on disjoint seed ranges (one per core) and then ``--merge A.npz
-B.npz ... --out OUT.npz`` give one file.
+Prints one line per failed draw (found or not, elapsed, ETA) and a summary. One search RNG
+(``--search-seed``) serves the failed draws in order, so a file is reproduced by its own
+command (kept in the file); runs on disjoint seed ranges (one per core) are joined with
+``--merge A.npz B.npz ... --out OUT.npz`` (the commands of all of them are kept).
 """
 import argparse
 import dataclasses
@@ -59,7 +61,7 @@ def main(argv=None):
     from uav_agent.config import load_agent_config
     from uav_agent.learner import make_pwm_map
     from uav_agent.observation import ObservationBuilder
-    from uav_agent.session import make_world
+    from uav_agent.session import make_encoder, make_world
     from uav_agent.task import Task
 
     actor = protocol.ActorPolicy(args.policy)
@@ -68,12 +70,13 @@ def main(argv=None):
     pwm_map = make_pwm_map(config)
     high = float(pwm_map.to_pwm(np.ones(4))[0])      # the map's top (its boost, if any)
     world = make_world(dataclasses.replace(config, scenario=args.scenario))
+    encoder = make_encoder(config)          # the image codes, where the stage reads them
     print(f'demonstrations for {args.config or args.policy}: stage '
           f'{config.observation.stage}, PWM map {pwm_map.describe()}', flush=True)
     specs = [protocol.EpisodeSpec(label=f'seed {s}', seed=s, start=None)
              for s in range(args.seed, args.seed + args.draws)]
     t0 = time.monotonic()
-    trajs = protocol.run_in_process(actor, specs, world, task_config)
+    trajs = protocol.run_in_process(actor, specs, world, task_config, encoder=encoder)
     failed = [(spec, t) for spec, t in zip(specs, trajs)
               if t.end_reason in ('collision', 'outside_arena')]
     print(f'{args.policy} on {len(specs)} {args.scenario} draws (seeds {args.seed}..'
@@ -90,7 +93,7 @@ def main(argv=None):
         if ok:
             task = Task(task_config, ObservationBuilder(config.observation, pwm_map))
             parts.append(record_demo(world, task, pwm_map, OpenLoopThen(seq, pid, high), spec,
-                                     args.demo_steps))
+                                     args.demo_steps, encoder=encoder))
             found.append(spec.seed)
         done = time.monotonic() - t0
         eta = done / (i + 1) * (len(failed) - i - 1)

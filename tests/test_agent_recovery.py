@@ -63,6 +63,26 @@ def test_a_quarter_of_each_batch_comes_from_the_demonstrations(tmp_path):
         assert np.isin(obs[24:, 0].numpy(), learner.demos.obs[:, 0]).all()
 
 
+def test_a_resumed_run_draws_the_demonstrations_on_and_refuses_another_file(tmp_path):
+    """The trainer checkpoint keeps the demonstrations' sampler and the file's sha256: a
+    resumed learner draws the rows an uninterrupted one would, and a changed file is refused
+    naming it."""
+    from uav_agent import checkpoint
+    from uav_agent.errors import CheckpointError
+    from uav_agent.learner import Learner
+    path = _write(tmp_path / 'd.npz', _config(demos=''), n=500)
+    learner = Learner(_config(demos=str(path), batch_size=32))
+    learner.demos.sample(7)                            # move the sampler on
+    saved = checkpoint.save_trainer(tmp_path / 'trainer.pt', learner)
+    resumed, _ = checkpoint.load_trainer(saved, Learner)
+    for a, b in zip(learner.demos.sample(16), resumed.demos.sample(16)):
+        assert torch.equal(a, b)
+    _write(path, _config(demos=''), n=500, reward=1.0)  # the same name, other transitions
+    with pytest.raises(CheckpointError, match=r'trainer.pt: sac.demos .*d.npz is not the file '
+                                              r'this run began with'):
+        checkpoint.load_trainer(saved, Learner)
+
+
 def test_a_bad_demonstrations_file_or_share_is_refused_naming_the_problem(tmp_path):
     """A missing, corrupt, incomplete or non-finite file, one made for another task, stage or
     PWM map, and a share that leaves no row on either side: each refused when the learner is
@@ -89,6 +109,9 @@ def test_a_bad_demonstrations_file_or_share_is_refused_naming_the_problem(tmp_pa
     arrays['reward'][3] = np.nan
     np.savez(tmp_path / 'nan.npz', **arrays)
     refused(tmp_path / 'nan.npz', r'reward holds NaN or infinite values')
+    arrays['reward'][3], arrays['terminated'][2] = 0.0, 0.5
+    np.savez(tmp_path / 'flag.npz', **arrays)
+    refused(tmp_path / 'flag.npz', r'terminated holds values other than 0 and 1')
     other_task = dataclasses.replace(cfg, task=dataclasses.replace(cfg.task,
                                                                    terminal_penalty=0.0))
     refused(_write(tmp_path / 'task.npz', other_task), r'made for another run: task')
@@ -207,8 +230,8 @@ def test_trainer_sc1_demos_config_trains_on_the_packaged_demonstrations(spawn, t
 
 @pytest.mark.ros
 def test_trainer_refuses_a_demonstrations_file_of_another_run(spawn, tmp_path):
-    """A demonstrations file made for another task stops the trainer before anything flies:
-    exit code 2 and the reason."""
+    """A demonstrations file made for another task stops the trainer before it launches its
+    graph: exit code 2 and the reason."""
     cfg = yaml.safe_load(DEMO_CONFIG.read_text())
     other = _config(demos='')
     other = dataclasses.replace(other, task=dataclasses.replace(other.task, max_steps=100))
@@ -222,6 +245,7 @@ def test_trainer_refuses_a_demonstrations_file_of_another_run(spawn, tmp_path):
     assert trainer.wait(timeout=120) == 2, trainer.output[-3000:]
     assert 'other.npz was made for another run: task' in trainer.output
     assert "'max_steps': 100" in trainer.output
+    assert 'launched the graph' not in trainer.output
 
 
 def test_a_stage_starts_from_sc1_with_the_boosted_map_acting_as_before_below_the_knee():

@@ -256,6 +256,9 @@ def test_pwm_map_boost_stretches_only_the_top_of_the_hover_map():
         PwmMap(PwmMapConfig('hover', 60.0, boost_from=1.5), hover_pwm=9.0)
     with pytest.raises(AgentConfigError, match=r'boost_pwm=50.0 must be in \(PWM 54.9 at'):
         PwmMap(PwmMapConfig('hover', 60.0, boost_from=0.9, boost_pwm=50.0), hover_pwm=9.0)
+    with pytest.raises(AgentConfigError, match=r'boost_pwm=90.0 has no effect without boost_'):
+        PwmMap(PwmMapConfig('hover', 60.0, boost_pwm=90.0), hover_pwm=9.0)
+    assert boost.to_action(np.float32(77.45)) == pytest.approx(0.95, abs=1e-5)
 
 
 def test_thesis_preset_is_table_4_2():

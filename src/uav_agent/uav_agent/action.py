@@ -104,6 +104,9 @@ class PwmMap:
         self._pos = self.high - self.mid
         self._cubic = None
         self._boost = None
+        if not config.boost_from and config.boost_pwm != PWM_MAX:
+            raise AgentConfigError(f'pwm_map.boost_pwm={config.boost_pwm!r} has no effect '
+                                   'without boost_from (set both, or neither)')
         if config.boost_from:
             k = float(config.boost_from)
             if config.mode != 'hover' or not 0.0 < k < 1.0:
@@ -170,7 +173,7 @@ class PwmMap:
                              self._grid_a).astype(np.float32)
         pwm = np.asarray(pwm, dtype=np.float32)
         d = pwm - self.mid
-        a = (d / np.where(d < 0.0, self._neg, self._pos)).astype(np.float32)
+        a = np.asarray(d / np.where(d < 0.0, self._neg, self._pos), dtype=np.float32)
         if self._boost is not None:
             k, at_k, slope = self._boost
             np.copyto(a, k + (pwm - at_k) / slope, where=pwm > at_k, casting='unsafe')

@@ -174,6 +174,9 @@ def save_trainer(path, learner, extra=None):
     data['rng'] = {'numpy': json.dumps(learner.np_rng.bit_generator.state),
                    'replay': json.dumps(learner.buffer.rng.bit_generator.state),
                    'torch': learner.torch_gen.get_state()}
+    if learner.demos is not None:
+        data['rng']['demos'] = json.dumps(learner.demos.rng.bit_generator.state)
+        data['demos_sha256'] = learner.demos_sha256
     data['extra'] = json.dumps(extra or {})
     return _atomic_save(data, path)
 
@@ -202,7 +205,13 @@ def load_trainer(path, learner_factory):
         learner.np_rng.bit_generator.state = json.loads(data['rng']['numpy'])
         learner.buffer.rng.bit_generator.state = json.loads(data['rng']['replay'])
         learner.torch_gen.set_state(data['rng']['torch'])
+        if learner.demos is not None and 'demos' in data['rng']:
+            learner.demos.rng.bit_generator.state = json.loads(data['rng']['demos'])
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         raise CheckpointError(f'{path}: trainer state does not fit its config: '
                               f'{type(exc).__name__}: {str(exc).splitlines()[0][:200]}') from None
+    if learner.demos is not None and data.get('demos_sha256') not in (None,
+                                                                      learner.demos_sha256):
+        raise CheckpointError(f'{path}: sac.demos {config.sac.demos} is not the file this run '
+                              'began with (its sha256 differs): restore that file to resume')
     return learner, json.loads(data.get('extra', '{}'))

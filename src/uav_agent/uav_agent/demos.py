@@ -5,13 +5,15 @@ as the trainer stores them: ``obs`` (n, 54), ``action`` (n, 4) in the actor's ac
 ``reward``, ``next_obs``, ``terminated``, ``truncated`` (n,), all float32, and ``meta``, a JSON
 text naming the observation layout, the stage, the PWM map, the task (reward and ends) and how
 the file was made. A run that reads it (``sac.demos``) draws ``sac.demo_ratio`` of every
-update's batch from it and the rest from its own replay (Ball et al. 2023, RLPD: symmetric
-sampling of prior data), so transitions the policy cannot yet produce (a recovery from a steep
-start) shape the critic from the first update. The file is refused unless it was made for the
+update's batch from it and the rest from its own replay (a fixed share of prior data in each
+batch, as the symmetric sampling of Ball et al. 2023, RLPD, which draws half), so
+transitions the policy cannot yet produce (a recovery from a steep start) shape the critic
+from the first update. The file is refused unless it was made for the
 run's layout, PWM map and task: a demonstration rewarded or observed otherwise would teach
 the critic another problem.
 """
 from dataclasses import asdict
+import hashlib
 import json
 from pathlib import Path
 import zipfile
@@ -123,6 +125,9 @@ def read(path):
     if not isinstance(meta, dict) or meta.get('format') != FORMAT:
         found = meta.get('format') if isinstance(meta, dict) else meta
         raise DemoError(f'sac.demos: {path}: format {found!r} is not {FORMAT!r}')
+    if arrays['reward'].ndim != 1:
+        raise DemoError(f'sac.demos: {path}: reward has shape {arrays["reward"].shape}, '
+                        'expected (n,)')
     n = len(arrays['reward'])
     shapes = {'obs': (n, OBS_DIM), 'next_obs': (n, OBS_DIM), 'action': (n, ACT_DIM),
               'reward': (n,), 'terminated': (n,), 'truncated': (n,)}
@@ -134,14 +139,24 @@ def read(path):
             raise DemoError(f'sac.demos: {path}: {name} holds NaN or infinite values')
     if n == 0:
         raise DemoError(f'sac.demos: {path}: holds no transitions')
+    for name in ('terminated', 'truncated'):
+        if not np.isin(arrays[name], (0.0, 1.0)).all():
+            raise DemoError(f'sac.demos: {path}: {name} holds values other than 0 and 1')
     if np.abs(arrays['action']).max() > 1.0 + 1e-6:
         raise DemoError(f'sac.demos: {path}: actions outside [-1, 1] (largest '
                         f'{np.abs(arrays["action"]).max():.3g})')
     return {k: v.astype(np.float32) for k, v in arrays.items()}, meta
 
 
+def sha256(path):
+    """Hex digest of a demonstrations file (a resumed run checks it is the file it began with)."""
+    return hashlib.sha256(resolve(path).read_bytes()).hexdigest()
+
+
 def load(path, config, pwm_params, rng):
     """The demonstrations of ``path`` as a full :class:`ReplayBuffer` for ``config``.
+
+    Returns (buffer, meta); ``meta['sha256']`` is the file's digest.
 
     ``pwm_params``: the run's PWM map (low, mid, high); ``rng`` draws the sample indices.
     Refused (:class:`DemoError`, naming what differs) unless the file was made for the run's
@@ -170,4 +185,4 @@ def load(path, config, pwm_params, rng):
     for name in FIELDS:
         getattr(buffer, name)[:] = arrays[name]
     buffer.size, buffer.pos = n, 0
-    return buffer, meta
+    return buffer, dict(meta, sha256=sha256(path))

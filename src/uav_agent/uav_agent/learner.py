@@ -81,6 +81,7 @@ class Learner:
             self.demos, meta = demos.load(config.sac.demos, config, self.pwm_map.params,
                                           np.random.default_rng(self.np_rng.integers(2 ** 63)))
             self._demo_rows = int(round(config.sac.demo_ratio * config.sac.batch_size))
+            self.demos_sha256 = meta['sha256']
             self.demos_text = (f'demonstrations: {len(self.demos)} transitions of '
                                f'{meta.get("demonstrations", "?")} episodes from '
                                f'{config.sac.demos} ({self._demo_rows} of each batch of '

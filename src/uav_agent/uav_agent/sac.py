@@ -127,7 +127,8 @@ class SACConfig:
     demos: str = ''
     """'' = off. A demonstrations file (uav_agent.demos, made by scripts/recovery_demos.py
     for this run's layout, PWM map and task): ``demo_ratio`` of every update's batch is drawn
-    from it, the rest from the replay (RLPD's symmetric sampling of prior data), so
+    from it, the rest from the replay (a fixed share of prior data in each batch, as RLPD's
+    symmetric sampling, which draws half), so
     transitions the actor cannot produce yet (recoveries from steep starts) reach the critic
     from the first update. A bare name is one of the packaged files (uav_agent/data/demos,
     ``sc1_recoveries``), a relative path is taken from the working directory; read when the

@@ -50,20 +50,21 @@ class OpenLoopThen(protocol.Policy):
 
 
 def search_recovery(world, task, fly_on, spec, rng, iterations, horizon, samples=96, elites=12,
-                    score_steps=80, max_pwm=100.0, fly_on_max_pwm=100.0):
+                    score_steps=80, max_pwm=100.0, fly_on_max_pwm=100.0, encoder=None):
     """Cross-entropy search of the first ``horizon`` commands of one episode ``spec``.
 
     Scored on the first ``score_steps`` steps of ``task`` (a TaskConfig): a terminal end
     costs 1000 - 10 x the steps flown, a survivor its final distance from the target. The
     searched commands stay in [0, ``max_pwm``], those of ``fly_on`` in [0, ``fly_on_max_pwm``].
-    ``rng``: a numpy Generator (the search's only randomness). Returns (best sequence
+    ``rng``: a numpy Generator (the search's only randomness); ``encoder`` as in
+    :func:`record_demo` (a PID flying on does not read the codes). Returns (best sequence
     (horizon, 4), its trajectory over the task's whole episode).
     """
     short = dataclasses.replace(task, max_steps=score_steps)
 
     def fly(seq, config):
         policy = OpenLoopThen(seq, fly_on, fly_on_max_pwm)
-        return protocol.run_in_process(policy, [spec], world, config)[0]
+        return protocol.run_in_process(policy, [spec], world, config, encoder=encoder)[0]
 
     def score(seq):
         t = fly(seq, short)
@@ -89,18 +90,22 @@ def search_recovery(world, task, fly_on, spec, rng, iterations, horizon, samples
     return best, fly(best, task)
 
 
-def record_demo(world, task, pwm_map, policy, spec, max_steps):
+def record_demo(world, task, pwm_map, policy, spec, max_steps, encoder=None):
     """Fly ``policy`` on ``spec`` for at most ``max_steps`` and return its transitions.
 
     ``task``: a :class:`uav_agent.task.Task` (the trainer's observation, reward and ends);
     ``pwm_map``: the actor's map, which turns each PWM command back into action units (a
     command outside the map's range is refused: the actor could not have sent it). The last
     transition of a window that ends before the episode does is marked truncated (it is
-    bootstrapped, as a time limit is). Returns a dict of float32 arrays ``obs`` (n, d),
-    ``action`` (n, 4), ``reward``, ``next_obs``, ``terminated``, ``truncated`` (n,).
+    bootstrapped, as a time limit is). ``encoder``: fills each state's image codes
+    (:class:`uav_agent.codes.InProcessEncoder`) for stages that read them. Returns a dict of
+    float32 arrays ``obs`` (n, d), ``action`` (n, 4), ``reward``, ``next_obs``,
+    ``terminated``, ``truncated`` (n,).
     """
     from uav_agent.loop import start_state
-    state = world.reset(seed=spec.seed, start=start_state(spec.start), target=spec.target)
+    encode = encoder or (lambda s: s)
+    state = encode(world.reset(seed=spec.seed, start=start_state(spec.start),
+                               target=spec.target))
     obs = task.reset(state)
     policy.reset(state)
     rows = {name: [] for name in ('obs', 'action', 'reward', 'next_obs', 'terminated',
@@ -113,7 +118,7 @@ def record_demo(world, task, pwm_map, policy, spec, max_steps):
             raise ValueError(f'{spec.label}: command {pwm.tolist()} outside the actor\'s PWM '
                              f'range [{low:g}, {high:g}]')
         action = np.clip(pwm_map.to_action(pwm), -1.0, 1.0)
-        state = world.step(pwm)
+        state = encode(world.step(pwm))
         next_obs, reward, terminated, truncated, _ = task.step(state)
         truncated = truncated or (step == max_steps - 1 and not terminated)
         for name, value in (('obs', obs), ('action', action), ('reward', reward),

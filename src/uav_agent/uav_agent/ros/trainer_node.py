@@ -154,6 +154,11 @@ class TrainerNode(Node):
             if not resolve(cfg.trainer.init_from).is_file():
                 raise CheckpointError(f'trainer.init_from: {cfg.trainer.init_from}: no such '
                                       'checkpoint file')
+        if cfg.sac.demos:           # so is a demonstrations file that does not fit the run
+            import numpy as np
+            from uav_agent import demos
+            from uav_agent.learner import make_pwm_map
+            demos.load(cfg.sac.demos, cfg, make_pwm_map(cfg).params, np.random.default_rng(0))
         return cfg
 
     def publish_report(self, stats):
