@@ -50,7 +50,8 @@ def main(argv=None):
     if args.merge:
         from uav_agent import demos
         n = demos.merge(args.merge, args.out)
-        print(f'wrote {args.out}: {n} transitions of {len(args.merge)} files')
+        card = demos.card(args.out, demos.read(args.out)[1])
+        print(f'wrote {args.out}: {n} transitions of {len(args.merge)} files (card {card})')
         return 0
     if args.draws < 1 or args.search < 1 or args.horizon < 1 or args.demo_steps < 1:
         parser.error('--draws, --search, --horizon and --demo-steps must be >= 1')
@@ -109,8 +110,9 @@ def main(argv=None):
                               ['scripts/recovery_demos.py']
                               + (sys.argv[1:] if argv is None else list(argv))))
     n = demos.save(args.out, parts, meta)
+    card = demos.card(args.out, demos.read(args.out)[1])
     print(f'wrote {args.out}: {len(parts)} demonstrations, {n} transitions '
-          f'({len(parts)} of {len(failed)} failed draws recovered)')
+          f'({len(parts)} of {len(failed)} failed draws recovered; card {card})')
     return 0
 
 

@@ -138,6 +138,9 @@ def test_merge_joins_files_of_one_run_and_refuses_another(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr[-2000:]
     assert f'wrote {tmp_path / "ab.npz"}: 15 transitions of 2 files' in res.stdout
+    text = (tmp_path / 'ab.md').read_text()
+    assert '| demonstrations | 3 episodes, 15 transitions |' in text
+    assert 'world seeds 1..9' in text and 'stage SC1' in text
     arrays, meta = demos.read(tmp_path / 'ab.npz')
     assert len(arrays['reward']) == 15 and meta['demonstrations'] == 3
     assert meta['seeds'] == [1, 2, 9] and meta['transitions'] == 15
@@ -169,6 +172,7 @@ def test_recovery_demos_records_a_searched_recovery_as_the_trainer_would(tmp_pat
     assert 'sc1 on 1 SC1 draws (seeds 500014..500014): 1 collisions or arena exits' in res.stdout
     assert 'actor outside_arena after 9 steps; search recovered; 1 demos' in res.stdout
     assert f'wrote {out}: 1 demonstrations, 40 transitions' in res.stdout
+    assert 'world seeds 500014..500014' in (tmp_path / 'rec.md').read_text()
     arrays, meta = demos.read(out)
     assert meta['seeds'] == [500014] and meta['source'] == 'sc1'
     assert meta['command'].startswith('scripts/recovery_demos.py --policy sc1')

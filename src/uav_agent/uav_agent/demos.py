@@ -79,6 +79,34 @@ def resolve(name_or_path):
                     f'name (packaged: {", ".join(names) or "none"})')
 
 
+def card(path, meta):
+    """Write the file's card (``<stem>.md`` beside it): what it holds and how it was made."""
+    path = Path(path)
+    seeds = meta.get('seeds', [])
+    rows = [('file', f'`{path.name}`, {path.stat().st_size // 1024} KB'),
+            ('demonstrations', f'{meta.get("demonstrations")} episodes, '
+                               f'{meta.get("transitions")} transitions'),
+            ('made from', f'the failed draws of `{meta.get("source")}` in '
+                          f'{meta.get("scenario")} (world seeds {min(seeds)}..{max(seeds)} '
+                          'among them; never the test seeds 7.. or the check seeds 1000..)'
+             if seeds else meta.get('source')),
+            ('for', f'stage {meta.get("stage")}, airframe {meta.get("airframe")}, PWM map '
+                    f'{meta.get("pwm_map")}, task {meta.get("task")}'),
+            ('commands', '; '.join(f'`{c.strip()}`' for c in
+                                   str(meta.get('command', '')).split(' ; ') if c.strip()))]
+    lines = [f'# Packaged demonstrations `{path.stem}`', '',
+             'Searched recoveries from the steep starts the source actor fails (an open-loop '
+             'cross-entropy search of the first PWM commands, the PID flying on after them; '
+             'scripts/recovery_demos.py), stored as the trainer stores transitions. A run reads '
+             f'them with `sac.demos: {path.stem}` (uav_agent.demos); it is refused unless its '
+             'layout, stage, PWM map, task and airframe are the ones below.', '',
+             '| field | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in rows]
+    out = path.with_suffix('.md')
+    out.write_text('\n'.join(lines) + '\n')
+    return out
+
+
 def merge(paths, out):
     """Write the transitions of the files ``paths`` (made for one run) into one file ``out``.
 
@@ -148,6 +176,18 @@ def read(path):
     return {k: v.astype(np.float32) for k, v in arrays.items()}, meta
 
 
+def _plain(section):
+    return json.loads(json.dumps(asdict(section)))
+
+
+def _with_defaults(stored, section):
+    """A stored config section completed with the defaults of options added since (a file
+    made before an option existed was made with its default)."""
+    if not isinstance(stored, dict):
+        return stored
+    return dict(_plain(type(section)()), **stored)
+
+
 def sha256(path):
     """Hex digest of a demonstrations file (a resumed run checks it is the file it began with)."""
     return hashlib.sha256(resolve(path).read_bytes()).hexdigest()
@@ -168,8 +208,9 @@ def load(path, config, pwm_params, rng):
     for what, theirs, ours in (
             ('observation layout', meta.get('layout_id'), layout_id(config.observation)),
             ('stage', meta.get('stage'), config.observation.stage),
-            ('pwm_map', meta.get('pwm_map'), asdict(config.pwm_map)),
-            ('task', meta.get('task'), json.loads(json.dumps(asdict(config.task)))),
+            ('pwm_map', _with_defaults(meta.get('pwm_map'), config.pwm_map),
+             _plain(config.pwm_map)),
+            ('task', _with_defaults(meta.get('task'), config.task), _plain(config.task)),
             ('airframe', meta.get('airframe'), config.airframe)):
         if theirs != ours:
             problems.append(f'{what} {theirs!r} != the run\'s {ours!r}')
