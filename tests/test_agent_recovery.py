@@ -212,7 +212,7 @@ def test_trainer_sc1_demos_config_trains_on_the_packaged_demonstrations(spawn, t
     path = tmp_path / 'trainer_sc1_demos.yaml'
     path.write_text(yaml.safe_dump(cfg))
     params = tmp_path / 'trainer_params.yaml'
-    params.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {
+    params.write_text(yaml.safe_dump({'/**/trainer': {'ros__parameters': {
         'config': str(path), 'run_name': 'd', 'bag_dir': str(tmp_path / 'bags'),
         'total_steps': 150}}}))
     trainer = spawn([str(ROOT / 'install/uav_agent/lib/uav_agent/trainer'), '--ros-args',
@@ -263,7 +263,6 @@ def test_a_stage_starts_from_sc1_with_the_boosted_map_acting_as_before_below_the
     from uav_agent.observation import ObservationBuilder
     from uav_agent.session import make_world
     data = yaml.safe_load(BOOST_CONFIG.read_text())
-    data['sac']['demos'] = ''
     cfg = agent_config_from_dict(data, source=str(BOOST_CONFIG))
     assert (cfg.pwm_map.boost_from, cfg.pwm_map.boost_pwm) == (0.9, 100.0)
     learner = Learner(cfg)

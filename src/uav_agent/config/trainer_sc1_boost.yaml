@@ -1,7 +1,8 @@
-# SC1 from the packaged sc1 with a boosted PWM map and demonstrations flown with it (README,
-# "Curriculum: SC1"): trainer_sc1_demos.yaml, and above a = 0.9 the map rises to PWM 100
-# (pwm_map.boost_from / boost_pwm; below it sc1's map, so sc1 acts as before): the searched
-# recoveries of sc1_boost_recoveries use the full range, which about half of the starts need.
+# SC1 from the packaged sc1 with the PWM map boosted to the full range (README, "Curriculum:
+# SC1"): trainer_sc1_recovery.yaml (the anchor let go of tilted states, failed starts
+# retried), and above a = 0.9 the map rises to PWM 100 (pwm_map.boost_from / boost_pwm;
+# below the knee sc1's own map, so sc1 acts as before): the search recovers 29 of 42 draws
+# sc1 fails with the full range, 24 within PWM 60 (scripts/recovery_demos.py).
 # `make train RUN=sc1-b1 ARGS="-p config:=config/trainer_sc1_boost.yaml"`.
 # Layout: uav_agent.config (every key optional, unknown keys refused).
 preset: fast
@@ -16,8 +17,6 @@ sac:                          # sc1's networks (init_from must match)
   actor_delay_updates: 2000   # sc1's critics already value SC1's reward
   anchor_weight: 10.0         # the SC1 stage's weight ...
   anchor_release_tilt: 30.0   # ... let go of above 15 deg of tilt, none from 30 deg on
-  demos: sc1_boost_recoveries # packaged demonstrations (uav_agent/data/demos)
-  demo_ratio: 0.25            # 64 of each batch of 256
   augment_mirror: false
 observation:
   stage: SC1

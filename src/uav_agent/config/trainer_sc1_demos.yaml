@@ -3,7 +3,8 @@
 # starts retried), and a quarter of every batch drawn from the packaged sc1_recoveries
 # (sac.demos: searched recoveries of the steep starts sc1 fails, made by
 # scripts/recovery_demos.py), so the critic sees recoveries the actor does not fly yet.
-# `make train RUN=sc1-d1 ARGS="-p config:=config/trainer_sc1_demos.yaml"`.
+# `make train RUN=sc1-d1 ARGS="-p config:=config/trainer_sc1_demos.yaml"`. Measured: worse
+# than without them (checks 18-19/24 from 40 k steps on; last actor 71 % success).
 # Layout: uav_agent.config (every key optional, unknown keys refused).
 preset: fast
 seed: 1
