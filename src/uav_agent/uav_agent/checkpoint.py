@@ -42,19 +42,28 @@ def packaged_policies():
     return sorted(p.stem for p in POLICY_DIR.glob('*.pt'))
 
 
-def resolve(name_or_path):
-    """Path of a checkpoint given as a file path or as a packaged policy name (``sc0``).
+def find_packaged(name_or_path, directory, suffix):
+    """Path of a file given as a path or as a packaged name (``<directory>/<name><suffix>``).
 
-    An existing file wins; a bare name (no directory, no ``.pt``) is looked up among the
-    packaged policies; anything else is returned as a Path (the loader names it if missing).
+    An existing file wins; a bare name (no directory, no ``suffix``) is looked up in
+    ``directory``; anything else is returned as a Path (its loader names it if missing).
+    None: a bare name with no packaged file of that name.
     """
     text = str(name_or_path)
     path = Path(text)
-    if path.is_file() or '/' in text or text.endswith('.pt'):
+    if path.is_file() or '/' in text or text.endswith(suffix):
         return path
-    packaged = POLICY_DIR / f'{text}.pt'
-    if packaged.is_file():
-        return packaged
+    packaged = Path(directory) / f'{text}{suffix}'
+    return packaged if packaged.is_file() else None
+
+
+def resolve(name_or_path):
+    """Path of a checkpoint given as a file path or as a packaged policy name (``sc0``)
+    (:func:`find_packaged` in :data:`POLICY_DIR`)."""
+    found = find_packaged(name_or_path, POLICY_DIR, '.pt')
+    if found is not None:
+        return found
+    text = str(name_or_path)
     raise CheckpointError(f'{text}: no such checkpoint file, and no packaged policy of that '
                           f'name (packaged: {", ".join(packaged_policies()) or "none"})')
 

@@ -67,16 +67,13 @@ def resolve(name_or_path):
     An existing file wins; a bare name (no directory, no ``.npz``) is looked up among the
     packaged ones (:data:`DEMO_DIR`).
     """
-    text = str(name_or_path)
-    path = Path(text)
-    if path.is_file() or '/' in text or text.endswith('.npz'):
-        return path
-    packaged = DEMO_DIR / f'{text}.npz'
-    if packaged.is_file():
-        return packaged
+    from uav_agent.checkpoint import find_packaged
+    found = find_packaged(name_or_path, DEMO_DIR, '.npz')
+    if found is not None:
+        return found
     names = sorted(p.stem for p in DEMO_DIR.glob('*.npz'))
-    raise DemoError(f'sac.demos: {text}: no such file, and no packaged demonstrations of that '
-                    f'name (packaged: {", ".join(names) or "none"})')
+    raise DemoError(f'sac.demos: {name_or_path}: no such file, and no packaged '
+                    f'demonstrations of that name (packaged: {", ".join(names) or "none"})')
 
 
 def card(path, meta):
