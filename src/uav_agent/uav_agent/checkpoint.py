@@ -58,8 +58,10 @@ def find_packaged(name_or_path, directory, suffix):
 
 
 def resolve(name_or_path):
-    """Path of a checkpoint given as a file path or as a packaged policy name (``sc0``)
-    (:func:`find_packaged` in :data:`POLICY_DIR`)."""
+    """Path of a checkpoint given as a file path or as a packaged policy name (``sc0``).
+
+    :func:`find_packaged` in :data:`POLICY_DIR`; a bare unknown name is refused.
+    """
     found = find_packaged(name_or_path, POLICY_DIR, '.pt')
     if found is not None:
         return found

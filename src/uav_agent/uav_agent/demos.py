@@ -36,7 +36,7 @@ class DemoError(AgentConfigError):
 
 
 def describe(config, source, scenario, seeds, pwm_params, command=''):
-    """The ``meta`` of a file made for ``config`` (an AgentConfig) from ``source``'s flights."""
+    """Return the ``meta`` of a file made for ``config`` (an AgentConfig) from ``source``."""
     return {'format': FORMAT, 'layout_id': layout_id(config.observation),
             'stage': config.observation.stage, 'pwm_map': asdict(config.pwm_map),
             'pwm_params': [float(v) for v in pwm_params], 'task': asdict(config.task),
@@ -77,7 +77,10 @@ def resolve(name_or_path):
 
 
 def card(path, meta):
-    """Write the file's card (``<stem>.md`` beside it): what it holds and how it was made."""
+    """Write the card of the file ``path`` (``<stem>.md`` beside it); returns its path.
+
+    What the file holds and how it was made, from its ``meta``.
+    """
     path = Path(path)
     seeds = meta.get('seeds', [])
     rows = [('file', f'`{path.name}`, {path.stat().st_size // 1024} KB'),
@@ -178,8 +181,10 @@ def _plain(section):
 
 
 def _with_defaults(stored, section):
-    """A stored config section completed with the defaults of options added since (a file
-    made before an option existed was made with its default)."""
+    """Complete a stored config section with the defaults of options added since.
+
+    A file made before an option existed was made with its default.
+    """
     if not isinstance(stored, dict):
         return stored
     return dict(_plain(type(section)()), **stored)
@@ -191,7 +196,7 @@ def sha256(path):
 
 
 def load(path, config, pwm_params, rng):
-    """The demonstrations of ``path`` as a full :class:`ReplayBuffer` for ``config``.
+    """Return the demonstrations of ``path`` as a full :class:`ReplayBuffer` for ``config``.
 
     Returns (buffer, meta); ``meta['sha256']`` is the file's digest.
 

@@ -41,7 +41,7 @@ class OpenLoopThen(protocol.Policy):
         """Nothing to warm up."""
 
     def act(self, state):
-        """The next command of the sequence, then the controller's (clipped)."""
+        """Return the next command of the sequence, then the controller's (clipped)."""
         np.clip(self.fly_on.act(state), 0.0, self.max_pwm, out=self._pwm)
         if self.i < len(self.sequence):
             self._pwm[:] = self.sequence[self.i]
