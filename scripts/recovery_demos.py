@@ -49,9 +49,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.merge:
         from uav_agent import demos
-        n = demos.merge(args.merge, args.out)
-        card = demos.card(args.out, demos.read(args.out)[1])
-        print(f'wrote {args.out}: {n} transitions of {len(args.merge)} files (card {card})')
+        meta = demos.merge(args.merge, args.out)
+        card = demos.card(args.out, meta)
+        print(f'wrote {args.out}: {meta["transitions"]} transitions of {len(args.merge)} files '
+              f'(card {card})')
         return 0
     if args.draws < 1 or args.search < 1 or args.horizon < 1 or args.demo_steps < 1:
         parser.error('--draws, --search, --horizon and --demo-steps must be >= 1')
@@ -69,7 +70,7 @@ def main(argv=None):
     config = load_agent_config(args.config) if args.config else actor.config
     task_config = config.task
     pwm_map = make_pwm_map(config)
-    high = float(pwm_map.to_pwm(np.ones(4))[0])      # the map's top (its boost, if any)
+    high = pwm_map.pwm_range[1]             # the map's top (its boost, if any)
     world = make_world(dataclasses.replace(config, scenario=args.scenario))
     encoder = make_encoder(config)          # the image codes, where the stage reads them
     print(f'demonstrations for {args.config or args.policy}: stage '
@@ -109,9 +110,9 @@ def main(argv=None):
                           pwm_params=pwm_map.params, command=' '.join(
                               ['scripts/recovery_demos.py']
                               + (sys.argv[1:] if argv is None else list(argv))))
-    n = demos.save(args.out, parts, meta)
-    card = demos.card(args.out, demos.read(args.out)[1])
-    print(f'wrote {args.out}: {len(parts)} demonstrations, {n} transitions '
+    meta = demos.save(args.out, parts, meta)
+    card = demos.card(args.out, meta)
+    print(f'wrote {args.out}: {len(parts)} demonstrations, {meta["transitions"]} transitions '
           f'({len(parts)} of {len(failed)} failed draws recovered; card {card})')
     return 0
 

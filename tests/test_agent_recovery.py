@@ -232,6 +232,28 @@ def test_trainer_sc1_demos_config_trains_on_the_packaged_demonstrations(spawn, t
     assert all(torch.isfinite(p).all() for p in learner.sac.actor.parameters())
 
 
+def test_recovery_demos_for_another_config_records_in_its_boosted_map(tmp_path):
+    """recovery_demos.py --config (README, "Demonstrations"): the demonstrations are made for
+    the named trainer config, here the boosted map: the search may command up to PWM 100, the
+    file names that map, and the actions are in its units (commands above 60 recorded)."""
+    from uav_agent import demos
+    from uav_agent.config import load_agent_config
+    from uav_agent.learner import make_pwm_map
+    out = tmp_path / 'boost.npz'
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'recovery_demos.py'),
+                          '--policy', 'sc1', '--config', str(BOOST_CONFIG), '--seed', '500014',
+                          '--draws', '1', '--search', '30', '--demo-steps', '40',
+                          '--out', str(out)], capture_output=True, text=True, timeout=200)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert '0, 9.008, 54.9, 100 (boosted above 0.9)' in res.stdout
+    assert f'wrote {out}: 1 demonstrations, 40 transitions' in res.stdout
+    arrays, meta = demos.read(out)
+    assert meta['pwm_map']['boost_from'] == 0.9
+    pwm_map = make_pwm_map(load_agent_config(BOOST_CONFIG))
+    pwm = np.stack([pwm_map.to_pwm(a) for a in arrays['action']])
+    assert pwm.max() > 60.0 and pwm.max() <= 100.0
+
+
 @pytest.mark.ros
 def test_trainer_refuses_a_demonstrations_file_of_another_run(spawn, tmp_path):
     """A demonstrations file made for another task stops the trainer before it launches its

@@ -250,6 +250,7 @@ def test_pwm_map_boost_stretches_only_the_top_of_the_hover_map():
     again = PwmMap.from_params(boost.config, boost.params)
     np.testing.assert_array_equal(again.to_pwm(grid[-1]), boost.to_pwm(grid[-1]))
     assert 'a = -1, 0, 0.9, +1 -> PWM 0, 9, 54.9, 100 (boosted above 0.9)' in boost.describe()
+    assert plain.pwm_range == (0.0, 60.0) and boost.pwm_range == (0.0, 100.0)
     with pytest.raises(AgentConfigError, match=r'boost_from=0.9: a boost needs mode hover'):
         PwmMap(PwmMapConfig('smooth', 60.0, boost_from=0.9), hover_pwm=9.0)
     with pytest.raises(AgentConfigError, match=r'boost_from=1.5: .* k in \(0, 1\)'):

@@ -52,6 +52,8 @@ from uav_agent.errors import AgentConfigError
 
 PWM_MIN = 0.0
 PWM_MAX = 100.0
+ACT_DIM = 4
+"""Actions: one value per motor, in [-1, 1]."""
 MODES = ('original', 'affine', 'hover', 'smooth')
 _INVERSE_GRID = 8193
 
@@ -138,6 +140,12 @@ class PwmMap:
     def params(self):
         """(low, mid, high) PWM [%] at a = -1, 0, +1: what a checkpoint stores."""
         return (self.low, self.mid, self.high)
+
+    @property
+    def pwm_range(self):
+        """(PWM at a = -1, PWM at a = +1) [%]: the commands the map can send (boost included)."""
+        low, high = self.to_pwm(np.array([-1.0, 1.0, -1.0, 1.0], np.float32))[:2]
+        return float(low), float(high)
 
     @classmethod
     def from_params(cls, config, params):

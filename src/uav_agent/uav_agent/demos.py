@@ -20,15 +20,20 @@ import zipfile
 
 import numpy as np
 
+import torch
+
+from uav_agent.action import ACT_DIM, PwmMapConfig
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import layout_id, OBS_DIM
 from uav_agent.replay import ReplayBuffer
+from uav_agent.task import TaskConfig
 
 FORMAT = 'uav_agent-demos-v1'
 DEMO_DIR = Path(__file__).resolve().parent / 'data' / 'demos'
 """Packaged demonstrations: ``<name>.npz`` with a card ``<name>.md``."""
 FIELDS = ReplayBuffer.FIELDS
-ACT_DIM = 4
+#: the config sections a file is made for: meta key -> the dataclass whose defaults complete it
+SECTIONS = {'pwm_map': PwmMapConfig, 'task': TaskConfig}
 
 
 class DemoError(AgentConfigError):
@@ -47,8 +52,8 @@ def describe(config, source, scenario, seeds, pwm_params, command=''):
 def save(path, parts, meta):
     """Write the transitions of ``parts`` (dicts of arrays, one per demonstration) to ``path``.
 
-    ``meta['demonstrations']`` defaults to ``len(parts)``. Returns the number of transitions
-    written.
+    ``meta['demonstrations']`` defaults to ``len(parts)``. Returns the meta written (with
+    ``transitions``).
     """
     arrays = {name: np.concatenate([p[name] for p in parts]).astype(np.float32)
               for name in FIELDS}
@@ -58,7 +63,7 @@ def save(path, parts, meta):
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, 'wb') as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-    return meta['transitions']
+    return meta
 
 
 def resolve(name_or_path):
@@ -111,9 +116,9 @@ def merge(paths, out):
     """Write the transitions of the files ``paths`` (made for one run) into one file ``out``.
 
     Their observation layout, stage, PWM map, task and airframe must agree; the seeds and the
-    commands that made them are kept. Returns the number of transitions written.
+    commands that made them are kept. Returns the meta written.
     """
-    loaded = [read(p) for p in paths]
+    loaded = [(a, _normalised(m)) for a, m in (read(p) for p in paths)]
     keys = ('layout_id', 'stage', 'pwm_map', 'pwm_params', 'task', 'airframe')
     first = loaded[0][1]
     for path, (_, meta) in zip(paths[1:], loaded[1:]):
@@ -180,14 +185,16 @@ def _plain(section):
     return json.loads(json.dumps(asdict(section)))
 
 
-def _with_defaults(stored, section):
-    """Complete a stored config section with the defaults of options added since.
+def _normalised(meta):
+    """Return ``meta`` with its config sections completed by the defaults of newer options.
 
     A file made before an option existed was made with its default.
     """
-    if not isinstance(stored, dict):
-        return stored
-    return dict(_plain(type(section)()), **stored)
+    out = dict(meta)
+    for key, cls in SECTIONS.items():
+        if isinstance(out.get(key), dict):
+            out[key] = dict(_plain(cls()), **out[key])
+    return out
 
 
 def sha256(path):
@@ -204,15 +211,15 @@ def load(path, config, pwm_params, rng):
     Refused (:class:`DemoError`, naming what differs) unless the file was made for the run's
     observation layout, stage, PWM map, task and airframe.
     """
-    arrays, meta = read(path)
     path = resolve(path)
+    arrays, meta = read(path)
+    meta = _normalised(meta)
     problems = []
     for what, theirs, ours in (
             ('observation layout', meta.get('layout_id'), layout_id(config.observation)),
             ('stage', meta.get('stage'), config.observation.stage),
-            ('pwm_map', _with_defaults(meta.get('pwm_map'), config.pwm_map),
-             _plain(config.pwm_map)),
-            ('task', _with_defaults(meta.get('task'), config.task), _plain(config.task)),
+            ('pwm_map', meta.get('pwm_map'), _plain(config.pwm_map)),
+            ('task', meta.get('task'), _plain(config.task)),
             ('airframe', meta.get('airframe'), config.airframe)):
         if theirs != ours:
             problems.append(f'{what} {theirs!r} != the run\'s {ours!r}')
@@ -225,7 +232,6 @@ def load(path, config, pwm_params, rng):
         raise DemoError(f'sac.demos: {path} was made for another run: ' + '; '.join(problems))
     n = len(arrays['reward'])
     buffer = ReplayBuffer(n, OBS_DIM, ACT_DIM, rng)
-    for name in FIELDS:
-        getattr(buffer, name)[:] = arrays[name]
-    buffer.size, buffer.pos = n, 0
+    buffer.load_state_dict(dict({k: torch.from_numpy(v) for k, v in arrays.items()},
+                                size=n, pos=0))
     return buffer, dict(meta, sha256=sha256(path))

@@ -9,15 +9,13 @@ import time
 import numpy as np
 import torch
 
-from uav_agent.action import PwmMap
+from uav_agent.action import ACT_DIM, PwmMap, PwmMapConfig
 from uav_agent.config import AgentConfig
 from uav_agent.errors import CheckpointError
 from uav_agent.observation import layout_id, ObservationBuilder, OBS_DIM, stage_mask
 from uav_agent.replay import ReplayBuffer
 from uav_agent.sac import lr_at, SAC, target_entropy_at
 from uav_agent.task import Task
-
-ACT_DIM = 4
 
 
 def hover_pwm_of(airframe_name):
@@ -126,7 +124,7 @@ class Learner:
         src, weights, meta = checkpoint.load_start(source)
         c = self.config
         problems = []
-        unboosted = {'boost_from': 0.0, 'boost_pwm': 100.0}
+        unboosted = {k: getattr(PwmMapConfig(), k) for k in ('boost_from', 'boost_pwm')}
         for what, old, new in (('airframe', src.airframe, c.airframe),
                                ('pwm_map', replace(src.pwm_map, **unboosted),
                                 replace(c.pwm_map, **unboosted)),

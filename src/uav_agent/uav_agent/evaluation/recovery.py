@@ -110,8 +110,7 @@ def record_demo(world, task, pwm_map, policy, spec, max_steps, encoder=None):
     policy.reset(state)
     rows = {name: [] for name in ('obs', 'action', 'reward', 'next_obs', 'terminated',
                                   'truncated')}
-    low = float(pwm_map.to_pwm(-np.ones(4))[0])
-    high = float(pwm_map.to_pwm(np.ones(4))[0])
+    low, high = pwm_map.pwm_range
     for step in range(max_steps):
         pwm = np.array(policy.act(state), dtype=np.float32)
         if not (np.all(np.isfinite(pwm)) and pwm.min() >= low and pwm.max() <= high + 1e-4):
