@@ -1006,3 +1006,20 @@ def test_make_curriculum_names_a_refused_stage_and_how_to_run_it_again():
     assert '[curriculum] stage SC1 was refused (trainer code 2, the error above): fix it, then ' \
         f'the same command runs it (make curriculum RUN={run} TEACHER=1)' in out
     assert 'stage SC2' not in out and not list((ROOT / 'runs').glob(f'{run}*'))
+
+
+def test_make_curriculum_without_run_names_its_stages_curriculum_sc1_and_on():
+    """``make curriculum`` without ``RUN=`` (README: "``RUN=name``, default ``curriculum``"):
+    the stages are ``curriculum-sc1``.., which the first stage's command line and the hint of a
+    refused stage name; refused here by a parameter out of range, so nothing is written."""
+    import subprocess
+    if list((ROOT / 'runs').glob('curriculum-*')):
+        pytest.skip('runs/curriculum-* exist here (a real curriculum): not touched')
+    res = subprocess.run(['make', '-s', 'curriculum', 'ARGS=-p total_steps:=-5'], cwd=ROOT,
+                         capture_output=True, text=True, timeout=180,
+                         env={k: v for k, v in os.environ.items() if k not in ('RUN', 'TEACHER')})
+    out = res.stdout + res.stderr
+    assert res.returncode == 2, out[-3000:]
+    assert '[curriculum] stage SC1: make train RUN=curriculum-sc1 from the packaged sc0' in out
+    assert '(make curriculum RUN=curriculum)' in out
+    assert not list((ROOT / 'runs').glob('curriculum-*'))

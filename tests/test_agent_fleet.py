@@ -5,6 +5,7 @@ one learner take both vehicles' transitions; each vehicle has its own recorder a
 sim time and /tf (remapped under its namespace), and its own ``agent/episode`` reports.
 """
 import csv
+import json
 import os
 from pathlib import Path
 import signal
@@ -81,6 +82,32 @@ def test_two_vehicles_train_into_one_buffer_with_a_bag_each(spawn, tmp_path):
         other = 'uav1' if ns == 'uav0' else 'uav0'
         assert not [t for t in counts if t.startswith(f'/{other}/') or t in ('/clock', '/tf')]
     assert '[launch] all nodes exited' in out
+
+
+@pytest.mark.ros
+def test_a_fleets_checks_through_the_graph_fly_vehicle_0_only(spawn, tmp_path):
+    """``vehicles:=2 eval_in_process:=false`` (README, Known limits): the final test's episodes
+    are flown through uav0's sim; uav1's bag holds its training commands and nothing else."""
+    from uav_agent.checkpoint import load_trainer
+    from uav_agent.learner import Learner
+    cfg = _trainer_config(tmp_path, total_steps=400, final_eval_starts=3,
+                          final_continuous_starts=0)
+    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=fleval',
+                     '-p', 'vehicles:=2', '-p', 'eval_in_process:=false',
+                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
+    rc = trainer.wait(timeout=300)
+    out = trainer.output
+    assert rc == 0, out[-4000:]
+    saved, extra = load_trainer(tmp_path / 'runs' / 'fleval' / 'trainer.pt', Learner)
+    steps = extra['vehicle_steps']
+    final = json.loads((tmp_path / 'runs' / 'fleval' / 'final_eval.json').read_text())
+    assert final['last']['episodes'] == 3, final
+    flown = [_counts(tmp_path / 'bags' / 'fleval' / ns).get(f'/{ns}/motors/command', 0)
+             for ns in ('uav0', 'uav1')]
+    # every training step is one command; the final test's episodes add uav0's only (each at
+    # least one command)
+    assert flown[1] == steps[1], (flown, steps)
+    assert flown[0] >= steps[0] + 3, (flown, steps)
 
 
 @pytest.mark.ros
