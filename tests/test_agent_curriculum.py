@@ -122,6 +122,33 @@ def test_reward_distance_clip_and_terminal_penalty():
             TaskConfig(**bad)
 
 
+
+def test_reward_cross_track_term_is_the_speed_across_the_line_to_the_target():
+    """``task.k_cross_track``: off by default; along the line to the target it costs nothing,
+    across it k x the speed; the body velocity is turned into the world frame first."""
+    import math
+    from uav_agent.errors import AgentConfigError
+    from uav_agent.task import reward, TaskConfig
+    from uav_common.state import StepState
+    yaw90 = np.array([0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)])   # x, y, z, w
+    base = StepState(position=np.array([4.0, 0.0, 1.7]), target=np.array([0.0, 0.0, 1.7]),
+                     angular_velocity=np.zeros(3), orientation=np.array([0.0, 0, 0, 1]))
+    along = dataclasses.replace(base, linear_velocity=np.array([-2.0, 0.0, 0.0]))
+    across = dataclasses.replace(base, linear_velocity=np.array([-2.0, 1.5, 0.0]))
+    # body x of a vehicle yawed 90 deg is world +y: across the line (x axis) at 1.5 m/s
+    turned = dataclasses.replace(base, linear_velocity=np.array([1.5, 0.0, 0.0]),
+                                 orientation=yaw90)
+    thesis = reward(TaskConfig(), across)
+    assert thesis == reward(TaskConfig(), along) == pytest.approx(1.5 - 4.0)
+    cfg = TaskConfig(k_cross_track=0.5)
+    assert reward(cfg, along) == pytest.approx(thesis)
+    assert reward(cfg, across) == pytest.approx(thesis - 0.5 * 1.5)
+    assert reward(cfg, turned) == pytest.approx(thesis - 0.5 * 1.5)
+    at_target = dataclasses.replace(across, position=base.target.copy())
+    assert reward(cfg, at_target) == pytest.approx(1.5)
+    with pytest.raises(AgentConfigError, match='k_cross_track'):
+        TaskConfig(k_cross_track=-1.0)
+
 def test_sc1_session_checks_seeded_draws_and_its_final_test_is_the_evaluate_protocol(
         tmp_path):
     """In-process SC1 run from the packaged actor: periodic checks on seeded world draws

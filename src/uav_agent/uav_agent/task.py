@@ -14,7 +14,9 @@ on a terminated step. Under eq. 4.3 with gamma 0.99 a crash from ~8 m away is wo
 much as flying there at 2 m/s (-107 against -108), so the thesis reward teaches crashing from
 far starts; with d_c = 2.5 and P = 100 (>= |worst step| / (1 - gamma)) ending an episode is
 never better than flying on. A d_c above the SC0 start distances (<= 2.2 m) leaves SC0's reward
-unchanged, so a policy moved on from SC0 keeps its values near the target.
+unchanged, so a policy moved on from SC0 keeps its values near the target. A third, also off by
+default: ``k_cross_track`` k subtracts k x the speed across the straight line to the target
+(beyond d_c the distance term is flat, so nothing else in the reward asks for a straight path).
 
 End of episode, checked in this order: collision, distance > ``max_distance``, outside the arena
 (these are *terminated*: no bootstrap), then ``max_steps`` reached (*truncated*: a time limit,
@@ -22,8 +24,11 @@ bootstrapped through). The reason codes are those of ``uav_msgs/EpisodeReport``.
 """
 from dataclasses import dataclass
 import enum
+import math
 
 import numpy as np
+
+from uav_common.convert import quat_to_matrix
 
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import ObservationBuilder
@@ -70,6 +75,10 @@ class TaskConfig:
     terminal_penalty: float = 0.0
     """Subtracted from the reward of a terminated step (collision, too far, outside the
     arena) [1]; 0 = thesis."""
+    k_cross_track: float = 0.0
+    """0 = off (thesis). k > 0 [s/m]: minus k x the speed across the straight line to the
+    target (the world velocity's component perpendicular to target - position): a signal
+    for straight flight where ``distance_clip`` makes the distance term flat."""
 
     def __post_init__(self):
         """Validate limits."""
@@ -77,7 +86,7 @@ class TaskConfig:
             raise AgentConfigError(f'task.max_steps must be >= 1, got {self.max_steps}')
         if not self.max_distance > 0:
             raise AgentConfigError(f'task.max_distance must be > 0, got {self.max_distance}')
-        for key in ('distance_clip', 'terminal_penalty'):
+        for key in ('distance_clip', 'terminal_penalty', 'k_cross_track'):
             if not getattr(self, key) >= 0:
                 raise AgentConfigError(f'task.{key} must be >= 0, got {getattr(self, key)}')
 
@@ -88,8 +97,23 @@ def reward(config: TaskConfig, state):
     if config.distance_clip > 0:
         d = min(d, config.distance_clip)
     p, q, r = state.angular_velocity
-    return (config.r_alive - config.k_distance * d - config.k_roll * abs(p)
-            - config.k_pitch * abs(q) - config.k_yaw * abs(r))
+    out = (config.r_alive - config.k_distance * d - config.k_roll * abs(p)
+           - config.k_pitch * abs(q) - config.k_yaw * abs(r))
+    if config.k_cross_track > 0:
+        out -= config.k_cross_track * cross_track_speed(state)
+    return out
+
+
+def cross_track_speed(state):
+    """Speed across the straight line to the target [m/s] (0 at the target)."""
+    err = np.asarray(state.target, dtype=np.float64) - state.position
+    n = float(np.linalg.norm(err))
+    vel = quat_to_matrix(state.orientation) @ np.asarray(state.linear_velocity,
+                                                         dtype=np.float64)   # body -> world
+    if n < 1e-9:
+        return 0.0
+    along = float(vel @ err) / n
+    return math.sqrt(max(0.0, float(vel @ vel) - along * along))
 
 
 def end_reason(config: TaskConfig, state):

@@ -1,0 +1,1 @@
+../src/uav_agent/config/trainer_sc1_straight.yaml
