@@ -47,7 +47,6 @@ def main(argv=None):
     if args.search < 0 or args.horizon < 1 or not 0.0 < args.max_pwm <= 100.0:
         parser.error(f'--search must be >= 0, --horizon >= 1 and --max-pwm in (0, 100] (got '
                      f'{args.search}, {args.horizon}, {args.max_pwm})')
-    from uav_common.convert import quat_to_rpy
     from uav_sim.airframe import load_airframe
     from uav_sim.scene import load_scene
     from uav_sim.world import World, WorldConfig
@@ -57,12 +56,7 @@ def main(argv=None):
     world = World(WorldConfig(scenario=args.scenario, rangers=True))
     specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=args.scenario,
                                                             sampled=args.episodes))
-    hold = []
-    for spec in specs:
-        state = world.reset(seed=spec.seed)
-        start = (np.array(state.position), quat_to_rpy(state.orientation))
-        hold.append(protocol.EpisodeSpec(label=spec.label, seed=None, start=start,
-                                         target=np.array(state.position)))
+    hold = protocol.pinned(specs, world, target_on_start=True)
     if args.policy == 'pid':
         policy = protocol.PidPolicy(load_airframe('thesis'), world.dt)
         task = TaskConfig()

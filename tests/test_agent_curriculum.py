@@ -122,7 +122,6 @@ def test_reward_distance_clip_and_terminal_penalty():
             TaskConfig(**bad)
 
 
-
 def test_reward_cross_track_term_is_the_speed_across_the_line_to_the_target():
     """``task.k_cross_track``: off by default; along the line to the target it costs nothing,
     across it k x the speed; the body velocity is turned into the world frame first."""
@@ -148,6 +147,45 @@ def test_reward_cross_track_term_is_the_speed_across_the_line_to_the_target():
     assert reward(cfg, at_target) == pytest.approx(1.5)
     with pytest.raises(AgentConfigError, match='k_cross_track'):
         TaskConfig(k_cross_track=-1.0)
+
+
+def test_trainer_sc1_straight_starts_from_sc1_and_its_task_charges_the_cross_track_speed():
+    """config/trainer_sc1_straight.yaml (README, SC1): sc1's networks started as they are
+    (same stage: step-0 actions equal), and the training task's reward is sc1's minus 1 x the
+    speed across the line to the target, on the states sc1 flies."""
+    from uav_agent.checkpoint import load_actor
+    from uav_agent.config import load_agent_config
+    from uav_agent.learner import Learner, make_task
+    from uav_agent.session import make_world
+    from uav_agent.task import cross_track_speed, reward
+    cfg = load_agent_config(ROOT / 'config' / 'trainer_sc1_straight.yaml')
+    assert cfg.task.k_cross_track == 1.0 and cfg.trainer.init_from == 'sc1'
+    learner = Learner(cfg)
+    assert 'started from sc1 (SC1' in learner.start_from(cfg.trainer.init_from)
+    sc1, sc1_cfg, _, _ = load_actor('sc1')
+    assert dataclasses.replace(sc1_cfg.task, k_cross_track=1.0) == cfg.task
+    task = make_task(cfg, learner.pwm_map)
+    world = make_world(cfg)
+    try:
+        state = world.reset(seed=7)
+        obs = task.reset(state)
+        crossed = []
+        for _ in range(30):
+            o = torch.from_numpy(obs[None].astype(np.float32))
+            with torch.no_grad():
+                a_new, a_old = learner.sac.actor(o).numpy()[0], sc1(o).numpy()[0]
+            assert np.abs(a_new - a_old).max() <= 1e-6
+            state = world.step(learner.pwm_map.to_pwm(a_new))
+            obs, r, terminated, truncated, _ = task.step(state)
+            v = cross_track_speed(state)
+            assert r == pytest.approx(reward(sc1_cfg.task, state) - v)
+            crossed.append(v)
+            if terminated or truncated:
+                break
+    finally:
+        world.close()
+    assert max(crossed) > 0.05, crossed
+
 
 def test_sc1_session_checks_seeded_draws_and_its_final_test_is_the_evaluate_protocol(
         tmp_path):

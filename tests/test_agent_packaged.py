@@ -205,6 +205,43 @@ def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     assert 'its teacher the start actor flown with the reactive avoidance 0.5 m' in card
 
 
+def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_level(tmp_path):
+    """``evaluate --level-starts`` (README, SC1): the seeded draws' start positions, targets
+    and seeds, with roll, pitch and yaw 0; refused with --graph and --bag."""
+    import csv
+    from uav_agent.evaluation import protocol
+    from uav_agent.evaluation.cli import main
+    from uav_agent.loop import start_state
+    from uav_common.convert import quat_to_rpy
+    from uav_sim.world import World, WorldConfig
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC1', sampled=4))
+    world = World(WorldConfig(scenario='SC1', rangers=True))
+    try:
+        drawn = [world.reset(seed=s.seed) for s in specs]
+        level = protocol.pinned(specs, world, level=True)
+        assert any(np.abs(quat_to_rpy(d.orientation)).max() > 0.5 for d in drawn)
+        for d, spec, lv in zip(drawn, specs, level):
+            assert lv.seed == spec.seed and np.array_equal(lv.start[1], np.zeros(3))
+            assert np.allclose(lv.start[0], d.position) and np.allclose(lv.target, d.target)
+            first = world.reset(seed=lv.seed, start=start_state(lv.start),
+                                target=lv.target)
+            assert np.abs(quat_to_rpy(first.orientation)).max() < 1e-9
+    finally:
+        world.close()
+    rows = {}
+    for flag in ((), ('--level-starts',)):
+        out = tmp_path / ('level' if flag else 'drawn')
+        assert main(['--policy', 'sc1', '--scenario', 'SC1', '--episodes', '4', '--out',
+                     str(out), *flag]) == 0
+        rows[bool(flag)] = list(csv.DictReader(open(out / 'episodes.csv')))
+    assert 'level starts' in (tmp_path / 'level' / 'report.md').read_text()
+    assert [r['shortest_path'] for r in rows[True]] == [r['shortest_path'] for r in rows[False]]
+    assert [r['travelled_path'] for r in rows[True]] != [r['travelled_path'] for r in rows[False]]
+    for extra in (['--graph'], ['--bag', str(tmp_path / 'none.mcap')]):
+        assert main(['--policy', 'sc1', '--scenario', 'SC1', '--out', str(tmp_path / 'x'),
+                     '--level-starts', *extra]) == 2
+
+
 @pytest.mark.parametrize('policy, steps', [('sc1', (7, 12)), ('pid', (6, 12))])
 def test_hold_at_start_flies_the_test_starts_with_the_target_on_them(policy, steps):
     """scripts/hold_at_start.py (README, SC1): the first 12 SC1 test starts with the target at

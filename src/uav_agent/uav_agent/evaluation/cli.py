@@ -4,7 +4,7 @@
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
              [--integral-gain G] [--avoid-gain A] [--avoid-side kept|afresh]
-             [--zero rangers,codes]
+             [--zero rangers,codes] [--level-starts]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -56,6 +56,10 @@ def _parser():
                         "checkpoint's policy.integral_gain; 0 = the raw actor)")
     p.add_argument('--zero', default='', help="actor only: comma-separated observation groups "
                    "the actor reads as 0, an ablation ('rangers', 'codes' or Table 4.1 names)")
+    p.add_argument('--level-starts', action='store_true',
+                   help='each seeded draw flown from its start position with roll, pitch and '
+                        'yaw 0 (same target and seed; in-process only): the flight without '
+                        'the recovery from a tilted start')
     p.add_argument('--graph', action='store_true', help='run through the ROS graph')
     p.add_argument('--attach', action='store_true',
                    help='with --graph: use a running sim node instead of launching one')
@@ -99,6 +103,10 @@ def main(argv=None):
         arena = scene.flight_limit
     except Exception:  # noqa: BLE001 - figures work without obstacles
         scene = None
+    if args.level_starts and (args.bag is not None or args.graph):
+        sys.stderr.write('evaluate: --level-starts flies in-process only (not with --bag or '
+                         '--graph)\n')
+        return 2
     if args.bag is not None:
         task = _task_config(args)
         try:
@@ -125,6 +133,8 @@ def main(argv=None):
         specs = protocol.build_protocol(pconf)
         world = World(WorldConfig(scenario=args.scenario, airframe=args.airframe,
                                   rangers=args.scenario != 'SC0'))
+        if args.level_starts:
+            specs = protocol.pinned(specs, world, level=True)
         dt = world.dt
         if args.graph:  # the graph's sim node is the world; this one only gave dt
             world.close()
@@ -198,7 +208,8 @@ def main(argv=None):
         corners = '216 corners + ' if args.scenario == 'SC0' and not args.no_corners else ''
         cont = f'{args.continuous} continuous + ' if args.continuous else ''
         source = (f'{where}, {len(specs)} episodes ({corners}{cont}{sampled} sampled, '
-                  f'seed {args.seed}, limit {args.limit or "none"})')
+                  f'seed {args.seed}, limit {args.limit or "none"})'
+                  + (', level starts' if args.level_starts else ''))
     per, summary = metrics.evaluate_episodes(trajs)
     figures, rep = report.make_figures(trajs, per, out, prefix=args.prefix, scene=scene,
                                        arena=arena, name=policy_name)

@@ -26,7 +26,7 @@ from uav_agent.errors import ObservationTimeout
 from uav_agent.evaluation.metrics import EpisodeTrajectory
 from uav_agent.evaluation.pid import PidConfig, PidController, quat_to_matrix
 from uav_agent.loop import (CONTINUOUS_SEED, continuous_starts, corner_starts, EvalResult,
-                            SeededStart, STEADY_WINDOW_STEPS, SUCCESS_RADIUS_M)
+                            SeededStart, start_state, STEADY_WINDOW_STEPS, SUCCESS_RADIUS_M)
 from uav_agent.setpoint import NOMINAL_DT_S, PolicyConfig, SetpointIntegrator
 from uav_agent.task import (EndReason, end_reason, EpisodeStats, reward, TaskConfig,
                             TERMINAL_REASONS)
@@ -111,6 +111,28 @@ def build_protocol(config: ProtocolConfig) -> List[EpisodeSpec]:
         idx = np.linspace(0, len(specs) - 1, config.limit).round().astype(int)
         specs = [specs[i] for i in idx]
     return specs
+
+
+def pinned(specs: Sequence[EpisodeSpec], world, level=False,
+           target_on_start=False) -> List[EpisodeSpec]:
+    """Write out the start and target each spec's seed draws in ``world``, then change them.
+
+    ``level``: the start's roll, pitch and yaw set to 0 (same position, same seed: a scene's
+    people move as in the seeded episode); ``target_on_start``: the target moved onto the
+    start position (no seed: the world's stream goes on; ``scripts/hold_at_start.py``).
+    """
+    out = []
+    for spec in specs:
+        state = world.reset(seed=spec.seed, start=start_state(spec.start), target=spec.target)
+        position = np.array(state.position)
+        rpy = np.zeros(3) if level else quat_to_rpy(state.orientation)
+        if target_on_start:
+            out.append(EpisodeSpec(label=spec.label, seed=None, start=(position, rpy),
+                                   target=position.copy()))
+        else:
+            out.append(EpisodeSpec(label=spec.label, seed=spec.seed, start=(position, rpy),
+                                   target=np.array(state.target)))
+    return out
 
 
 class TrajectoryRecorder:
