@@ -242,6 +242,38 @@ def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_lev
                      '--level-starts', *extra]) == 2
 
 
+def test_evaluate_position_clip_saturates_the_error_the_actor_reads(tmp_path):
+    """``evaluate --position-clip C`` (README, SC1): the actor reads the position error
+    saturated at C m (direction kept) instead of its checkpoint's 2.5 m, so it flies another
+    path; refused for the PID and for C <= 0."""
+    import csv
+    from uav_agent.evaluation import protocol
+    from uav_agent.evaluation.cli import main
+    from uav_agent.observation import SLICES
+    from uav_common.state import StepState
+    far = StepState(position=np.array([-4.0, 0.0, 1.5]), target=np.array([4.0, 6.0, 1.5]),
+                    orientation=np.array([0.0, 0, 0, 1]))
+    for clip, norm in ((None, 2.5), (1.0, 1.0)):
+        policy = protocol.ActorPolicy('sc1', position_clip=clip)
+        policy.task.reset(far)
+        obs = policy.task.builder.build(far)
+        err = obs[SLICES['UAV_Position_X_Y_Z']]
+        assert np.linalg.norm(err) == pytest.approx(norm, rel=1e-5)
+        assert err[1] / err[0] == pytest.approx(6.0 / 8.0, rel=1e-5)    # direction kept
+    rows = {}
+    for flag in ((), ('--position-clip', '1.0')):
+        out = tmp_path / ('clip' if flag else 'own')
+        assert main(['--policy', 'sc1', '--scenario', 'SC1', '--episodes', '3', '--out',
+                     str(out), *flag]) == 0
+        with open(out / 'episodes.csv') as f:
+            rows[bool(flag)] = [r['travelled_path'] for r in csv.DictReader(f)]
+    assert rows[True] != rows[False]
+    assert 'position error read saturated at 1 m' in (tmp_path / 'clip' / 'report.md').read_text()
+    for policy, clip in (('pid', '1.0'), ('sc1', '0')):
+        assert main(['--policy', policy, '--scenario', 'SC1', '--episodes', '1', '--out',
+                     str(tmp_path / 'x'), '--position-clip', clip]) == 2
+
+
 @pytest.mark.parametrize('policy, steps', [('sc1', (7, 12)), ('pid', (6, 12))])
 def test_hold_at_start_flies_the_test_starts_with_the_target_on_them(policy, steps):
     """scripts/hold_at_start.py (README, SC1): the first 12 SC1 test starts with the target at

@@ -4,7 +4,7 @@
              [--episodes N] [--continuous N] [--no-corners] [--limit N] [--seed S]
              [--airframe thesis] [--pid-config YAML] [--arena-limit auto|on|off]
              [--integral-gain G] [--avoid-gain A] [--avoid-side kept|afresh]
-             [--zero rangers,codes] [--level-starts]
+             [--zero rangers,codes] [--position-clip C] [--level-starts]
 
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
@@ -56,6 +56,9 @@ def _parser():
                         "checkpoint's policy.integral_gain; 0 = the raw actor)")
     p.add_argument('--zero', default='', help="actor only: comma-separated observation groups "
                    "the actor reads as 0, an ablation ('rangers', 'codes' or Table 4.1 names)")
+    p.add_argument('--position-clip', type=float, default=None, metavar='C',
+                   help="actor only: the position error it reads saturated at C m, direction "
+                        "kept (default: the checkpoint's observation.position_clip)")
     p.add_argument('--level-starts', action='store_true',
                    help='each seeded draw flown from its start position with roll, pitch and '
                         'yaw 0 (same target and seed; in-process only): the flight without '
@@ -140,6 +143,9 @@ def main(argv=None):
             world.close()
         try:
             if args.policy == 'pid':
+                if args.position_clip is not None:
+                    raise ValueError('--position-clip: the PID reads no observation (it '
+                                     'saturates its own error: --pid-config)')
                 if args.avoid_gain or args.avoid_side:
                     raise ValueError('--avoid-gain, --avoid-side: the reactive avoidance flies '
                                      'SAC actors (it shifts the target their observation '
@@ -156,7 +162,8 @@ def main(argv=None):
                                               avoid_gain=args.avoid_gain,
                                               airframe=args.airframe,
                                               avoid_keep_side=None if args.avoid_side is None
-                                              else args.avoid_side == 'kept')
+                                              else args.avoid_side == 'kept',
+                                              position_clip=args.position_clip)
                 task = _task_config(args, policy.config.task)
                 gain = policy.integrator.config.integral_gain
                 avoid = policy.avoider.config.avoid_gain
@@ -168,7 +175,9 @@ def main(argv=None):
                     f' + reactive avoidance {avoid:g} m' + (
                         '' if policy.avoider.config.avoid_keep_side else ', side afresh')
                     if avoid > 0 else '') + (
-                    f', {"+".join(zero)} zeroed' if zero else '')
+                    f', {"+".join(zero)} zeroed' if zero else '') + (
+                    f', position error read saturated at {args.position_clip:g} m'
+                    if args.position_clip is not None else '')
         except (ValueError, CheckpointError) as exc:
             sys.stderr.write(f'evaluate: {exc}\n')
             world.close()

@@ -325,8 +325,9 @@ class ActorPolicy(TaskPolicy):
     name = 'sac'
 
     def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None,
-                 airframe=None, avoid_keep_side=None):
-        """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage."""
+                 airframe=None, avoid_keep_side=None, position_clip=None):
+        """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage,
+        ``position_clip`` [m] the saturation of the position error it reads (> 0)."""
         import dataclasses
 
         import torch
@@ -340,6 +341,10 @@ class ActorPolicy(TaskPolicy):
         obs_cfg = self.config.observation
         if stage is not None:
             obs_cfg = dataclasses.replace(obs_cfg, stage=stage)
+        if position_clip is not None:
+            if not position_clip > 0:
+                raise ValueError(f'position_clip must be > 0 [m], got {position_clip}')
+            obs_cfg = dataclasses.replace(obs_cfg, position_clip=float(position_clip))
         # the checkpoint's own PWM map: the policy acts as it was trained
         pwm_map = PwmMap.from_params(self.config.pwm_map, pwm_params)
         task = Task(self.config.task, ObservationBuilder(obs_cfg, pwm_map))
