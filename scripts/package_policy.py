@@ -179,7 +179,9 @@ def _stage_card(args, run, out, cfg, meta, date):
         ('observation', f'position error clipped at {cfg.observation.position_clip} m; '
                         f'rangers as {cfg.observation.ranger_encoding}'),
         ('reward', f'eq. 4.3 with the distance term clipped at {cfg.task.distance_clip} m, '
-                   f'terminal penalty {cfg.task.terminal_penalty}'),
+                   f'terminal penalty {cfg.task.terminal_penalty}' + (
+                       f', minus {cfg.task.k_cross_track} x the speed across the line to the '
+                       f'target (task.k_cross_track)' if cfg.task.k_cross_track > 0 else '')),
         ('SAC', f'preset {cfg.preset}; layer-normalised critics {sac.critic_layer_norm}; '
                 f'averaged actor {sac.actor_ema}; lr {sac.lr}; critic warm-up '
                 f'{sac.actor_delay_updates} updates; anchor to the start actor '

@@ -129,20 +129,21 @@ def test_reward_cross_track_term_is_the_speed_across_the_line_to_the_target():
     from uav_agent.errors import AgentConfigError
     from uav_agent.task import reward, TaskConfig
     from uav_common.state import StepState
-    yaw90 = np.array([0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)])   # x, y, z, w
+    yaw45 = np.array([0.0, 0.0, math.sin(math.pi / 8), math.cos(math.pi / 8)])   # x, y, z, w
     base = StepState(position=np.array([4.0, 0.0, 1.7]), target=np.array([0.0, 0.0, 1.7]),
                      angular_velocity=np.zeros(3), orientation=np.array([0.0, 0, 0, 1]))
     along = dataclasses.replace(base, linear_velocity=np.array([-2.0, 0.0, 0.0]))
     across = dataclasses.replace(base, linear_velocity=np.array([-2.0, 1.5, 0.0]))
-    # body x of a vehicle yawed 90 deg is world +y: across the line (x axis) at 1.5 m/s
-    turned = dataclasses.replace(base, linear_velocity=np.array([1.5, 0.0, 0.0]),
-                                 orientation=yaw90)
+    # body (1, 1, 0) of a vehicle yawed +45 deg is world (0, sqrt 2, 0): across the line (the
+    # x axis) at sqrt 2 m/s (the transposed rotation would give (sqrt 2, 0, 0): along it)
+    turned = dataclasses.replace(base, linear_velocity=np.array([1.0, 1.0, 0.0]),
+                                 orientation=yaw45)
     thesis = reward(TaskConfig(), across)
     assert thesis == reward(TaskConfig(), along) == pytest.approx(1.5 - 4.0)
     cfg = TaskConfig(k_cross_track=0.5)
     assert reward(cfg, along) == pytest.approx(thesis)
     assert reward(cfg, across) == pytest.approx(thesis - 0.5 * 1.5)
-    assert reward(cfg, turned) == pytest.approx(thesis - 0.5 * 1.5)
+    assert reward(cfg, turned) == pytest.approx(thesis - 0.5 * math.sqrt(2.0))
     at_target = dataclasses.replace(across, position=base.target.copy())
     assert reward(cfg, at_target) == pytest.approx(1.5)
     with pytest.raises(AgentConfigError, match='k_cross_track'):
@@ -178,7 +179,8 @@ def test_trainer_sc1_straight_starts_from_sc1_and_its_task_charges_the_cross_tra
             state = world.step(learner.pwm_map.to_pwm(a_new))
             obs, r, terminated, truncated, _ = task.step(state)
             v = cross_track_speed(state)
-            assert r == pytest.approx(reward(sc1_cfg.task, state) - v)
+            ended = sc1_cfg.task.terminal_penalty if terminated else 0.0
+            assert r == pytest.approx(reward(sc1_cfg.task, state) - v - ended)
             crossed.append(v)
             if terminated or truncated:
                 break

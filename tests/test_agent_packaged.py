@@ -205,9 +205,10 @@ def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     assert 'its teacher the start actor flown with the reactive avoidance 0.5 m' in card
 
 
-def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_level(tmp_path):
-    """``evaluate --level-starts`` (README, SC1): the seeded draws' start positions, targets
-    and seeds, with roll, pitch and yaw 0; refused with --graph and --bag."""
+def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_level(tmp_path,
+                                                                                   capsys):
+    """``evaluate --level-starts`` (README, SC1): the seeded draws' start positions, yaws,
+    targets and seeds, with roll and pitch 0; refused with --graph and --bag."""
     import csv
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.cli import main
@@ -221,11 +222,12 @@ def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_lev
         level = protocol.pinned(specs, world, level=True)
         assert any(np.abs(quat_to_rpy(d.orientation)).max() > 0.5 for d in drawn)
         for d, spec, lv in zip(drawn, specs, level):
-            assert lv.seed == spec.seed and np.array_equal(lv.start[1], np.zeros(3))
+            assert lv.seed == spec.seed and np.array_equal(lv.start[1][:2], np.zeros(2))
+            assert lv.start[1][2] == pytest.approx(quat_to_rpy(d.orientation)[2])
             assert np.allclose(lv.start[0], d.position) and np.allclose(lv.target, d.target)
             first = world.reset(seed=lv.seed, start=start_state(lv.start),
                                 target=lv.target)
-            assert np.abs(quat_to_rpy(first.orientation)).max() < 1e-9
+            assert np.abs(quat_to_rpy(first.orientation)[:2]).max() < 1e-9
     finally:
         world.close()
     rows = {}
@@ -233,13 +235,16 @@ def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_lev
         out = tmp_path / ('level' if flag else 'drawn')
         assert main(['--policy', 'sc1', '--scenario', 'SC1', '--episodes', '4', '--out',
                      str(out), *flag]) == 0
-        rows[bool(flag)] = list(csv.DictReader(open(out / 'episodes.csv')))
+        with open(out / 'episodes.csv') as f:
+            rows[bool(flag)] = list(csv.DictReader(f))
     assert 'level starts' in (tmp_path / 'level' / 'report.md').read_text()
     assert [r['shortest_path'] for r in rows[True]] == [r['shortest_path'] for r in rows[False]]
     assert [r['travelled_path'] for r in rows[True]] != [r['travelled_path'] for r in rows[False]]
+    capsys.readouterr()
     for extra in (['--graph'], ['--bag', str(tmp_path / 'none.mcap')]):
         assert main(['--policy', 'sc1', '--scenario', 'SC1', '--out', str(tmp_path / 'x'),
                      '--level-starts', *extra]) == 2
+        assert 'evaluate: --level-starts flies in-process only' in capsys.readouterr().err
 
 
 def test_evaluate_position_clip_saturates_the_error_the_actor_reads(tmp_path):

@@ -8,11 +8,11 @@ preset: fast
 seed: 1
 airframe: thesis
 scenario: SC1
-sac:                          # as the SC1 stage (the networks must match init_from's) ...
+sac:                          # as the SC1 stage (the networks must match init_from's)
   target_entropy: -8.0
   critic_layer_norm: true
   actor_ema: 0.0005
-  lr: 1.0e-4                  # ... but a fine-tuning learning rate
+  lr: 1.0e-4
   actor_delay_updates: 10000  # critics alone first: they valued the reward without the term
   anchor_weight: 10.0         # + w ||a - a_sc1||^2 in the actor loss (the SC1 stage's weight)
   augment_mirror: false       # the arena, its bases and UAV_Position_Env are not symmetric
@@ -29,8 +29,9 @@ task:
   terminate_outside_arena: true   # Table 5.1: UAV_Global_Limit from SC1 on
   max_steps: 250
   distance_clip: 2.5          # departures from eq. 4.3 (uav_agent/task.py): the worst step is
-  terminal_penalty: 100.0     # 1.5 - 2.5 = -1, and ending the episode costs 100 >= 1 / (1 - 0.99),
-                              # so crashing never pays more than flying on
+  terminal_penalty: 100.0     # without the next term the worst step is 1.5 - 2.5 = -1 and ending
+                              # the episode costs 100 >= 1 / (1 - 0.99); the term is unbounded
+                              # (-3 at 3 m/s across), so that bound no longer covers every flight
   k_cross_track: 1.0          # [s/m] minus 1 per m/s across the line to the target
 trainer:
   init_from: sc1              # packaged SC1 actor + critics (same stage: nothing switched)

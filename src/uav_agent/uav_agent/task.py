@@ -3,6 +3,7 @@
 Reward::
 
     r = r_alive - k_distance ||target - position|| - k_roll |p| - k_pitch |q| - k_yaw |r|
+        [- k_cross_track v_cross]
 
 with the Euclidean distance (eq. 4.4 has sign typos inside the root) and the body rates
 p, q, r [rad/s, base_link] standing in for the Euler-angle rates of the text.
@@ -15,8 +16,10 @@ much as flying there at 2 m/s (-107 against -108), so the thesis reward teaches 
 far starts; with d_c = 2.5 and P = 100 (>= |worst step| / (1 - gamma)) ending an episode is
 never better than flying on. A d_c above the SC0 start distances (<= 2.2 m) leaves SC0's reward
 unchanged, so a policy moved on from SC0 keeps its values near the target. A third, also off by
-default: ``k_cross_track`` k subtracts k x the speed across the straight line to the target
-(beyond d_c the distance term is flat, so nothing else in the reward asks for a straight path).
+default: ``k_cross_track`` k subtracts k x v_cross, the speed across the straight line to the
+target (beyond d_c the distance term is flat, so nothing else in the reward asks for a straight
+path). The term has no lower bound, so with it P >= |worst step| / (1 - gamma) no longer holds
+for every flight: a step across the line at 3 m/s with k = 1 costs 3 more.
 
 End of episode, checked in this order: collision, distance > ``max_distance``, outside the arena
 (these are *terminated*: no bootstrap), then ``max_steps`` reached (*truncated*: a time limit,
@@ -92,7 +95,7 @@ class TaskConfig:
 
 
 def reward(config: TaskConfig, state):
-    """Reward of eq. 4.3 for a :class:`uav_common.state.StepState` (float)."""
+    """Return the reward of eq. 4.3 (and the options above) for a StepState (float)."""
     d = float(np.linalg.norm(state.target - state.position))
     if config.distance_clip > 0:
         d = min(d, config.distance_clip)
@@ -105,13 +108,13 @@ def reward(config: TaskConfig, state):
 
 
 def cross_track_speed(state):
-    """Speed across the straight line to the target [m/s] (0 at the target)."""
+    """Return the speed across the straight line to the target [m/s] (0 at the target)."""
     err = np.asarray(state.target, dtype=np.float64) - state.position
     n = float(np.linalg.norm(err))
-    vel = quat_to_matrix(state.orientation) @ np.asarray(state.linear_velocity,
-                                                         dtype=np.float64)   # body -> world
     if n < 1e-9:
         return 0.0
+    vel = quat_to_matrix(state.orientation) @ np.asarray(state.linear_velocity,
+                                                         dtype=np.float64)   # body -> world
     along = float(vel @ err) / n
     return math.sqrt(max(0.0, float(vel @ vel) - along * along))
 

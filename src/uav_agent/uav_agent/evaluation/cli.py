@@ -60,9 +60,9 @@ def _parser():
                    help="actor only: the position error it reads saturated at C m, direction "
                         "kept (default: the checkpoint's observation.position_clip)")
     p.add_argument('--level-starts', action='store_true',
-                   help='each seeded draw flown from its start position with roll, pitch and '
-                        'yaw 0 (same target and seed; in-process only): the flight without '
-                        'the recovery from a tilted start')
+                   help='each seeded draw flown from its start position and yaw with roll '
+                        'and pitch 0 (same target and seed; in-process only): the flight '
+                        'without the recovery from a tilted start')
     p.add_argument('--graph', action='store_true', help='run through the ROS graph')
     p.add_argument('--attach', action='store_true',
                    help='with --graph: use a running sim node instead of launching one')

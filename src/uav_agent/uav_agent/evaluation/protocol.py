@@ -117,15 +117,18 @@ def pinned(specs: Sequence[EpisodeSpec], world, level=False,
            target_on_start=False) -> List[EpisodeSpec]:
     """Write out the start and target each spec's seed draws in ``world``, then change them.
 
-    ``level``: the start's roll, pitch and yaw set to 0 (same position, same seed: a scene's
-    people move as in the seeded episode); ``target_on_start``: the target moved onto the
-    start position (no seed: the world's stream goes on; ``scripts/hold_at_start.py``).
+    ``level``: the start's roll and pitch set to 0, its position and yaw kept (same seed: a
+    scene's people move as in the seeded episode; the level hull is not checked against the
+    obstacles again); ``target_on_start``: the target moved onto the start position (no seed:
+    the world's stream goes on; ``scripts/hold_at_start.py``).
     """
     out = []
     for spec in specs:
         state = world.reset(seed=spec.seed, start=start_state(spec.start), target=spec.target)
         position = np.array(state.position)
-        rpy = np.zeros(3) if level else quat_to_rpy(state.orientation)
+        rpy = np.array(quat_to_rpy(state.orientation), dtype=np.float64)
+        if level:
+            rpy[:2] = 0.0
         if target_on_start:
             out.append(EpisodeSpec(label=spec.label, seed=None, start=(position, rpy),
                                    target=position.copy()))
@@ -317,7 +320,8 @@ class ActorPolicy(TaskPolicy):
     set-point integrator and reactive avoidance (the checkpoint's ``policy`` config;
     ``integral_gain`` overrides the integrator's gain, 0 = the raw actor; ``avoid_gain`` the
     avoidance's, uav_agent.avoidance; ``airframe`` the vehicle flown, whose rangers the
-    avoidance reads: default the checkpoint's; ``avoid_keep_side`` its side rule). ``zero``:
+    avoidance reads: default the checkpoint's; ``avoid_keep_side`` its side rule;
+    ``position_clip`` the saturation of the position error it reads). ``zero``:
     observation groups read as 0 by the actor (an ablation: ``rangers``, ``codes`` or Table
     4.1 names; :func:`uav_agent.observation.zero_mask`).
     """
@@ -326,8 +330,11 @@ class ActorPolicy(TaskPolicy):
 
     def __init__(self, path, stage=None, integral_gain=None, zero=(), avoid_gain=None,
                  airframe=None, avoid_keep_side=None, position_clip=None):
-        """Load ``path`` with the agent's loader; ``stage`` overrides the observation stage,
-        ``position_clip`` [m] the saturation of the position error it reads (> 0)."""
+        """Load ``path`` with the agent's loader.
+
+        ``stage`` overrides the observation stage, ``position_clip`` [m] (> 0) the saturation
+        of the position error the actor reads (its checkpoint's ``observation.position_clip``).
+        """
         import dataclasses
 
         import torch
