@@ -29,19 +29,26 @@ def _counts(bag_dir):
     return counts
 
 
+def _fleet_run(spawn, tmp_path, name, params, **trainer):
+    """Run the trainer with ``vehicles:=2`` and a bag per vehicle; return its output."""
+    cfg = _trainer_config(tmp_path, final_continuous_starts=0, **trainer)
+    argv = [TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', f'run_name:={name}',
+            '-p', 'vehicles:=2', '-p', f'bag_dir:={tmp_path / "bags"}']
+    for param in params:
+        argv += ['-p', param]
+    proc = spawn(argv, cwd=tmp_path)
+    rc = proc.wait(timeout=300)
+    assert rc == 0, proc.output[-4000:]
+    return proc.output
+
+
 @pytest.mark.ros
 def test_two_vehicles_train_into_one_buffer_with_a_bag_each(spawn, tmp_path):
     from uav_agent.checkpoint import load_trainer
     from uav_agent.learner import Learner
     steps = 3000
-    cfg = _trainer_config(tmp_path, total_steps=steps, final_eval_starts=0,
-                          final_continuous_starts=0)
-    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=fleet',
-                     '-p', 'vehicles:=2', '-p', 'updates_per_step:=0.5',
-                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
-    rc = trainer.wait(timeout=300)
-    out = trainer.output
-    assert rc == 0, out[-4000:]
+    out = _fleet_run(spawn, tmp_path, 'fleet', ['updates_per_step:=0.5'], total_steps=steps,
+                     final_eval_starts=0)
     assert '2 vehicles (uav0, uav1) into one learner, 0.5 updates per transition' in out
     assert f'training finished (step budget): {steps} steps' in out
     run = tmp_path / 'runs' / 'fleet'
@@ -90,14 +97,8 @@ def test_a_fleets_checks_through_the_graph_fly_vehicle_0_only(spawn, tmp_path):
     are flown through uav0's sim; uav1's bag holds its training commands and nothing else."""
     from uav_agent.checkpoint import load_trainer
     from uav_agent.learner import Learner
-    cfg = _trainer_config(tmp_path, total_steps=400, final_eval_starts=3,
-                          final_continuous_starts=0)
-    trainer = spawn([TRAINER, '--ros-args', '-p', f'config:={cfg}', '-p', 'run_name:=fleval',
-                     '-p', 'vehicles:=2', '-p', 'eval_in_process:=false',
-                     '-p', f'bag_dir:={tmp_path / "bags"}'], cwd=tmp_path)
-    rc = trainer.wait(timeout=300)
-    out = trainer.output
-    assert rc == 0, out[-4000:]
+    _fleet_run(spawn, tmp_path, 'fleval', ['eval_in_process:=false'], total_steps=400,
+               final_eval_starts=3)
     saved, extra = load_trainer(tmp_path / 'runs' / 'fleval' / 'trainer.pt', Learner)
     steps = extra['vehicle_steps']
     final = json.loads((tmp_path / 'runs' / 'fleval' / 'final_eval.json').read_text())
