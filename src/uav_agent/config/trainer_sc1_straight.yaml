@@ -1,7 +1,7 @@
 # SC1 from the packaged sc1 with a reward for straight flight (README, "Curriculum: SC1"):
 # trainer_sc1.yaml (the stage sc1 was trained with) plus task.k_cross_track, minus the speed
 # across the straight line to the target (uav_agent/task.py): beyond distance_clip (2.5 m)
-# the distance term is flat, and sc1 flies arcs (path efficiency 81 % from level starts).
+# the distance term is flat, and sc1 flies arcs (path efficiency 80.7 % from level starts).
 # `make train RUN=sc1-x1 ARGS="-p config:=config/trainer_sc1_straight.yaml"`.
 # Layout: uav_agent.config (every key optional, unknown keys refused).
 preset: fast
@@ -28,7 +28,7 @@ task:
   max_distance: 19.5
   terminate_outside_arena: true   # Table 5.1: UAV_Global_Limit from SC1 on
   max_steps: 250
-  distance_clip: 2.5          # departures from eq. 4.3 (uav_agent/task.py): the worst step is
+  distance_clip: 2.5          # departures from eq. 4.3 (uav_agent/task.py)
   terminal_penalty: 100.0     # without the next term the worst step is 1.5 - 2.5 = -1 and ending
                               # the episode costs 100 >= 1 / (1 - 0.99); the term is unbounded
                               # (-3 at 3 m/s across), so that bound no longer covers every flight
