@@ -142,6 +142,50 @@ def ros_node():
         rclpy.shutdown(context=ctx)
 
 
+def _starts_ros(argv):
+    """Whether ``argv`` (a Popen argument) starts a ROS process: ``ros2``, ``make`` (every
+    target but ``lint`` builds and runs nodes) or an executable of the workspace's install/."""
+    words = argv.split() if isinstance(argv, str) else [os.fspath(a) for a in argv]
+    if not words:
+        return False
+    name = Path(str(words[0])).name
+    if name == 'ros2' or (name == 'make' and 'lint' not in words[1:]):
+        return True
+    install = str(ROOT / 'install') + os.sep
+    return any(str(w).startswith(install) and '/lib/' in str(w) for w in words)
+
+
+@pytest.fixture(autouse=True)
+def _no_ros_process_unless_marked(request, monkeypatch):
+    """A test not marked ``ros`` starts no ROS process (README: ``make test-fast`` runs the tests
+    that start none): starting one, or ``rclpy.init`` in the test process, fails the test."""
+    if request.node.get_closest_marker('ros') is not None:
+        yield
+        return
+    real_init = subprocess.Popen.__init__
+
+    def _guarded(self, args, *rest, **kwargs):
+        if _starts_ros(args):
+            raise AssertionError(f'{request.node.nodeid} starts a ROS process ({args!r}) '
+                                 'but is not marked @pytest.mark.ros')
+        real_init(self, args, *rest, **kwargs)
+
+    monkeypatch.setattr(subprocess.Popen, '__init__', _guarded)
+    if 'rclpy' in sys.modules or _importable('rclpy'):
+        import rclpy
+
+        def _no_init(*args, **kwargs):
+            raise AssertionError(f'{request.node.nodeid} calls rclpy.init but is not marked '
+                                 '@pytest.mark.ros')
+        monkeypatch.setattr(rclpy, 'init', _no_init)
+    yield
+
+
+def _importable(name):
+    import importlib.util
+    return importlib.util.find_spec(name) is not None
+
+
 def spin_until(node, predicate, timeout):
     """Spin ``node`` until ``predicate()`` is true or ``timeout`` [s] passes; return the result."""
     from rclpy.executors import SingleThreadedExecutor

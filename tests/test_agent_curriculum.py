@@ -1075,6 +1075,7 @@ def test_make_curriculum_names_a_refused_stage_and_how_to_run_it_again():
     assert 'stage SC2' not in out and not list((ROOT / 'runs').glob(f'{run}*'))
 
 
+@pytest.mark.ros
 def test_make_curriculum_without_run_names_its_stages_curriculum_sc1_and_on():
     """``make curriculum`` without ``RUN=`` (README: "``RUN=name``, default ``curriculum``"):
     the stages are ``curriculum-sc1``.., which the first stage's command line and the hint of a

@@ -232,8 +232,9 @@ def test_missing_bag_and_parameter_typo_are_named(tmp_path):
     try:
         assert player.wait(30) != 0
         assert 'nothing_here' in player.output and 'does not exist' in player.output
-        assert typo.wait(30) != 0
+        assert typo.wait(30) == 2, typo.output[-2000:]   # bad input: exit 2, one line
         assert "unknown parameters ['chunk_sise']" in typo.output
+        assert 'Traceback' not in typo.output
     finally:
         player.kill()
         typo.kill()

@@ -21,3 +21,19 @@ def test_pep257_docstrings_of_the_packages():
                           r'--match=(?!setup|test_).*\.py', 'src'],
                          cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+
+
+def test_an_unmarked_test_cannot_start_a_ros_process():
+    """``make test-fast`` (``-m "not ros"``) runs the tests that start no ROS process: in a test
+    not marked ``ros`` (this one), starting a workspace executable, ``ros2`` or ``make``, or
+    calling ``rclpy.init``, fails (tests/conftest.py); other processes still start."""
+    import pytest
+    sim = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
+    for argv in ([str(sim)], ['ros2', 'run', 'uav_sim', 'sim_node'], 'make train'):
+        with pytest.raises(AssertionError, match='not marked @pytest.mark.ros'):
+            subprocess.Popen(argv)
+    import rclpy
+    with pytest.raises(AssertionError, match='calls rclpy.init'):
+        rclpy.init()
+    assert subprocess.run([sys.executable, '-c', 'print(1)'], capture_output=True,
+                          text=True, timeout=60).stdout == '1\n'

@@ -189,8 +189,9 @@ def test_params_file_loads_and_a_typo_fails(spawn):
     sim.signal()
     sim.wait(20)
     bad = spawn(SIM + ['-p', 'ray_cont:=8'])
-    assert bad.wait(60) != 0
+    assert bad.wait(60) == 2, bad.output[-2000:]      # bad input: exit 2, one line
     assert "unknown parameters ['ray_cont']" in bad.output
+    assert 'Traceback' not in bad.output
 
 
 def _line(proc, text, timeout=20):

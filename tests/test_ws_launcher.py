@@ -84,6 +84,64 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
     assert '[launch] all nodes exited' in proc.output
 
 
+@pytest.mark.ros
+def test_a_required_node_that_finishes_stops_the_graph_with_exit_0(spawn, tmp_path):
+    """``on_exit: shutdown`` on a node that ends by itself with code 0 (the contract check of
+    a sim, 1 s window): the launcher stops the rest (the sim, which never ends by itself) and
+    exits 0."""
+    _, proc = _launch(spawn, tmp_path, """
+launch:
+  - node:
+      pkg: uav_sim
+      exec: sim_node
+      name: sim
+      namespace: uav
+      param: [{name: mode, value: lockstep}, {name: cameras, value: false}]
+  - node:
+      pkg: uav_common
+      exec: contract_check
+      name: contract_check
+      namespace: uav
+      on_exit: shutdown
+      param: [{name: mode, value: lockstep}, {name: duration_s, value: 1.0}]
+""")
+    rc = proc.wait(timeout=60)
+    out = proc.output
+    assert rc == 0, out[-4000:]
+    assert 'contract check: ' in out and ', 0 failed' in out, out[-4000:]
+    assert '[launch] contract_check finished: shutting down the graph' in out
+    assert out.rstrip().endswith('[launch] all nodes exited (finished)'), out[-2000:]
+    assert 'ERROR: node' not in out and 'exited with code' not in out
+    with pytest.raises(ProcessLookupError):
+        os.kill(_pid_of(out, 'sim'), 0)
+
+
+@pytest.mark.ros
+def test_a_killed_sc2_encoder_stops_the_launcher_at_once_naming_it(spawn, tmp_path):
+    """README: a dead sim (or encoder) stops the launcher at once. ``ros2 launch uav_agent
+    graph_sc2.yaml`` (sim, encoder, recorder; the bag under a UAV_WS of the test's own):
+    kill -9 of the encoder is named within 5 s, the sim and the recorder are stopped, exit 1."""
+    proc = spawn([ROOT / 'scripts/bin/ros2', 'launch', 'uav_agent', 'graph_sc2.yaml'],
+                 env={'UAV_WS': str(tmp_path)})
+    out = proc.wait_for(lambda o: all(s in o for s in ('sim ready', 'encoder ready',
+                                                       'recording to')), timeout=60)
+    pids = {n: _pid_of(out, n) for n in ('sim', 'encoder', 'recorder')}
+    os.kill(pids['encoder'], signal.SIGKILL)
+    t0 = time.monotonic()
+    proc.wait_line('[launch] ERROR: node encoder (on_exit: shutdown) exited with code -9',
+                   timeout=5)
+    assert time.monotonic() - t0 <= 5.0
+    rc = proc.wait(timeout=30)
+    out = proc.output
+    assert rc == 1, out[-4000:]
+    assert '[launch] all nodes exited (encoder exited with code -9)' in out
+    assert 'node sim (on_exit: shutdown)' not in out      # stopped by the launcher, not dead
+    for name in ('sim', 'recorder'):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pids[name], 0)
+    assert list((tmp_path / 'bags').glob('*/*.mcap'))     # the bag stayed out of the repo
+
+
 @pytest.mark.parametrize('text,key', [
     (GOOD.replace('exec: demo_listener\n      name: listener2', 'exec: nope\n      name: '
                   'listener2'), 'node listener2: exec'),
@@ -110,6 +168,9 @@ def test_a_killed_required_node_stops_the_graph_and_is_named(spawn, tmp_path):
      'is not a parameter value'),
     (GOOD + '      namespace: uav\n',
      "duplicate key 'namespace'"),
+    (GOOD.replace('      name: listener2', '      name: listener2\n      env: [{name: P, value: '
+                  '$(find-pkg-prefix no_such_pkg)}]'),
+     'launch[3].node.env[0].value: $(find-pkg-prefix no_such_pkg): package not found'),
 ])
 def test_bad_launch_files_give_one_line_naming_file_and_key(tmp_path, text, key):
     import subprocess
@@ -170,6 +231,32 @@ launch:
     from uav_common.launch_config import LaunchConfigError
     with pytest.raises(LaunchConfigError, match=r'nss:= is not a declared arg'):
         load_launch(path, arguments=[('nss', '/v2')])
+
+
+@pytest.mark.ros
+def test_find_pkg_prefix_gives_a_real_node_the_packages_install_prefix(spawn, tmp_path):
+    """``$(find-pkg-prefix uav_sim)`` is the package's install prefix (install/uav_sim of the
+    workspace): the sim reads the SC1 parameter file under it (its scenario is SC0 without)
+    and gets it in its environment, as the launcher started it."""
+    _, proc = _launch(spawn, tmp_path, """
+launch:
+  - node:
+      pkg: uav_sim
+      exec: sim_node
+      name: sim
+      namespace: uav
+      param:
+        - from: $(find-pkg-prefix uav_sim)/share/uav_sim/config/sim_sc1.yaml
+        - {name: cameras, value: false}
+      env: [{name: UAV_SIM_PREFIX, value: $(find-pkg-prefix uav_sim)}]
+""")
+    out = proc.wait_line('sim ready', timeout=40)
+    assert 'sim ready: mode=lockstep scenario=SC1' in out, out[-2000:]
+    with open(f'/proc/{_pid_of(out, "sim")}/environ', 'rb') as f:
+        env = dict(item.split(b'=', 1) for item in f.read().split(b'\0') if b'=' in item)
+    assert env[b'UAV_SIM_PREFIX'].decode() == str(ROOT / 'install' / 'uav_sim')
+    proc.signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 0
 
 
 def _standard_form_errors(data, where='launch'):
@@ -238,6 +325,7 @@ def test_every_launch_file_is_in_the_standard_ros2_launch_form_and_loads():
     assert _standard_form_errors({'namespace': 'uav', 'nodes': []})
 
 
+@pytest.mark.ros
 def test_ros2_launch_stand_in_takes_a_package_and_a_file_with_arguments(tmp_path):
     """``ros2 launch uav_common demo.yaml namespace:=...``: the file found in the package's
     share directory, as ros2 launch finds it; a bad argument is named."""
@@ -298,6 +386,7 @@ def test_shutdown_escalates_sigint_to_sigterm_then_sigkill_per_node(tmp_path):
     assert codes == [-signal.SIGTERM, -signal.SIGKILL] and took < 5.0
 
 
+@pytest.mark.ros
 def test_ros2_run_stand_in_resolves_through_the_ament_index():
     import subprocess
     res = subprocess.run([str(ROOT / 'scripts/bin/ros2'), 'run', 'uav_common', 'nope'],

@@ -1,6 +1,6 @@
 """Every node refuses a parameter it does not declare (rclpy would ignore it silently): the
-process exits non-zero naming it, before it does any work. The sim and the recorder have
-their own tests (test_sim_node, test_bag_ros)."""
+process exits with code 2 and one line naming it, before it does any work. The sim and the
+recorder have their own tests (test_sim_node, test_bag_ros)."""
 import pytest
 
 from conftest import ROOT
@@ -23,9 +23,14 @@ def test_node_exits_naming_an_unknown_parameter(spawn, name, tmp_path):
             'encoder': 'code_sise', 'contract_check': 'duration', 'player': 'rat'}[name]
     proc = spawn([str(NODES[name]), '--ros-args', '-r', '__ns:=/typo', '-p', f'{typo}:=3'],
                  cwd=tmp_path)
-    assert proc.wait(60) != 0
-    assert f"unknown parameters ['{typo}']" in proc.output, proc.output[-2000:]
-    assert 'launched the graph' not in proc.output     # refused before any work
+    assert proc.wait(60) == 2, proc.output[-2000:]   # bad input: exit 2 (README)
+    out = proc.output
+    assert f"unknown parameters ['{typo}']" in out, out[-2000:]
+    assert 'launched the graph' not in out     # refused before any work
+    # one line naming it, no traceback (the README's "Bad input is one line and exit code 2")
+    assert 'Traceback' not in out, out[-2000:]
+    errors = [line for line in out.splitlines() if ': error: ' in line]
+    assert len(errors) == 1 and typo in errors[0], out[-2000:]
 
 
 @pytest.mark.ros

@@ -72,6 +72,7 @@ def _env(profile):
             'FASTDDS_DEFAULT_PROFILES_FILE': str(profile)}
 
 
+@pytest.mark.ros
 def test_lan_profile_refuses_bad_addresses(tmp_path):
     from uav_common.dds_profile import lan_profile, main
     with pytest.raises(ValueError, match='not an IPv4 address'):
