@@ -209,6 +209,7 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + '.json').write_text(json.dumps({'policy': args.policy,
                                                     'starts': args.starts,
+                                                    'integral_gain': args.integral_gain,
                                                     'results': results}, indent=2))
     plot(results, args.policy, args.starts, args.out + '.png')
     return 0

@@ -131,3 +131,27 @@ def test_bag_gives_the_same_metrics_as_in_process(tmp_path, flown):
         for key in M.EPISODE_METRICS:
             assert ma[key] == pytest.approx(mb[key], rel=1e-6, abs=1e-9, nan_ok=True), key
     assert 'rclpy' in sys.modules  # this test serialised with rclpy; the reader did not need it
+    # the same bag through the command (README: "and from a recorded bag (--bag)")
+    from uav_agent.evaluation.cli import main
+    assert main(['--bag', str(tmp_path / 'bag'), '--out', str(tmp_path / 'out')]) == 0
+    data = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
+    assert len(data['episodes']) == 3
+    per, summary = M.evaluate_episodes(flown)
+    assert data['summary']['mean']['mean_distance'] == pytest.approx(
+        summary.mean['mean_distance'], rel=1e-6)
+    assert 'bag ' in (tmp_path / 'out' / 'report.md').read_text()
+
+
+def test_arena_limit_on_ends_the_sc0_corners_that_leave_it(tmp_path, capsys):
+    """``evaluate --arena-limit on`` (README, PID baseline: 93.5 % of the 216 corners): the
+    PID leaves the flight limit from corner 154 (the 6th of ``--limit 8``'s spread), which
+    counts only with the limit on (SC0's default, ``auto``, is off)."""
+    from uav_agent.evaluation.cli import main
+    for limit, survival in (('auto', '100.0 %'), ('on', '87.5 %')):
+        out = tmp_path / limit
+        assert main(['--policy', 'pid', '--scenario', 'SC0', '--out', str(out), '--limit',
+                     '8', '--arena-limit', limit]) == 0
+        assert f'survival {survival}' in capsys.readouterr().out
+    ends = [e['end_reason'] for e in
+            json.loads((tmp_path / 'on' / 'metrics.json').read_text())['episodes']]
+    assert ends.count('outside_arena') == 1 and ends[5] == 'outside_arena', ends
