@@ -12,7 +12,11 @@ round-trip latencies) and exits 0.
 
 Faults, for the contract kit's tests: ``--sensor-qos reliable``, ``--omit TOPIC``,
 ``--command-durability transient_local`` (a command subscription no agent can match),
-``--imu-stamp-offset S`` (imu stamped S seconds off odom), ``--frame-id NAME`` (odom frame).
+``--imu-stamp-offset S`` (imu stamped S seconds off odom), ``--frame-id NAME`` (odom and pose
+frame), ``--rate HZ`` (too low), ``--command-timeout S`` (too long), ``--nan-command apply`` (a
+NaN command is flown instead of refused). For the agent's watchdog: ``--drop TOPIC --drop-at S
+--drop-for S`` stops publishing TOPIC for ``--drop-for`` s from ``--drop-at`` s after the first
+command (then it comes back).
 """
 import argparse
 import json
@@ -134,13 +138,15 @@ class StandinDriver(Node):
         self.published = 0
         self.published_after_first = 0
         self.trajectory = []
+        self.command_times = []      # receive times of the commands [s after the first]
         self.done = False
         self.create_timer(1.0 / opts.rate, self._tick)
 
     def _on_command(self, msg):
         now = time.monotonic()
         pwm = np.array(msg.pwm, dtype=np.float64)
-        if pwm.shape != (4,) or not np.all(np.isfinite(pwm)):
+        if pwm.shape != (4,) or (not np.all(np.isfinite(pwm))
+                                 and self.opts.nan_command == 'refuse'):
             self.refused += 1
             return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -152,6 +158,7 @@ class StandinDriver(Node):
         self.last_cmd_at = now
         if self.first_cmd_at is None:
             self.first_cmd_at = now
+        self.command_times.append(now - self.first_cmd_at)
 
     def _tick(self):
         now = time.monotonic()
@@ -165,6 +172,13 @@ class StandinDriver(Node):
                 self.done = True
                 return
         self._publish(flying)
+
+    def _dropped(self, name):
+        """Return True while ``--drop`` silences topic ``name``."""
+        if name != self.opts.drop or self.first_cmd_at is None:
+            return False
+        t = time.monotonic() - self.first_cmd_at - self.opts.drop_at
+        return 0.0 <= t < self.opts.drop_for
 
     def _publish(self, flying):
         b = self.body
@@ -195,10 +209,10 @@ class StandinDriver(Node):
         # the observation is complete once odom and imu are out: the round trip counts from
         # there (pose, which no agent needs, goes last)
         for name in ('odom', 'imu'):
-            if name in self.pub:
+            if name in self.pub and not self._dropped(name):
                 self.pub[name].publish(self.msgs[name])
         self.sent_at[ns] = time.monotonic()
-        if 'pose' in self.pub:
+        if 'pose' in self.pub and not self._dropped('pose'):
             self.pub['pose'].publish(pose)
         if len(self.sent_at) > 2000:
             for old in sorted(self.sent_at)[:1000]:
@@ -208,13 +222,14 @@ class StandinDriver(Node):
             self.published_after_first += 1
 
     def result(self):
-        """What the test checks (module doc)."""
+        """Return what the test checks (module doc)."""
         lat = np.array(self.latency) if self.latency else np.array([np.nan])
         return {'trajectory': self.trajectory, 'published_after_first': self.published_after_first,
                 'answered': len(self.answered), 'refused': self.refused,
                 'latency_p50_ms': float(np.percentile(lat, 50) * 1e3),
                 'latency_p95_ms': float(np.percentile(lat, 95) * 1e3),
                 'latency_ms': [round(x * 1e3, 3) for x in self.latency],
+                'command_times': [round(x, 4) for x in self.command_times],
                 'final_position': self.body.p.tolist()}
 
 
@@ -233,6 +248,10 @@ def main():
     ap.add_argument('--omit', nargs='*', default=())
     ap.add_argument('--imu-stamp-offset', type=float, default=0.0)
     ap.add_argument('--frame-id', default='world')
+    ap.add_argument('--nan-command', choices=('refuse', 'apply'), default='refuse')
+    ap.add_argument('--drop', default='', help='topic to stop publishing for a while')
+    ap.add_argument('--drop-at', type=float, default=0.0)
+    ap.add_argument('--drop-for', type=float, default=0.0)
     ap.add_argument('--wait-for-command', type=float, default=120.0)
     opts = ap.parse_args(argv)
     rclpy.init(args=sys.argv)

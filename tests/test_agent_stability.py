@@ -350,3 +350,51 @@ def test_sweep_table_from_final_reads_the_runs_own_final_test(tmp_path):
     row = [line for line in res.stdout.splitlines() if line.startswith('| ln-s9')][0]
     assert row == ('| ln-s9 | 9 | 200 | 215/216 | 0.321 | 0.112 | 0.450 (3); online actor '
                    '0.800 | 100/100 | 0.190 | 0.098 |')
+
+
+def test_hover_fixed_point_script_deterministic_is_a_fixed_point_stochastic_is_not():
+    """``python scripts/hover_fixed_point.py <actor>`` (README, "Why the deterministic policy
+    needs care"): from the target at rest the deterministic actor settles on an exact fixed
+    point (std 0 over steps 100-250), the sampled one keeps moving."""
+    import re
+    import subprocess
+    import sys
+    from conftest import ROOT
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hover_fixed_point.py'), 'sc0',
+                          '--episodes', '1'], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    vec = r'\[\s*([-\d.e]+)\s+([-\d.e]+)\s+([-\d.e]+)\]'
+    rows = {m.group(1): [float(v) for v in m.groups()[1:]] for m in re.finditer(
+        rf'(deterministic|stochastic) +mean error {vec} m, std {vec} m', res.stdout)}
+    assert set(rows) == {'deterministic', 'stochastic'}, res.stdout
+    assert max(rows['deterministic'][3:]) < 1e-3, rows
+    assert max(rows['stochastic'][3:]) > 1e-3, rows
+    assert max(abs(v) for v in rows['deterministic'][:3]) < 0.2, rows   # near the target
+
+
+def test_plot_learner_diagnostics_reads_tensorboard_and_checks(tmp_path):
+    """``python scripts/plot_learner_diagnostics.py OUT.png RUN..`` (README, learner sweep): one
+    PNG, and per run the last half's largest Q and critic loss and worst check, as logged."""
+    import subprocess
+    import sys
+    from torch.utils.tensorboard import SummaryWriter
+    from conftest import ROOT
+    run = tmp_path / 'diag-s1'
+    writer = SummaryWriter(str(run / 'tb'))
+    for step in range(0, 10001, 1000):
+        writer.add_scalar('q/mean', 50.0 + step / 1000, step)     # last half max 60.0
+        writer.add_scalar('loss/q', 3.0 if step == 6000 else 1.0, step)
+        writer.add_scalar('train/alpha', 0.1, step)
+    writer.close()
+    with open(run / 'evals.csv', 'w') as f:
+        f.write('env_steps,wall_s,episodes,survival_rate,mean_distance,worst_mean_distance,'
+                'mean_return,starts\n')
+        for step, dist in ((2000, 0.9), (6000, 0.35), (10000, 0.25)):
+            f.write(f'{step},1,24,1.0,{dist},{dist},300,tilted\n')
+    out = tmp_path / 'diag.png'
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_learner_diagnostics.py'),
+                          str(out), str(run)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert ('diag-s1: Q last half max 60.0 (mean 57.5), critic loss last half max 3.00, worst '
+            'check last half 0.350 m') in res.stdout, res.stdout
+    assert out.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and out.stat().st_size > 20_000

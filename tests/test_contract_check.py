@@ -1,7 +1,8 @@
 """The driver contract kit (``ros2 run uav_common contract_check``) passes on the sim node in both
 modes and on the contract-only stand-in driver, and fails naming the fault on broken drivers:
-a missing topic, stamps on another time base, a command subscription no agent can match, and a
-best-effort driver checked for lock-step."""
+a missing topic, stamps on another time base, a command subscription no agent can match, a wrong
+frame id, too low an odometry rate, a NaN command flown, no motor cut within the command timeout,
+and a best-effort driver checked for lock-step. A vehicle on the ground skips the timeout check."""
 import sys
 
 import pytest
@@ -54,6 +55,10 @@ def test_the_standin_driver_keeps_the_contract(spawn, tmp_path):
     (['--omit', 'imu'], 'topics', 'imu: no publisher'),
     (['--imu-stamp-offset', '1.0'], 'stamps', "imu stamps +1.0"),
     (['--command-durability', 'transient_local'], 'qos', 'TRANSIENT_LOCAL: incompatible'),
+    (['--frame-id', 'map'], 'frames', "odom: frame_id ['map'] (contract: 'world')"),
+    (['--rate', '3'], 'rates', 'Hz < 5 Hz'),
+    (['--nan-command', 'apply'], 'nan_command', 'state became non-finite'),
+    (['--command-timeout', '5'], 'command_timeout', 'specific force z still'),
 ])
 def test_broken_drivers_fail_naming_the_fault(spawn, tmp_path, fault, row, text):
     spawn(DRIVER + ['--out', str(tmp_path / 'd.json'), *fault, '--ros-args', '-r',
@@ -63,6 +68,18 @@ def test_broken_drivers_fail_naming_the_fault(spawn, tmp_path, fault, row, text)
     assert _rows(out)[row] == 'FAIL' and text in out, out
     failed = out.split('failed (')[1].split(')')[0].split(', ')
     assert row in failed, out
+
+
+@pytest.mark.ros
+def test_a_vehicle_on_the_ground_skips_the_command_timeout_check(spawn, tmp_path):
+    """Hover PWM on the floor cannot lift it: a motor cut is not in its IMU, so SKIP, exit 0."""
+    spawn(DRIVER + ['--out', str(tmp_path / 'd.json'), '--start', '1', '-1', '0',
+                    '--ros-args', '-r', '__ns:=/uav'])
+    code, out = _check(spawn)
+    assert code == 0, out
+    rows = _rows(out)
+    assert rows['command_timeout'] == 'SKIP' and 'the vehicle is on the ground' in out, out
+    assert all(rows[r] == 'PASS' for r in rows if r != 'command_timeout'), out
 
 
 @pytest.mark.ros

@@ -10,9 +10,10 @@ Nothing here waits for the vehicle and nothing resets it (real hardware cannot t
   (:class:`uav_common.realtime.LatestObservation`), the policy answers it with a
   ``motors/command`` stamped like it, so the agent commands at the driver's odometry rate.
 - Watchdog: while a required topic is missing or older than ``stale_after_s`` the node
-  publishes nothing (it logs once, naming the topics), so the driver's own command timeout cuts
-  the motors; when observations come back the policy starts a new episode (integrators and
-  observation history cleared).
+  publishes nothing (it logs once, naming the topics; in flight at the latest when it gives up
+  an odometry, so a gap that withholds even one command is logged and ends the episode), so
+  the driver's own command timeout cuts the motors; when observations come back the policy
+  starts a new episode (integrators and observation history cleared).
 - Episodes: the driver's ``status.episode_id`` when it publishes one (a sim); otherwise one
   flight is one episode.
 - Latency: receive of the odometry -> publish of its command (steady clock) and, where the
@@ -89,9 +90,14 @@ class RealtimeRunner:
 
     def _poll(self):
         now = time.monotonic()
+        dropped = self.latest.incomplete
         state = self.latest.poll(now, last_command=self._last)
         if state is not None:
             self._answer(state)
+        elif self.latest.incomplete > dropped and self.latest.answered:
+            # an odometry given up as stale mid-flight: logged (and the episode ended) now,
+            # not at the watchdog's next tick, which a short gap could fall between
+            self._watchdog(now)
         if not self.latest.waiting:
             self._poll_timer.cancel()
 
@@ -118,8 +124,8 @@ class RealtimeRunner:
         if now_ns > 0:
             self.stamp_to_publish.add((now_ns - state.stamp_ns) * 1e-9)
 
-    def _watchdog(self):
-        stale = self.latest.stale(time.monotonic())
+    def _watchdog(self, now=None):
+        stale = self.latest.stale(time.monotonic() if now is None else now)
         if stale and stale != self._stale_logged:
             # once per change of what is missing, not per tick
             self._stale_logged = stale
