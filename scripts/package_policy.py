@@ -5,11 +5,13 @@
         --command "make train RUN=sc0-main-s1"
 
 Copies ``<run>/actor.pt`` (the last actor) to ``src/uav_agent/uav_agent/data/policies/<name>.pt``
+(``--out-dir DIR``: to DIR instead)
 (re-saved with the run, command and date in its metadata), scores it on the evaluation protocol
 (SC0: 216 corner starts, 100 fresh continuous starts; SC1-SC3: 100 seeded world draws, seeds
 7..106, never used in training or selection; in-process, the PID baseline on the same
 episodes beside it) and writes the model card ``<name>.md`` beside it: config, seed, command,
-scores, date. Packaged names resolve wherever a
+scores, date (``--episodes N``: a stage card on the first N of those draws, for a quick
+look; the packaged cards use 100). Packaged names resolve wherever a
 checkpoint is taken (``evaluate --policy sc0``, ``policy -p checkpoint:=sc0``).
 """
 import argparse
@@ -30,12 +32,20 @@ def main():
     parser.add_argument('run_dir')
     parser.add_argument('--name', default='sc0')
     parser.add_argument('--command', required=True, help='the command that trained the run')
+    parser.add_argument('--out-dir', default=None,
+                        help='where the .pt and the card go (default: the packaged policies)')
+    parser.add_argument('--episodes', type=int, default=100,
+                        help='stage runs (SC1-SC3): seeded draws scored (default 100)')
     args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error('--episodes must be >= 1')
     run = Path(args.run_dir)
     actor, cfg, pwm, meta = checkpoint.load_actor(run / 'actor.pt')
     date = datetime.date.today().isoformat()
     meta = dict(meta, packaged_as=args.name, command=args.command, date=date)
-    out = checkpoint.POLICY_DIR / f'{args.name}.pt'
+    out_dir = Path(args.out_dir) if args.out_dir else checkpoint.POLICY_DIR
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f'{args.name}.pt'
     # the critics of the same moment (the run's final trainer checkpoint): a next stage
     # starts from actor and critics (trainer.init_from)
     from uav_agent.learner import Learner
@@ -48,6 +58,8 @@ def main():
     checkpoint.save_actor(out, actor, cfg, pwm, meta=meta, sac=learner.sac)
     if cfg.scenario != 'SC0':
         return _stage_card(args, run, out, cfg, meta, date)
+    if args.episodes != 100:
+        sys.exit('--episodes: SC0 cards score the 216 corners and 100 fresh starts')
     scores = score_run(run)
     gain = cfg.policy.integral_gain
     raw = score_run(run, integral_gain=0.0) if gain > 0 else None
@@ -108,7 +120,7 @@ def main():
               '', 'Full config (JSON):', '', '```json',
               json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
     card = '\n'.join(lines)
-    (checkpoint.POLICY_DIR / f'{args.name}.md').write_text(card)
+    (out.parent / f'{args.name}.md').write_text(card)
     print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
     return 0
 
@@ -149,7 +161,7 @@ def stage_scores(policy_path, scenario, episodes=100, with_pid=True):
     return out
 
 
-def _start_scores(cfg):
+def _start_scores(cfg, episodes=100):
     """Protocol figures of the actor the stage started from, as the stage's run saw it."""
     import tempfile
     from uav_agent import checkpoint
@@ -159,13 +171,13 @@ def _start_scores(cfg):
     with tempfile.TemporaryDirectory() as tmp:
         path = checkpoint.save_actor(Path(tmp) / 'start.pt', learner.sac.policy, cfg,
                                      learner.pwm_map.params)
-        return stage_scores(path, cfg.scenario, with_pid=False)['actor']
+        return stage_scores(path, cfg.scenario, episodes, with_pid=False)['actor']
 
 
 def _stage_card(args, run, out, cfg, meta, date):
     from uav_agent.config import to_dict
-    scores = stage_scores(out, cfg.scenario)
-    start = _start_scores(cfg)
+    scores = stage_scores(out, cfg.scenario, args.episodes)
+    start = _start_scores(cfg, args.episodes)
     final = json.loads((run / 'final_eval.json').read_text()) \
         if (run / 'final_eval.json').is_file() else {}
     sac, last = cfg.sac, final.get('last', {})
@@ -196,7 +208,8 @@ def _stage_card(args, run, out, cfg, meta, date):
              f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {cfg.scenario} '
              '--episodes 100 --out report', '', '| field | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]
-    lines += ['', f'Scores on 100 seeded {cfg.scenario} episodes (world draws seeded 7..106, '
+    lines += ['', f'Scores on {args.episodes} seeded {cfg.scenario} episodes (world draws '
+                  f'seeded 7..{6 + args.episodes}, '
                   'never used in training or selection; in-process, deterministic; success = '
                   'survived and final error <= 0.3 m):', '',
               '| policy | success | survival | collisions | SPL | path efficiency | mean '
@@ -209,8 +222,10 @@ def _stage_card(args, run, out, cfg, meta, date):
                      f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
                      f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
                      f"{r['mean_distance']:.3f} m | {r['ends']} |")
-    lines += ['', f"First 10 of these episodes (seeds 7..16): {scores['actor']['first10_success']}"
-                  '/10 successes (a quick check: `tests/test_agent_packaged.py`).']
+    if args.episodes >= 10:
+        lines += ['', f"First 10 of these episodes (seeds 7..16): "
+                      f"{scores['actor']['first10_success']}/10 successes (a quick check: "
+                      '`tests/test_agent_packaged.py`).']
     if last:
         lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, the same "
                       f"episodes): success {last.get('success')}/{last.get('episodes')}, SPL "

@@ -335,3 +335,50 @@ def test_train_in_process_runs_the_demonstrations_config(tmp_path):
         assert (run / 'actor.pt').is_file() and (run / 'trainer.pt').is_file()
     finally:
         shutil.rmtree(run, ignore_errors=True)
+
+
+@pytest.mark.timeout(300)
+def test_package_policy_writes_a_stage_card_whose_rows_evaluate_reproduces(tmp_path):
+    """``python scripts/package_policy.py RUN --name NAME --command "..."`` (README: the model
+    cards' rows come from it) on a short SC1 run (``--episodes 3 --out-dir``: the first 3 test
+    draws, the files outside the package): the actor re-saved with its run and command, a card
+    with the actor's, its start's and the PID's rows, and the actor's row what ``evaluate
+    --policy <file>`` gives on the same draws."""
+    import re
+    import shutil
+    import uuid
+    name = f'pytest-pp-{uuid.uuid4().hex[:8]}'
+    over = {'sac': {'learning_starts': 60, 'batch_size': 32, 'actor_delay_updates': 0},
+            'trainer': {'total_steps': 120, 'final_eval_starts': 0, 'eval_every_steps': 0}}
+    run = ROOT / 'runs' / 'exp' / name
+    try:
+        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'),
+                              name, json.dumps(over), '--base',
+                              str(ROOT / 'config' / 'trainer_sc1.yaml')],
+                             capture_output=True, text=True, timeout=200, cwd=ROOT)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        out = tmp_path / 'pkg'
+        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
+                              str(run), '--name', 'pytest_sc1', '--command', 'make x',
+                              '--episodes', '3', '--out-dir', str(out)],
+                             capture_output=True, text=True, timeout=240, cwd=ROOT)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    finally:
+        shutil.rmtree(run, ignore_errors=True)
+    from uav_agent import checkpoint
+    assert not (checkpoint.POLICY_DIR / 'pytest_sc1.pt').exists()
+    card = (out / 'pytest_sc1.md').read_text()
+    _, _, _, meta = checkpoint.load_actor(out / 'pytest_sc1.pt')
+    assert meta['packaged_as'] == 'pytest_sc1' and meta['command'] == 'make x'
+    assert 'Scores on 3 seeded SC1 episodes (world draws seeded 7..9' in card
+    rows = re.findall(r'\n\| (`pytest_sc1`|the stage\'s start \(`sc0`[^|]*|PID baseline) \| '
+                      r'(\d+) % \| (\d+) % \| (\d+) % \| ([\d.]+) \|', card)
+    assert [r[0].split(' (')[0] for r in rows] == ['`pytest_sc1`', "the stage's start",
+                                                   'PID baseline'], card
+    from uav_agent.evaluation.cli import main
+    assert main(['--policy', str(out / 'pytest_sc1.pt'), '--scenario', 'SC1', '--episodes',
+                 '3', '--out', str(tmp_path / 'ev')]) == 0
+    summary = json.loads((tmp_path / 'ev' / 'metrics.json').read_text())['summary']
+    actor = rows[0]
+    assert int(actor[1]) == round(100 * summary['rates']['success_rate'])
+    assert float(actor[4]) == pytest.approx(summary['mean']['spl'], abs=5e-4)
