@@ -1,4 +1,5 @@
-"""The loopback DDS profile: a node binds sockets on 127.0.0.1 only."""
+"""The loopback DDS profile: a node binds sockets on 127.0.0.1 only (and without it 0.0.0.0);
+the test run's private network namespace holds only lo."""
 import os
 from pathlib import Path
 import xml.etree.ElementTree as ET
@@ -80,3 +81,39 @@ def test_a_node_binds_only_loopback(spawn):
     loopback = {'0100007F'}
     bad = [b for b in bound if b[1] not in loopback]
     assert not bad, f'sockets bound outside 127.0.0.1: {bad}'
+
+
+NETNS = pytest.mark.skipif(not os.environ.get('UAV_IN_NETNS'),
+                           reason='needs the private network namespace of make test')
+
+
+@NETNS
+def test_make_test_runs_in_a_network_namespace_holding_only_lo():
+    """README: ``make test`` runs the suite inside a private network namespace holding only
+    ``lo`` (scripts/run_tests.sh sets UAV_IN_NETNS there): no other interface, lo up."""
+    links = [line.split(':')[0].strip()
+             for line in Path('/proc/net/dev').read_text().splitlines()[2:]]
+    assert links == ['lo'], links
+    flags = int(Path('/sys/class/net/lo/flags').read_text(), 16)
+    assert flags & 0x1, 'lo is down'
+
+
+@pytest.mark.ros
+@NETNS
+def test_without_the_profile_the_same_node_binds_the_wildcard_address(spawn):
+    """What the profile prevents (README: without it the same node binds 0.0.0.0): run only
+    inside the private namespace, where a wildcard socket can reach nothing but ``lo``."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')}
+    import subprocess
+    proc = subprocess.Popen([str(ROOT / 'install/uav_common/lib/uav_common/demo_talker')],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in proc.stdout:
+            if 'published 1 commands' in line:
+                break
+        bound = _bound_addresses(proc.pid)
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert any(addr == '00000000' for _, addr, _ in bound), bound
