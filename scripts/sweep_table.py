@@ -97,6 +97,9 @@ def main():
                         help="set-point integrator gain [1/s] (default: the checkpoint's; "
                              '0 = the raw actor)')
     args = parser.parse_args()
+    if args.from_final and args.integral_gain is not None:
+        parser.error('--integral-gain flies the actors: not with --from-final (the final test '
+                     'flew them with their own gain)')
     print('| run | seed | steps | corners survived | mean dist [m] | steady err [m] | '
           'worst check, last half [m] (checks) | continuous survived | mean dist [m] | '
           'steady err [m] |')

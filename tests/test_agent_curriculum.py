@@ -808,7 +808,7 @@ def test_dropped_groups_are_folded_into_the_first_layer_biases(tmp_path):
 
 
 def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
-        tmp_path, monkeypatch, capsys):
+        tmp_path, monkeypatch):
     """An SC2 actor (it reads the image codes) evaluated in-process: cameras on, the shipped
     encoder fills the codes every step (they are not zero), the report says so."""
     from uav_agent import checkpoint
@@ -835,11 +835,6 @@ def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
     assert seen and all(c is not None and c.shape == (4,) for c in seen)
     assert any(np.any(c != 0) for c in seen)
     assert 'in-process World + encoder' in (tmp_path / 'ev' / 'report.md').read_text()
-    # through the graph there is no encoder node yet: refused by name, nothing launched
-    assert evaluate(['--policy', str(path), '--scenario', 'SC2', '--episodes', '1', '--graph',
-                     '--out', str(tmp_path / 'ev2')]) == 2
-    assert not (tmp_path / 'ev2' / 'report.md').exists()
-    assert 'stage SC2 reads the image codes: --graph' in capsys.readouterr().err
 
 
 @contextlib.contextmanager

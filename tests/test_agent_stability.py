@@ -1,6 +1,9 @@
 """Learner stability options (layer-normalised critics, CAPS), the continuous test starts,
 the steady-state error of the evaluation loop, and packaged policy names."""
+import json
+
 import numpy as np
+
 import pytest
 import torch
 
@@ -398,3 +401,37 @@ def test_plot_learner_diagnostics_reads_tensorboard_and_checks(tmp_path):
     assert ('diag-s1: Q last half max 60.0 (mean 57.5), critic loss last half max 3.00, worst '
             'check last half 0.350 m') in res.stdout, res.stdout
     assert out.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and out.stat().st_size > 20_000
+
+
+@pytest.mark.timeout(400)
+def test_sweep_table_integral_gain_0_flies_the_raw_actor_as_its_card_says(tmp_path):
+    """``python scripts/sweep_table.py --integral-gain 0 RUN`` (README: the raw rows): the run's
+    last actor (here the packaged ``sc0``) flown without its set-point integrator on the 216
+    corners and the 100 fresh starts gives the raw rows of the sc0 model card; with
+    ``--from-final`` the option is refused (that test flew the actor with its own gain)."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+    from conftest import ROOT
+    from uav_agent import checkpoint
+    run = tmp_path / 'sc0-run'
+    run.mkdir()
+    shutil.copy(checkpoint.POLICY_DIR / 'sc0.pt', run / 'actor.pt')
+    script = str(ROOT / 'scripts' / 'sweep_table.py')
+    res = subprocess.run([sys.executable, script, '--integral-gain', '0', '--json',
+                          str(tmp_path / 'raw.json'), str(run)], capture_output=True, text=True,
+                         timeout=380)
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads((tmp_path / 'raw.json').read_text())[0]
+    card = (checkpoint.POLICY_DIR / 'sc0.md').read_text()
+    for key, label in (('corners', r'216 corner starts, raw actor \(integrator off\)'),
+                       ('continuous', '100 fresh continuous starts, raw actor')):
+        m = re.search(rf'\| {label} \| (\d+)/(\d+) \| ([\d.]+) m \| ([\d.]+) m \|', card)
+        assert m, label
+        assert (got[key]['survived'], got[key]['episodes']) == (int(m[1]), int(m[2]))
+        assert round(got[key]['mean_distance'], 3) == float(m[3]), (key, got[key])
+        assert round(got[key]['ss_error'], 3) == float(m[4]), (key, got[key])
+    bad = subprocess.run([sys.executable, script, '--from-final', '--integral-gain', '0',
+                          str(run)], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and 'not with --from-final' in bad.stderr

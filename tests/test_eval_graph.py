@@ -34,6 +34,33 @@ def test_graph_evaluation_matches_in_process(tmp_path):
 
 
 @pytest.mark.ros
+def test_graph_evaluation_of_an_image_stage_runs_the_encoder_node_and_matches(tmp_path):
+    """``evaluate --graph`` of an actor that reads the image codes (the packaged ``sc2t``, SC2):
+    the graph is config/graph_sc2.yaml's sim with both cameras and its encoder node in
+    lock-step, and each episode ends as in-process with the encoder in the loop, to the last
+    digit (the same renders, the same checkpoint, one torch thread)."""
+    import subprocess
+    base = [sys.executable, '-m', 'uav_agent.evaluation.cli', '--policy', 'sc2t',
+            '--scenario', 'SC2', '--episodes', '2', '--prefix', 'e_']
+    outs = {}
+    for name, extra in (('graph', ['--graph']), ('inproc', [])):
+        res = subprocess.run(base + ['--out', str(tmp_path / name)] + extra, capture_output=True,
+                             text=True, timeout=240)
+        outs[name] = res.stdout + res.stderr
+        assert res.returncode == 0, outs[name][-3000:]
+    assert '[launch] started encoder' in outs['graph'] and 'pairs encoded' in outs['graph']
+    graph = _episodes(tmp_path / 'graph' / 'episodes.csv')
+    inproc = _episodes(tmp_path / 'inproc' / 'episodes.csv')
+    assert len(graph) == len(inproc) == 2
+    for g, i in zip(graph, inproc):
+        assert g['end_reason'] == i['end_reason'] and g['steps'] == i['steps']
+        for key in ('episode_return', 'mean_distance', 'final_error', 'travelled_path'):
+            assert float(g[key]) == pytest.approx(float(i[key]), rel=1e-6, abs=1e-9), key
+    assert 'ROS graph (sim_node + encoder_node in lock-step)' in (
+        tmp_path / 'graph' / 'report.md').read_text()
+
+
+@pytest.mark.ros
 def test_pid_node_flies_lockstep_episodes_and_reports_them(spawn, ros_node):
     from uav_msgs.msg import EpisodeReport
     from uav_common import qos

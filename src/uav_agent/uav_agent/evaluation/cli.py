@@ -9,7 +9,8 @@
 In-process by default (uav_sim World + policy, same recorder as the other paths); ``--bag``
 scores the episodes of a recorded bag instead (no simulation); ``--graph`` flies the same
 episodes against a ``sim_node`` process in lock-step (launched, or ``--attach`` to a running
-one). Writes report.md, metrics.json, episodes.csv and eval_*.png into DIR.
+one; for an actor that reads the image codes, with both cameras and the ``encoder_node``).
+Writes report.md, metrics.json, episodes.csv and eval_*.png into DIR.
 """
 import argparse
 import dataclasses
@@ -184,13 +185,7 @@ def main(argv=None):
             return 2
         encoder = None
         stage = getattr(policy, 'task', None) and policy.task.builder.config.stage
-        if stage and needs_images(stage):
-            if args.graph:
-                world.close()
-                sys.stderr.write(f'evaluate: stage {stage} reads the image codes: --graph '
-                                 'does not run an encoder node yet; evaluate in-process (the '
-                                 'encoder runs in the loop there)\n')
-                return 2
+        if stage and needs_images(stage) and not args.graph:
             # the encoder in the loop: the same shipped checkpoint as encoder_node
             from uav_agent.codes import InProcessEncoder
             world.close()
@@ -208,7 +203,8 @@ def main(argv=None):
             except ObservationTimeout as exc:
                 sys.stderr.write(f'evaluate: {exc}\n')
                 return 1
-            where = 'ROS graph (sim_node in lock-step)'
+            where = ('ROS graph (sim_node + encoder_node in lock-step)'
+                     if stage and needs_images(stage) else 'ROS graph (sim_node in lock-step)')
         else:
             trajs = protocol.run_in_process(policy, specs, world, task, encoder=encoder,
                                             progress=_progress(len(specs)))

@@ -152,6 +152,24 @@ class GraphStepper:
         self._spin_until(self._client.service_is_ready, timeout_s)
         return self._client.service_is_ready()
 
+    def wait_for_inputs(self, timeout_s, settle_s=0.5):
+        """Wait until every step topic has a publisher and, when the codes are among them, the
+        encoder subscribes to both camera images; False on timeout or :attr:`give_up`.
+
+        A volatile reliable writer drops what it publishes before a reader matched it: a first
+        reset before the encoder's image readers matched the sim's writers loses the first
+        step's images, so its codes never come (the graph would wait for each other).
+        """
+        needs = [(sub.get_publisher_count, 1) for sub in self._subs]
+        if topics.ENCODER_CODES in self.collector.required:
+            for name in (topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE):
+                resolved = self.node.resolve_topic_name(self.topic(name))
+                needs.append((lambda n=resolved: self.node.count_subscribers(n), 1))
+        if not self._spin_until(lambda: all(f() >= k for f, k in needs), timeout_s):
+            return False
+        self._spin_until(lambda: False, settle_s)   # the readers seen before every match
+        return True
+
     def wait_for_recorder(self, timeout_s, report_topic=None, recorder_name='recorder',
                           settle_s=0.5):
         """Wait until a recorder subscribes to every topic of a step (nothing lost at start).

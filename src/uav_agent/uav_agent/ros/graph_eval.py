@@ -4,6 +4,8 @@ Same episodes, same :class:`~uav_agent.evaluation.protocol.TrajectoryRecorder`, 
 :func:`~uav_agent.evaluation.protocol.run_in_process`, but the world is a ``sim_node`` in its
 own process, driven in lock-step through ``sim/reset`` and the contract topics by the agent's
 :class:`~uav_agent.ros.graph.GraphStepper`. So a policy is scored exactly as it flies in the graph.
+A policy whose stage reads the image codes is flown against ``config/graph_sc2.yaml``'s sim
+(rangers, both cameras) and encoder node in lock-step, and waits for the codes of each step.
 """
 from pathlib import Path
 import tempfile
@@ -18,9 +20,10 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
                       timeout_s=10.0, progress=None, run_dir=None):
     """Fly ``specs`` with ``policy`` against a sim node; returns the trajectories.
 
-    ``launch``: bring up the graph of ``graph_file`` (default ``config/graph_sc0.yaml`` with
-    the recorder dropped) through the uav_common launcher and stop it at the end; otherwise
-    attach to a sim already serving ``/<namespace>/sim/reset``.
+    ``launch``: bring up the graph of ``graph_file`` (default ``config/graph_sc0.yaml``, or
+    ``config/graph_sc2.yaml`` with its encoder node for a stage that reads image codes; the
+    recorder dropped) through the uav_common launcher and stop it at the end; otherwise attach
+    to a sim (and, for image stages, an encoder) already serving ``/<namespace>``.
     """
     import rclpy
     from rclpy.context import Context
@@ -28,13 +31,17 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
 
     from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph
     from uav_agent.config import config_file
+    from uav_agent.observation import needs_images
     from uav_agent.ros.contract import required_topics
 
+    stage = getattr(getattr(policy, 'config', None), 'observation', None)
+    stage = stage.stage if stage else 'SC0'
     proc = None
     if launch:
         run_dir = Path(run_dir or tempfile.mkdtemp(prefix='uav_eval_'))
         run_dir.mkdir(parents=True, exist_ok=True)
-        proc, _, _ = launch_graph(graph_file or config_file('graph_sc0.yaml'), run_dir,
+        default = 'graph_sc2.yaml' if needs_images(stage) else 'graph_sc0.yaml'
+        proc, _, _ = launch_graph(graph_file or config_file(default), run_dir,
                                   'evaluate', record=False, seed=0, scenario=scenario,
                                   airframe=airframe, bag_dir=run_dir,
                                   extra_sim_params={'rangers': scenario != 'SC0'})
@@ -45,11 +52,13 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
     executor.add_node(node)
     out = []
     try:
-        stage = getattr(getattr(policy, 'config', None), 'observation', None)
-        stepper = GraphStepper(node, executor, required_topics(stage.stage if stage else 'SC0'),
+        stepper = GraphStepper(node, executor, required_topics(stage),
                                timeout_s=timeout_s, reset_timeout_s=max(30.0, timeout_s))
         if not stepper.wait_for_sim(60.0):
             raise ObservationTimeout('no sim/reset service within 60 s', ('sim/reset',))
+        if not stepper.wait_for_inputs(60.0):
+            raise ObservationTimeout('the step topics (and, for image codes, the encoder) not '
+                                     'all up within 60 s', tuple(required_topics(stage)))
         recorder = TrajectoryRecorder(task_config)
         for i, spec in enumerate(specs):
             out.append(fly_episode(stepper, policy, recorder, spec, scenario, i))

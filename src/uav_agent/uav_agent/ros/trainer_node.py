@@ -219,6 +219,13 @@ def _train(node: TrainerNode):
                                         f'{node.params["startup_timeout_s"]:g} s: is the sim '
                                         'up?')
             return 1
+        if not all(st.wait_for_inputs(node.params['startup_timeout_s']) for st in steppers):
+            node.get_logger().error(
+                f'not every step topic ({", ".join(steppers[0].collector.required)}) had a '
+                f'publisher within {node.params["startup_timeout_s"]:g} s' + (
+                    ' (or the encoder did not subscribe to the camera images)'
+                    if needs_images(cfg.observation.stage) else ''))
+            return 1
         if bag is not None and not all(
                 st.wait_for_recorder(node.params['startup_timeout_s'], pub)
                 for st, pub in zip(steppers, node.report_pubs)):
