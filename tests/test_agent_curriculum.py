@@ -838,9 +838,10 @@ def test_evaluate_runs_the_encoder_in_the_loop_for_a_stage_that_reads_codes(
 
 
 @contextlib.contextmanager
-def _train_script(tmp_path, config, prefix, timeout, **trainer):
+def _train_script(tmp_path, config, prefix, timeout, make_args=None, **trainer):
     """Run scripts/train.sh (what ``make train`` runs) on ``config`` with a small learner and
-    the ``trainer`` overrides; yield (run name, its output), then remove its run and bag."""
+    the ``trainer`` overrides; yield (run name, its output), then remove its run and bag.
+    ``make_args``: through ``make train RUN=.. ARGS="-p config:=.. <make_args>"`` instead."""
     import shutil
     import subprocess
     import uuid
@@ -852,8 +853,10 @@ def _train_script(tmp_path, config, prefix, timeout, **trainer):
     path.write_text(yaml.safe_dump(cfg))
     run = f'{prefix}-{uuid.uuid4().hex[:8]}'
     try:
-        res = subprocess.run(['bash', str(ROOT / 'scripts' / 'train.sh'), '-p',
-                              f'config:={path}'], env=dict(os.environ, RUN=run),
+        argv = ['bash', str(ROOT / 'scripts' / 'train.sh'), '-p', f'config:={path}']
+        if make_args is not None:
+            argv = ['make', '-s', 'train', f'RUN={run}', f'ARGS=-p config:={path} {make_args}']
+        res = subprocess.run(argv, env=dict(os.environ, RUN=run), cwd=ROOT,
                              capture_output=True, text=True, timeout=timeout)
         out = res.stdout + res.stderr
         assert res.returncode == 0, out[-4000:]
@@ -881,12 +884,16 @@ def test_make_train_script_runs_a_stage_and_writes_its_report(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(600)       # 300 steps, then 316 report episodes
 def test_make_train_script_on_sc0_reports_the_corners_and_fresh_starts(tmp_path):
-    """scripts/train.sh with the main job's config (config/trainer_sc0.yaml, cut to 300
-    steps): the SC0 branch of the report, the 216 corner starts and 100 fresh continuous
-    starts, each a report, and the lines the README's quick start shows."""
+    """``make train RUN=.. ARGS="-p config:=.. -p seed:=3"`` with the main job's config
+    (config/trainer_sc0.yaml, cut to 300 steps): the Makefile hands RUN and ARGS on (the
+    trainer's seed 3, not the config's 1), the SC0 branch of the report, the 216 corner starts
+    and 100 fresh continuous starts, each a report, and the lines the README's quick start
+    shows."""
     with _train_script(tmp_path, ROOT / 'config' / 'trainer_sc0.yaml', 'pytest-sc0', 560,
-                       total_steps=300, eval_every_steps=0,
+                       make_args='-p seed:=3', total_steps=300, eval_every_steps=0,
                        final_continuous_starts=0) as (run, out):
+        assert 'with preset fast (seed 3)' in out, out[-3000:]
+        assert json.loads((ROOT / 'runs' / run / 'config.json').read_text())['seed'] == 3
         report = ROOT / 'runs' / run / 'report'
         assert f'runs/{run}/report/report.md (216 corners), runs/{run}/report/continuous/' \
             'report.md (100 fresh starts)' in out

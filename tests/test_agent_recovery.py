@@ -382,3 +382,27 @@ def test_package_policy_writes_a_stage_card_whose_rows_evaluate_reproduces(tmp_p
     actor = rows[0]
     assert int(actor[1]) == round(100 * summary['rates']['success_rate'])
     assert float(actor[4]) == pytest.approx(summary['mean']['spl'], abs=5e-4)
+
+
+@pytest.mark.timeout(300)
+def test_train_in_process_without_base_trains_the_main_jobs_sc0_config():
+    """``scripts/train_in_process.py NAME JSON`` without ``--base`` (README, learner sweep):
+    the main job's config/trainer_sc0.yaml with the overrides, under runs/exp/NAME."""
+    import shutil
+    import uuid
+    name = f'pytest-tip0-{uuid.uuid4().hex[:8]}'
+    over = {'sac': {'learning_starts': 60, 'batch_size': 32},
+            'trainer': {'total_steps': 120, 'final_eval_starts': 1,
+                        'final_continuous_starts': 0, 'eval_every_steps': 0}}
+    run = ROOT / 'runs' / 'exp' / name
+    try:
+        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'),
+                              name, json.dumps(over)], capture_output=True, text=True,
+                             timeout=280, cwd=ROOT)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        assert 'training finished (step budget): 120 steps' in res.stdout
+        cfg = json.loads((run / 'config.json').read_text())
+        assert cfg['scenario'] == 'SC0' and cfg['sac']['augment_mirror'] is True   # sc0's
+        assert cfg['sac']['batch_size'] == 32 and cfg['trainer']['run_name'] == name
+    finally:
+        shutil.rmtree(run, ignore_errors=True)

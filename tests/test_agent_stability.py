@@ -3,7 +3,6 @@ the steady-state error of the evaluation loop, and packaged policy names."""
 import json
 
 import numpy as np
-
 import pytest
 import torch
 

@@ -86,10 +86,13 @@ def test_lan_profile_refuses_bad_addresses(tmp_path):
     assert main(['--address', 'x', '--peer', '10.0.0.2', '--out', str(tmp_path / 'p')]) == 2
     import subprocess      # the README's command, through the installed executable
     res = subprocess.run([str(ROOT / 'install/uav_common/lib/uav_common/dds_profile'),
-                          '--address', '192.168.1.10', '--peer', '192.168.1.20', '--out',
-                          str(tmp_path / 'lan.xml')], capture_output=True, text=True, timeout=60)
+                          '--address', '192.168.1.10', '--peer', '192.168.1.20', '--peer',
+                          '192.168.1.30', '--out', str(tmp_path / 'lan.xml')],
+                         capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and 'UAV_DDS_PROFILE=' in res.stdout, res.stderr
-    assert '<address>192.168.1.20</address>' in (tmp_path / 'lan.xml').read_text()
+    lan = (tmp_path / 'lan.xml').read_text()    # several peers: repeat --peer (README)
+    assert '<address>192.168.1.20</address>' in lan and '<address>192.168.1.30</address>' in lan
+    assert lan == lan_profile('192.168.1.10', ['192.168.1.20', '192.168.1.30'])
 
 
 @needs_netns

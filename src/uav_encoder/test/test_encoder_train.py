@@ -155,3 +155,18 @@ def test_ablation_cli_reports_each_code_size(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0 and '2x2 (  4 values)' in out and '8x8 ( 64 values)' in out
     assert (tmp_path / 'encoder_ablation.png').is_file()
+
+
+def test_train_cli_seed_makes_the_checkpoint_reproducible(tmp_path, capsys):
+    """``train_encoder --data .. --epochs N --seed S`` (README: the shipped checkpoint's
+    command): the same seed gives the same weights bit for bit, another seed others."""
+    import torch
+    data = synthetic_set(16, 3).save(tmp_path / 'set.npz')
+    weights = {}
+    for name, seed in (('a', '0'), ('b', '0'), ('c', '1')):
+        assert cli.train_main(['--data', str(data), '--out', str(tmp_path / f'{name}.pt'),
+                               '--epochs', '1', '--seed', seed]) == 0
+        weights[name] = load_checkpoint(tmp_path / f'{name}.pt', code_size=2)[0].state_dict()
+    capsys.readouterr()
+    assert all(torch.equal(weights['a'][k], weights['b'][k]) for k in weights['a'])
+    assert not all(torch.equal(weights['a'][k], weights['c'][k]) for k in weights['a'])
