@@ -41,6 +41,8 @@ def main():
         parser.error('--episodes must be >= 1')
     run = Path(args.run_dir)
     actor, cfg, pwm, meta = checkpoint.load_actor(run / 'actor.pt')
+    if cfg.scenario == 'SC0' and args.episodes != 100:     # before anything is written
+        sys.exit('--episodes: SC0 cards score the 216 corners and 100 fresh starts')
     date = datetime.date.today().isoformat()
     meta = dict(meta, packaged_as=args.name, command=args.command, date=date)
     out_dir = Path(args.out_dir) if args.out_dir else checkpoint.POLICY_DIR
@@ -58,8 +60,6 @@ def main():
     checkpoint.save_actor(out, actor, cfg, pwm, meta=meta, sac=learner.sac)
     if cfg.scenario != 'SC0':
         return _stage_card(args, run, out, cfg, meta, date)
-    if args.episodes != 100:
-        sys.exit('--episodes: SC0 cards score the 216 corners and 100 fresh starts')
     scores = score_run(run)
     gain = cfg.policy.integral_gain
     raw = score_run(run, integral_gain=0.0) if gain > 0 else None
@@ -205,8 +205,9 @@ def _stage_card(args, run, out, cfg, meta, date):
         ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
     lines = [f'# Packaged policy `{args.name}`: curriculum stage {cfg.scenario}', '',
              'The **last** actor of the stage run (no snapshot selection). Fly it:', '',
-             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {cfg.scenario} '
-             '--episodes 100 --out report', '', '| field | value |', '|---|---|']
+             f'    ros2 run uav_agent evaluate --policy '
+             f'{args.name if args.out_dir is None else out} --scenario {cfg.scenario} '
+             f'--episodes {args.episodes} --out report', '', '| field | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]
     lines += ['', f'Scores on {args.episodes} seeded {cfg.scenario} episodes (world draws '
                   f'seeded 7..{6 + args.episodes}, '
@@ -227,8 +228,10 @@ def _stage_card(args, run, out, cfg, meta, date):
                       f"{scores['actor']['first10_success']}/10 successes (a quick check: "
                       '`tests/test_agent_packaged.py`).']
     if last:
-        lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, the same "
-                      f"episodes): success {last.get('success')}/{last.get('episodes')}, SPL "
+        same = 'the same episodes' if args.episodes == last.get('episodes') else (
+            f"its first {last.get('episodes')} of the seeded draws, not these {args.episodes}")
+        lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, {same}"
+                      f"): success {last.get('success')}/{last.get('episodes')}, SPL "
                       f"{last.get('spl', float('nan')):.3f}."]
     lines += ['', 'Full config (JSON):', '', '```json',
               json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']

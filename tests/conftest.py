@@ -142,23 +142,64 @@ def ros_node():
         rclpy.shutdown(context=ctx)
 
 
+#: repo scripts that start ROS nodes themselves (run through python or bash)
+_NODE_SCRIPTS = ('train.sh', 'curriculum.sh', 'standin_flight.py', 'sim_to_real.py', 'soak.py',
+                 'bench_sim.py', 'bench_bag.py', 'bench_agent.py', 'standin_driver.py')
+
+
+def _shell_commands(text):
+    """Split a shell string into its commands' words (at ``;``, ``&&``, ``||``, ``|``)."""
+    import shlex
+    try:
+        lexer = shlex.shlex(text, posix=True, punctuation_chars=True)
+        tokens = list(lexer)
+    except ValueError:          # not shell words: plain split
+        tokens = text.split()
+    commands, current = [], []
+    for token in tokens:
+        if token in (';', '&&', '||', '|', '&'):
+            commands.append(current)
+            current = []
+        else:
+            current.append(token)
+    return [c for c in commands + [current] if c]
+
+
 def _starts_ros(argv):
-    """Whether ``argv`` (a Popen argument) starts a ROS process: ``ros2``, ``make`` (every
-    target but ``lint`` builds and runs nodes) or an executable of the workspace's install/."""
-    words = argv.split() if isinstance(argv, str) else [os.fspath(a) for a in argv]
-    if not words:
-        return False
-    name = Path(str(words[0])).name
-    if name == 'ros2' or (name == 'make' and 'lint' not in words[1:]):
-        return True
+    """Tell whether ``argv`` (a Popen argument) starts a ROS process.
+
+    A command ``ros2`` or ``make`` (every target but ``lint`` builds and runs nodes), or any
+    word that is an executable of the workspace's install/ or a script of
+    :data:`_NODE_SCRIPTS`; a shell string (``shell=True``, ``bash -c``) command by command.
+    """
+    if isinstance(argv, (bytes, os.PathLike)):
+        argv = [os.fsdecode(argv)]
+    if isinstance(argv, str):
+        commands = _shell_commands(argv)
+    else:
+        words = [os.fsdecode(a) for a in argv]
+        commands = [words] if words else []
+        if len(words) > 2 and Path(words[0]).name in ('bash', 'sh') and '-c' in words:
+            commands += _shell_commands(words[words.index('-c') + 1])
     install = str(ROOT / 'install') + os.sep
-    return any(str(w).startswith(install) and '/lib/' in str(w) for w in words)
+    for words in commands:
+        first = Path(words[0]).name
+        if first == 'ros2' or (first == 'make' and 'lint' not in words[1:]):
+            return True
+        for word in words:
+            path = word if os.path.isabs(word) else str(ROOT / word)
+            in_install = path.startswith(install) and '/lib/' in word
+            if in_install or Path(word).name in _NODE_SCRIPTS:
+                return True
+    return False
 
 
 @pytest.fixture(autouse=True)
 def _no_ros_process_unless_marked(request, monkeypatch):
-    """A test not marked ``ros`` starts no ROS process (README: ``make test-fast`` runs the tests
-    that start none): starting one, or ``rclpy.init`` in the test process, fails the test."""
+    """Fail a test not marked ``ros`` that starts a ROS process or calls ``rclpy.init``.
+
+    README: ``make test-fast`` runs the tests that start none (``-m "not ros"``).
+    """
     if request.node.get_closest_marker('ros') is not None:
         yield
         return

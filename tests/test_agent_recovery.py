@@ -311,6 +311,15 @@ def test_a_stage_starts_from_sc1_with_the_boosted_map_acting_as_before_below_the
         Learner(agent_config_from_dict(data)).start_from('sc1')
 
 
+def _train_in_process(name, over, base=None, timeout=280):
+    """Run ``scripts/train_in_process.py NAME JSON [--base BASE]`` in the repo; its result."""
+    argv = [sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'), name,
+            json.dumps(over)] + (['--base', str(base)] if base is not None else [])
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    return res
+
+
 @pytest.mark.timeout(300)
 def test_train_in_process_runs_the_demonstrations_config(tmp_path):
     """``scripts/train_in_process.py NAME JSON --base config/trainer_sc1_demos.yaml`` (README:
@@ -324,10 +333,7 @@ def test_train_in_process_runs_the_demonstrations_config(tmp_path):
             'trainer': {'total_steps': 150, 'final_eval_starts': 1, 'eval_every_steps': 0}}
     run = ROOT / 'runs' / 'exp' / name
     try:
-        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'),
-                              name, json.dumps(over), '--base', str(DEMO_CONFIG)],
-                             capture_output=True, text=True, timeout=280, cwd=ROOT)
-        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        res = _train_in_process(name, over, DEMO_CONFIG)
         assert 'started from sc1 (SC1' in res.stdout
         assert 'from sc1_recoveries (8 of each batch of 32)' in res.stdout
         assert 'training finished (step budget): 150 steps' in res.stdout
@@ -352,11 +358,7 @@ def test_package_policy_writes_a_stage_card_whose_rows_evaluate_reproduces(tmp_p
             'trainer': {'total_steps': 120, 'final_eval_starts': 0, 'eval_every_steps': 0}}
     run = ROOT / 'runs' / 'exp' / name
     try:
-        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'),
-                              name, json.dumps(over), '--base',
-                              str(ROOT / 'config' / 'trainer_sc1.yaml')],
-                             capture_output=True, text=True, timeout=200, cwd=ROOT)
-        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        _train_in_process(name, over, ROOT / 'config' / 'trainer_sc1.yaml', timeout=200)
         out = tmp_path / 'pkg'
         res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
                               str(run), '--name', 'pytest_sc1', '--command', 'make x',
@@ -396,10 +398,7 @@ def test_train_in_process_without_base_trains_the_main_jobs_sc0_config():
                         'final_continuous_starts': 0, 'eval_every_steps': 0}}
     run = ROOT / 'runs' / 'exp' / name
     try:
-        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_in_process.py'),
-                              name, json.dumps(over)], capture_output=True, text=True,
-                             timeout=280, cwd=ROOT)
-        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        res = _train_in_process(name, over)
         assert 'training finished (step budget): 120 steps' in res.stdout
         cfg = json.loads((run / 'config.json').read_text())
         assert cfg['scenario'] == 'SC0' and cfg['sac']['augment_mirror'] is True   # sc0's

@@ -29,7 +29,10 @@ def test_an_unmarked_test_cannot_start_a_ros_process():
     calling ``rclpy.init``, fails (tests/conftest.py); other processes still start."""
     import pytest
     sim = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
-    for argv in ([str(sim)], ['ros2', 'run', 'uav_sim', 'sim_node'], 'make train'):
+    for argv in ([str(sim)], sim, ['ros2', 'run', 'uav_sim', 'sim_node'], 'make train',
+                 ['bash', '-c', 'cd /tmp && ros2 run uav_sim sim_node'],
+                 [sys.executable, str(ROOT / 'scripts' / 'sim_to_real.py')],
+                 ['install/uav_sim/lib/uav_sim/sim_node']):
         with pytest.raises(AssertionError, match='not marked @pytest.mark.ros'):
             subprocess.Popen(argv)
     import rclpy
@@ -37,3 +40,5 @@ def test_an_unmarked_test_cannot_start_a_ros_process():
         rclpy.init()
     assert subprocess.run([sys.executable, '-c', 'print(1)'], capture_output=True,
                           text=True, timeout=60).stdout == '1\n'
+    assert subprocess.run(['make', '-s', '-n', 'lint'], capture_output=True, cwd=ROOT,
+                          timeout=60).returncode == 0          # make lint starts no node

@@ -118,10 +118,10 @@ def test_the_policy_starts_a_new_episode_when_a_dropped_imu_comes_back(spawn, tm
                                                                        drop_for):
     """The watchdog mid-flight: the driver stops publishing ``imu`` for 1 s (or 0.4 s: over
     ``stale_after_s`` 0.25 s, under the driver's 0.5 s command timeout), 4 s after the first
-    command. Once the imu is stale the policy sends nothing (one warning naming it), so after
+    command. Once the imu is stale the policy sends nothing (a warning naming it), so after
     1 s the driver's command timeout has cut the motors; when the imu is back the policy
-    starts a new episode at the vehicle's position then (after 0.4 s too, with the motors
-    never cut), and flies it to the target."""
+    starts a new episode at the vehicle's position then (after 0.4 s too, the motors never
+    cut: it has not fallen), and flies it to the target."""
     drop_at = 4.0
     result, out = _fly(spawn, tmp_path, 'policy', extra=['-p', 'checkpoint:=sc0'], driver_args=[
         '--duration', '10', '--drop', 'imu', '--drop-at', str(drop_at),
@@ -130,6 +130,9 @@ def test_the_policy_starts_a_new_episode_when_a_dropped_imu_comes_back(spawn, tm
     # commands go on with the last imu until it is stale (stale_after_s 0.25 s), then none
     silent = times[(times > drop_at + 0.45) & (times < drop_at + drop_for)]
     assert silent.size == 0, f'commands while the imu was stale: {silent}'
+    # and a gap in the commands of at least the time the imu was stale (20 Hz: 0.05 s apart)
+    around = times[(times > drop_at - 0.2) & (times < drop_at + drop_for + 0.3)]
+    assert np.diff(around).max() >= drop_for - 0.3, np.diff(around).max()
     assert np.sum(times >= drop_at + drop_for) >= 50, 'not commanding again'
     # (a load stall of the machine may add a stale spell and an episode before the drop)
     assert "stale observations: ['imu']" in out, out
@@ -144,6 +147,8 @@ def test_the_policy_starts_a_new_episode_when_a_dropped_imu_comes_back(spawn, tm
     assert np.min(np.linalg.norm(back[:, 1:] - resumed, axis=1)) < 0.01, (resumed, back)
     if drop_for > 0.5:
         assert resumed[2] < 1.5, resumed      # fell: the driver cut the motors
+    else:
+        assert resumed[2] > 1.5, resumed      # still flying on the last command
     final = np.linalg.norm(np.array(result['final_position']) - [0.0, 0.0, 1.7])
     assert final <= 0.15, f'{final:.3f} m from the target 5 s after the imu came back'
 

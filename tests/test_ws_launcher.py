@@ -8,6 +8,15 @@ import pytest
 
 from conftest import ROOT
 
+# the head of a launch file whose first node is a sim in /uav (its params follow)
+SIM_NODE = """
+launch:
+  - node:
+      pkg: uav_sim
+      exec: sim_node
+      name: sim
+      namespace: uav
+"""
 GOOD = """
 launch:
   - arg: {name: ns, default: uav}
@@ -89,13 +98,7 @@ def test_a_required_node_that_finishes_stops_the_graph_with_exit_0(spawn, tmp_pa
     """``on_exit: shutdown`` on a node that ends by itself with code 0 (the contract check of
     a sim, 1 s window): the launcher stops the rest (the sim, which never ends by itself) and
     exits 0."""
-    _, proc = _launch(spawn, tmp_path, """
-launch:
-  - node:
-      pkg: uav_sim
-      exec: sim_node
-      name: sim
-      namespace: uav
+    _, proc = _launch(spawn, tmp_path, SIM_NODE + """\
       param: [{name: mode, value: lockstep}, {name: cameras, value: false}]
   - node:
       pkg: uav_common
@@ -238,13 +241,7 @@ def test_find_pkg_prefix_gives_a_real_node_the_packages_install_prefix(spawn, tm
     """``$(find-pkg-prefix uav_sim)`` is the package's install prefix (install/uav_sim of the
     workspace): the sim reads the SC1 parameter file under it (its scenario is SC0 without)
     and gets it in its environment, as the launcher started it."""
-    _, proc = _launch(spawn, tmp_path, """
-launch:
-  - node:
-      pkg: uav_sim
-      exec: sim_node
-      name: sim
-      namespace: uav
+    _, proc = _launch(spawn, tmp_path, SIM_NODE + """\
       param:
         - from: $(find-pkg-prefix uav_sim)/share/uav_sim/config/sim_sc1.yaml
         - {name: cameras, value: false}

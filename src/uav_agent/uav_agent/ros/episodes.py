@@ -26,8 +26,8 @@ def fly_lockstep(node, policy, required, task_config, episodes, seed, timeout_s)
             node.get_logger().error(f'no {topics.SRV_RESET} service within 60 s')
             return 1
         if not stepper.wait_for_inputs(60.0):   # the codes' encoder too, for image stages
-            node.get_logger().error(f'not every step topic ({", ".join(required)}) had a '
-                                    'publisher within 60 s')
+            node.get_logger().error('not up within 60 s: '
+                                    f'{", ".join(stepper.inputs_missing())}')
             return 1
         if stepper.wait_for_recorder_if_present() is False:   # a recorded run: nothing lost
             node.get_logger().warn('the recorder did not subscribe to every step topic within '

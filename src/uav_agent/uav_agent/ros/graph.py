@@ -153,22 +153,39 @@ class GraphStepper:
         return self._client.service_is_ready()
 
     def wait_for_inputs(self, timeout_s, settle_s=0.5):
-        """Wait until every step topic has a publisher and, when the codes are among them, the
-        encoder subscribes to both camera images; False on timeout or :attr:`give_up`.
+        """Wait until every step topic is published and the encoder reads both images.
+
+        The encoder's images matter when the codes are among the step topics. False on
+        timeout or :attr:`give_up`.
 
         A volatile reliable writer drops what it publishes before a reader matched it: a first
         reset before the encoder's image readers matched the sim's writers loses the first
         step's images, so its codes never come (the graph would wait for each other).
         """
-        needs = [(sub.get_publisher_count, 1) for sub in self._subs]
-        if topics.ENCODER_CODES in self.collector.required:
-            for name in (topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE):
-                resolved = self.node.resolve_topic_name(self.topic(name))
-                needs.append((lambda n=resolved: self.node.count_subscribers(n), 1))
-        if not self._spin_until(lambda: all(f() >= k for f, k in needs), timeout_s):
+        if not self._spin_until(lambda: not self.inputs_missing(), timeout_s):
             return False
         self._spin_until(lambda: False, settle_s)   # the readers seen before every match
         return True
+
+    def inputs_missing(self):
+        """Return the step topics without a publisher, and the images the encoder misses.
+
+        The encoder is the node that publishes the codes; a camera image it does not subscribe
+        to yet is missing too (another reader, e.g. the recorder, does not count).
+        """
+        missing = [name for name, sub in zip(self.collector.required, self._subs)
+                   if sub.get_publisher_count() < 1]
+        if topics.ENCODER_CODES in self.collector.required:
+            codes = self.node.resolve_topic_name(self.topic(topics.ENCODER_CODES))
+            encoders = {(i.node_name, i.node_namespace)
+                        for i in self.node.get_publishers_info_by_topic(codes)}
+            for name in (topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE):
+                image = self.node.resolve_topic_name(self.topic(name))
+                readers = {(i.node_name, i.node_namespace)
+                           for i in self.node.get_subscriptions_info_by_topic(image)}
+                if not encoders & readers:
+                    missing.append(f'{name} (not read by the encoder)')
+        return missing
 
     def wait_for_recorder(self, timeout_s, report_topic=None, recorder_name='recorder',
                           settle_s=0.5):

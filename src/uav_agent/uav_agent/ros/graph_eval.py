@@ -34,8 +34,8 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
     from uav_agent.observation import needs_images
     from uav_agent.ros.contract import required_topics
 
-    stage = getattr(getattr(policy, 'config', None), 'observation', None)
-    stage = stage.stage if stage else 'SC0'
+    # the stage the policy flies (an --stage override included), as evaluate reads it
+    stage = getattr(policy, 'task', None) and policy.task.builder.config.stage or 'SC0'
     proc = None
     if launch:
         run_dir = Path(run_dir or tempfile.mkdtemp(prefix='uav_eval_'))
@@ -54,11 +54,13 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
     try:
         stepper = GraphStepper(node, executor, required_topics(stage),
                                timeout_s=timeout_s, reset_timeout_s=max(30.0, timeout_s))
+        if proc is not None:
+            stepper.give_up = lambda: proc.poll() is not None   # a dead graph ends the waits
         if not stepper.wait_for_sim(60.0):
             raise ObservationTimeout('no sim/reset service within 60 s', ('sim/reset',))
         if not stepper.wait_for_inputs(60.0):
-            raise ObservationTimeout('the step topics (and, for image codes, the encoder) not '
-                                     'all up within 60 s', tuple(required_topics(stage)))
+            missing = stepper.inputs_missing()
+            raise ObservationTimeout(f'not up within 60 s: {", ".join(missing)}', missing)
         recorder = TrajectoryRecorder(task_config)
         for i, spec in enumerate(specs):
             out.append(fly_episode(stepper, policy, recorder, spec, scenario, i))

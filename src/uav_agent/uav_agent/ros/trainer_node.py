@@ -220,11 +220,14 @@ def _train(node: TrainerNode):
                                         'up?')
             return 1
         if not all(st.wait_for_inputs(node.params['startup_timeout_s']) for st in steppers):
-            node.get_logger().error(
-                f'not every step topic ({", ".join(steppers[0].collector.required)}) had a '
-                f'publisher within {node.params["startup_timeout_s"]:g} s' + (
-                    ' (or the encoder did not subscribe to the camera images)'
-                    if needs_images(cfg.observation.stage) else ''))
+            if graph_dead():
+                node.get_logger().error(f'the graph exited (launcher code '
+                                        f'{graph_proc.returncode}) before every step topic '
+                                        'was up: see the [launch] lines above')
+            else:
+                missing = sorted({m for st in steppers for m in st.inputs_missing()})
+                node.get_logger().error(f'not up within {node.params["startup_timeout_s"]:g} '
+                                        f's: {", ".join(missing)}')
             return 1
         if bag is not None and not all(
                 st.wait_for_recorder(node.params['startup_timeout_s'], pub)
