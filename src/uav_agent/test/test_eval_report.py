@@ -155,3 +155,30 @@ def test_arena_limit_on_ends_the_sc0_corners_that_leave_it(tmp_path, capsys):
     ends = [e['end_reason'] for e in
             json.loads((tmp_path / 'on' / 'metrics.json').read_text())['episodes']]
     assert ends.count('outside_arena') == 1 and ends[5] == 'outside_arena', ends
+
+
+def test_graph_eval_primes_the_image_chain_by_resetting_until_a_step_completes():
+    """``evaluate --graph`` of an image stage: a first reset whose codes are lost (the sim's
+    image writers not yet matched to the encoder) is retried with a short timeout, which is
+    then restored; five lost in a row are an error naming it."""
+    from uav_agent.errors import ObservationTimeout
+    from uav_agent.ros.graph_eval import _prime
+
+    class Stepper:
+        reset_timeout_s = 30.0
+
+        def __init__(self, lost):
+            self.lost, self.calls = lost, []
+
+        def reset(self, seed=None):
+            self.calls.append(self.reset_timeout_s)
+            if len(self.calls) <= self.lost:
+                raise ObservationTimeout('codes lost', ('encoder/codes',))
+
+    st = Stepper(lost=2)
+    _prime(st)
+    assert st.calls == [3.0, 3.0, 3.0] and st.reset_timeout_s == 30.0
+    st = Stepper(lost=5)
+    with pytest.raises(ObservationTimeout, match='codes lost'):
+        _prime(st)
+    assert len(st.calls) == 5 and st.reset_timeout_s == 30.0

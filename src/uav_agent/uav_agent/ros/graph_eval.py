@@ -61,6 +61,8 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
         if not stepper.wait_for_inputs(60.0):
             missing = stepper.inputs_missing()
             raise ObservationTimeout(f'not up within 60 s: {", ".join(missing)}', missing)
+        if needs_images(stage):
+            _prime(stepper)
         recorder = TrajectoryRecorder(task_config)
         for i, spec in enumerate(specs):
             out.append(fly_episode(stepper, policy, recorder, spec, scenario, i))
@@ -74,3 +76,25 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
         if proc is not None:
             stop_graph(proc)
     return out
+
+
+def _prime(stepper, attempts=5, timeout_s=3.0):
+    """Reset until a first observation comes complete, codes included (then the episodes).
+
+    The discovery graph can show the encoder's image readers before the sim's image writers
+    matched them; images published meanwhile are lost (volatile), and so are the codes of that
+    step. A throwaway reset whose observation completes proves the chain sim -> encoder ->
+    here; every episode then resets with its own seed and start, so none of them changes.
+    """
+    keep = stepper.reset_timeout_s
+    stepper.reset_timeout_s = timeout_s
+    try:
+        for k in range(attempts):
+            try:
+                stepper.reset(seed=0)
+                return
+            except ObservationTimeout:
+                if k == attempts - 1:
+                    raise
+    finally:
+        stepper.reset_timeout_s = keep
