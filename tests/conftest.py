@@ -212,19 +212,13 @@ def _no_ros_process_unless_marked(request, monkeypatch):
         real_init(self, args, *rest, **kwargs)
 
     monkeypatch.setattr(subprocess.Popen, '__init__', _guarded)
-    if 'rclpy' in sys.modules or _importable('rclpy'):
-        import rclpy
+    import rclpy     # a dependency of the workspace: always there
 
-        def _no_init(*args, **kwargs):
-            raise AssertionError(f'{request.node.nodeid} calls rclpy.init but is not marked '
-                                 '@pytest.mark.ros')
-        monkeypatch.setattr(rclpy, 'init', _no_init)
+    def _no_init(*args, **kwargs):
+        raise AssertionError(f'{request.node.nodeid} calls rclpy.init but is not marked '
+                             '@pytest.mark.ros')
+    monkeypatch.setattr(rclpy, 'init', _no_init)
     yield
-
-
-def _importable(name):
-    import importlib.util
-    return importlib.util.find_spec(name) is not None
 
 
 def spin_until(node, predicate, timeout):

@@ -236,3 +236,23 @@ def test_trainer_finds_its_configuration_in_share_without_the_workspace(tmp_path
     assert 'training finished (time budget)' in out
     # the recorder found recorder.yaml through uav_bag's share (else the launch fails)
     assert any((tmp_path / 'bags').glob('*/*.mcap'))
+
+
+@pytest.mark.ros
+def test_a_graph_that_dies_at_startup_is_named_not_waited_for(spawn, tmp_path):
+    """The trainer's startup waits end when its graph exits: a sim refused for a bad scenario
+    makes the launcher stop, and the trainer says so (exit 1) instead of waiting out
+    ``startup_timeout_s`` for ``sim/reset``."""
+    graph = tmp_path / 'bad_graph.yaml'
+    graph.write_text(yaml.safe_dump({'launch': [{'node': {
+        'pkg': 'uav_sim', 'exec': 'sim_node', 'name': 'sim', 'namespace': 'uav',
+        'on_exit': 'shutdown', 'param': [{'name': 'mode', 'value': 'lockstep'},
+                                         {'name': 'physics_hz', 'value': 250}]}}]}))
+    t0 = time.monotonic()
+    proc = spawn([TRAINER, '--ros-args', '-p', f'graph:={graph}', '-p', 'record:=false',
+                  '-p', f'run_dir:={tmp_path}/runs', '-p', 'startup_timeout_s:=120.0'],
+                 cwd=tmp_path)
+    assert proc.wait(90) == 1, proc.output[-3000:]
+    assert time.monotonic() - t0 < 60        # not the 120 s startup timeout
+    assert 'before sim/reset was served: see the [launch] lines above' in proc.output, \
+        proc.output[-3000:]

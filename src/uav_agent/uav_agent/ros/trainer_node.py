@@ -209,31 +209,26 @@ def _train(node: TrainerNode):
         graph_dead = (lambda: graph_proc is not None and graph_proc.poll() is not None)
         for st in steppers:
             st.give_up = graph_dead           # every wait ends when the graph dies
-        if not all(st.wait_for_sim(node.params['startup_timeout_s']) for st in steppers):
-            if graph_dead():
-                node.get_logger().error(f'the graph exited (launcher code '
-                                        f'{graph_proc.returncode}) before {topics.SRV_RESET} '
-                                        'was served: see the [launch] lines above')
-            else:
-                node.get_logger().error(f'no {topics.SRV_RESET} service within '
-                                        f'{node.params["startup_timeout_s"]:g} s: is the sim '
-                                        'up?')
+        startup = node.params['startup_timeout_s']
+
+        def not_up(before, otherwise):
+            # a startup wait timed out: name a dead graph, else what is missing
+            node.get_logger().error(
+                f'the graph exited (launcher code {graph_proc.returncode}) before {before}: '
+                'see the [launch] lines above' if graph_dead() else otherwise())
             return 1
-        if not all(st.wait_for_inputs(node.params['startup_timeout_s']) for st in steppers):
-            if graph_dead():
-                node.get_logger().error(f'the graph exited (launcher code '
-                                        f'{graph_proc.returncode}) before every step topic '
-                                        'was up: see the [launch] lines above')
-            else:
-                missing = sorted({m for st in steppers for m in st.inputs_missing()})
-                node.get_logger().error(f'not up within {node.params["startup_timeout_s"]:g} '
-                                        f's: {", ".join(missing)}')
-            return 1
+        if not all(st.wait_for_sim(startup) for st in steppers):
+            return not_up(f'{topics.SRV_RESET} was served', lambda: (
+                f'no {topics.SRV_RESET} service within {startup:g} s: is the sim up?'))
+        if not all(st.wait_for_inputs(startup) for st in steppers):
+            return not_up('every step topic was up', lambda: (
+                f'not up within {startup:g} s: '
+                f'{", ".join(sorted({m for st in steppers for m in st.inputs_missing()}))}'))
         if bag is not None and not all(
-                st.wait_for_recorder(node.params['startup_timeout_s'], pub)
+                st.wait_for_recorder(startup, pub)
                 for st, pub in zip(steppers, node.report_pubs)):
             node.get_logger().warn('the recorder did not subscribe to every step topic within '
-                                   f'{node.params["startup_timeout_s"]:g} s: the bag may miss '
+                                   f'{startup:g} s: the bag may miss '
                                    'the first messages')
         eval_stepper = None
         if node.params['eval_in_process']:
