@@ -131,6 +131,7 @@ def bench_fleet(vehicle_counts, ratios, seconds):
     from uav_agent.ros.contract import required_topics
     from uav_agent.ros.graph import GraphStepper
     from uav_common import topics
+    from uav_common.process import die_with_parent
     sim_exe = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
     print('| vehicles | updates per transition | env steps/s (all) | updates/s | trainer CPU '
           '| CPU per sim |')
@@ -147,7 +148,7 @@ def bench_fleet(vehicle_counts, ratios, seconds):
                     [str(sim_exe), '--ros-args', '-r', f'__ns:=/{ns}', *remaps, '-p',
                      'rangers:=false', '-p', f'seed:={vehicle_seed(0, k)}'],
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                    start_new_session=True))
+                    start_new_session=True, preexec_fn=die_with_parent))
             node = rclpy.create_node(f'bench_fleet{n}', namespace='/bench')
             ex = SingleThreadedExecutor()
             ex.add_node(node)
@@ -361,10 +362,12 @@ def main():
     from rclpy.executors import SingleThreadedExecutor
     from uav_agent.ros.graph import GraphStepper
     from uav_agent.ros.contract import required_topics
+    from uav_common.process import die_with_parent
     sim_exe = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
     sim = subprocess.Popen([str(sim_exe), '--ros-args', '-r', '__ns:=/bench', '-p',
                             'rangers:=false', '-p', 'seed:=0'], stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, start_new_session=True)
+                           stderr=subprocess.DEVNULL, start_new_session=True,
+                           preexec_fn=die_with_parent)
     graph = {}
     background = {}
     try:

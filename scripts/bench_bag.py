@@ -35,9 +35,11 @@ class Proc:
     """A child process whose output is collected in the background."""
 
     def __init__(self, argv):
+        from uav_common.process import die_with_parent
         self.argv = argv
         self.popen = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
+                                      stdin=subprocess.DEVNULL, start_new_session=True,
+                                      preexec_fn=die_with_parent)
         self.lines = []
         threading.Thread(target=self._pump, daemon=True).start()
 

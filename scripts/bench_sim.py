@@ -109,13 +109,15 @@ def _node(scenario, cameras, seconds, raw=False):
     from uav_common.convert import fill_command, fill_reset_request
     from uav_common.cdr import command_bytes
     from uav_common.lockstep import RawStepCollector, required_topics, StepCollector
+    from uav_common.process import die_with_parent
 
     ns = 'bench'
     proc = subprocess.Popen(
         ['ros2', 'run', 'uav_sim', 'sim_node', '--ros-args', '-r', f'__ns:=/{ns}',
          '-p', f'scenario:={scenario}', '-p', f'cameras:={str(cameras).lower()}',
          '-p', 'seed:=0', '--log-level', 'warn'],
-        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True,
+        preexec_fn=die_with_parent)
     rclpy.init()
     node = rclpy.create_node('bench_client')
     types = {topics.ODOM: Odometry, topics.POSE: PoseStamped, topics.IMU: Imu,

@@ -91,12 +91,15 @@ class Proc:
         return rc
 
     def kill(self):
-        """SIGKILL the process group and reap it."""
-        if self.popen.poll() is None:
-            try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        """SIGKILL the process group and reap it.
+
+        The group is killed even when its leader has exited: a script that started nodes and
+        died would otherwise leave them running into the next tests.
+        """
+        try:
+            os.killpg(self.popen.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
         self.popen.wait()
 
 

@@ -19,8 +19,13 @@ NODE = WS / 'install' / 'uav_encoder' / 'lib' / 'uav_encoder' / 'encoder_node'
 SIM_NODE = WS / 'install' / 'uav_sim' / 'lib' / 'uav_sim' / 'sim_node'
 
 
+#: a namespace of this test run's own: no image of another process (a node of an earlier test
+#: still shutting down, a parallel run) can pair with the test's images or count as unpaired
+NS = f'enc{os.getpid()}'
+
+
 def _start(spawn, *params):
-    argv = [NODE, '--ros-args', '-r', '__ns:=/uav',
+    argv = [NODE, '--ros-args', '-r', f'__ns:=/{NS}',
             '--params-file', WS / 'config' / 'encoder.yaml', '-p', 'use_sim_time:=true']
     for p in params:
         argv += ['-p', p]
@@ -28,7 +33,7 @@ def _start(spawn, *params):
 
 
 class _Camera:
-    """Publishes image pairs into /uav and collects /uav/encoder/codes by stamp."""
+    """Publishes image pairs into the test namespace and collects its encoder/codes by stamp."""
 
     def __init__(self, node):
         from sensor_msgs.msg import Image
@@ -38,11 +43,11 @@ class _Camera:
         self.node = node
         self.Image = Image
         qos = sensor_qos('lockstep')
-        self.pubs = [node.create_publisher(Image, topics.resolve('uav', t), qos)
+        self.pubs = [node.create_publisher(Image, topics.resolve(NS, t), qos)
                      for t in (topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE)]
         self.codes = {}
         self.sub = node.create_subscription(
-            ImageCodes, topics.resolve('uav', topics.ENCODER_CODES), self._on_codes, qos)
+            ImageCodes, topics.resolve(NS, topics.ENCODER_CODES), self._on_codes, qos)
 
     def _on_codes(self, msg):
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -91,7 +96,9 @@ def test_codes_for_every_pair_with_the_image_stamp_in_lock_step(spawn, ros_node)
     assert sorted(cam.codes) == [t0 + i * 50_000_000 for i in range(12)]
     proc.signal(signal.SIGINT)
     assert proc.wait(15) == 0
-    assert '12 pairs encoded, 1 unpaired images dropped, 0 rejected' in proc.output
+    summary = [line for line in proc.lines if 'pairs encoded' in line]
+    assert summary and summary[-1].endswith(
+        '12 pairs encoded, 1 unpaired images dropped, 0 rejected'), summary
 
 
 def test_online_training_keeps_codes_flowing_and_saves(spawn, ros_node, tmp_path):
@@ -142,7 +149,7 @@ def test_sim_node_cameras_to_codes_in_lock_step(spawn, ros_node):
     from uav_common.lockstep import required_topics, StepCollector
     from uav_common.qos import command_qos, sensor_qos
 
-    sim = spawn([SIM_NODE, '--ros-args', '-r', '__ns:=/uav', '-p', 'cameras:=true',
+    sim = spawn([SIM_NODE, '--ros-args', '-r', f'__ns:=/{NS}', '-p', 'cameras:=true',
                  '-p', 'rangers:=false', '-p', 'scenario:=SC3', '-p', 'seed:=0'])
     enc = _start(spawn)
     sim.wait_line('sim ready', timeout=60)
@@ -159,11 +166,11 @@ def test_sim_node_cameras_to_codes_in_lock_step(spawn, ros_node):
             state = collector.add(name, msg)
             if state is not None:
                 states.append(state)
-        subs.append(node.create_subscription(msg_type, topics.resolve('uav', name), _cb,
+        subs.append(node.create_subscription(msg_type, topics.resolve(NS, name), _cb,
                                              sensor_qos('lockstep')))
-    cmd_pub = node.create_publisher(MotorCommand, topics.resolve('uav', topics.MOTOR_COMMAND),
+    cmd_pub = node.create_publisher(MotorCommand, topics.resolve(NS, topics.MOTOR_COMMAND),
                                     command_qos())
-    client = node.create_client(ResetEpisode, topics.resolve('uav', topics.SRV_RESET))
+    client = node.create_client(ResetEpisode, topics.resolve(NS, topics.SRV_RESET))
     assert spin_until(node, lambda: client.service_is_ready()
                       and all(s.get_publisher_count() > 0 for s in subs)
                       and cmd_pub.get_subscription_count() > 0, 30), 'graph not discovered'

@@ -25,21 +25,7 @@ import threading
 import time
 
 from uav_common.launch_config import find_launch_file, LaunchConfigError, load_launch
-
-
-def _die_with_parent(sig=signal.SIGTERM):
-    """Ask Linux to send ``sig`` to this process when its parent dies (no-op elsewhere).
-
-    A launcher or node whose parent is SIGKILLed would otherwise live on as an orphan; with
-    this it gets SIGTERM and shuts down cleanly (nodes finalize, e.g. the recorder's bag).
-    """
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, int(sig), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+from uav_common.process import die_with_parent
 
 
 class ExecutableNotFound(LaunchConfigError):
@@ -129,7 +115,7 @@ class Launcher:
             env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
             popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                     preexec_fn=_die_with_parent)
+                                     preexec_fn=die_with_parent)
             proc = _Proc(spec, popen)
             proc.reader = threading.Thread(target=self._pump, args=(proc,), daemon=True)
             proc.reader.start()
@@ -215,7 +201,7 @@ def main(argv=None):
     words = [w for w in args.what if ':=' not in w]
     given = [tuple(w.split(':=', 1)) for w in args.what if ':=' in w]
     parent = os.getppid()
-    _die_with_parent()
+    die_with_parent()
     if os.getppid() != parent:  # the parent died before prctl took effect
         return 1
     try:

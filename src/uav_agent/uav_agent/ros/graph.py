@@ -21,6 +21,7 @@ import yaml
 
 from uav_agent.errors import ObservationTimeout
 from uav_common import qos, topics
+from uav_common.process import die_with_parent
 
 
 def _stamp_ns(stamp):
@@ -343,18 +344,6 @@ class _Start:
         self.linear_velocity = self.angular_velocity = np.zeros(3)
 
 
-def _die_with_parent():
-    """Ask for SIGTERM to the launcher child when the trainer dies (even by kill -9).
-
-    So the graph it started stops instead of lingering (Linux prctl PR_SET_PDEATHSIG).
-    """
-    try:
-        import ctypes
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)
-    except OSError:
-        pass
-
-
 def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe,
                  bag_dir, extra_sim_params=None, append_bag=False, vehicles=None):
     """Write the run's launch YAML (from ``graph_file``) and start the launcher process.
@@ -411,7 +400,7 @@ def launch_graph(graph_file, run_dir, run_name, record, seed, scenario, airframe
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     exe = find_executable('uav_common', 'launch')
     proc = subprocess.Popen([exe, str(out)], start_new_session=True,
-                            preexec_fn=_die_with_parent)
+                            preexec_fn=die_with_parent)
     return proc, bag, str(out)
 
 
