@@ -256,3 +256,24 @@ def test_a_graph_that_dies_at_startup_is_named_not_waited_for(spawn, tmp_path):
     assert time.monotonic() - t0 < 60        # not the 120 s startup timeout
     assert 'before sim/reset was served: see the [launch] lines above' in proc.output, \
         proc.output[-3000:]
+
+
+@pytest.mark.ros
+def test_attach_drives_nodes_started_by_hand_with_the_readme_commands(spawn, tmp_path):
+    """The README's ``ros2 run uav_agent trainer --ros-args -p attach:=true`` on one host:
+    the trainer starts no graph of its own, drives the sim node started by hand in the default
+    namespace, and ends on its step budget with that sim still serving."""
+    ros2 = str(ROOT / 'scripts/bin/ros2')
+    sim = spawn([ros2, 'run', 'uav_sim', 'sim_node', '--ros-args', '-r', '__ns:=/uav',
+                 '-p', 'rangers:=false'])
+    sim.wait_line('sim ready', timeout=60)
+    cfg = _trainer_config(tmp_path, final_eval_starts=0, final_continuous_starts=0)
+    trainer = spawn([ros2, 'run', 'uav_agent', 'trainer', '--ros-args', '-p', 'attach:=true',
+                     '-p', f'config:={cfg}', '-p', 'run_name:=attached'], cwd=tmp_path)
+    assert trainer.wait(timeout=150) == 0, trainer.output[-4000:]
+    out = trainer.output
+    assert 'training finished (step budget): 300 steps' in out, out[-3000:]
+    assert 'launched the graph' not in out and '[launch]' not in out
+    rows = list(csv.DictReader(open(tmp_path / 'runs' / 'attached' / 'episodes.csv')))
+    assert rows and int(rows[-1]['env_steps']) <= 300
+    assert sim.popen.poll() is None          # the hand-started sim is still serving

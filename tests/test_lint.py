@@ -1,6 +1,9 @@
 """Lint as `colcon test` would on a ROS box: flake8 at 99 columns, pep257 docstrings."""
+import re
 import subprocess
 import sys
+
+import pytest
 
 from conftest import ROOT
 
@@ -27,7 +30,6 @@ def test_an_unmarked_test_cannot_start_a_ros_process():
     """``make test-fast`` (``-m "not ros"``) runs the tests that start no ROS process: in a test
     not marked ``ros`` (this one), starting a workspace executable, ``ros2`` or ``make``, or
     calling ``rclpy.init``, fails (tests/conftest.py); other processes still start."""
-    import pytest
     sim = ROOT / 'install/uav_sim/lib/uav_sim/sim_node'
     for argv in ([str(sim)], sim, ['ros2', 'run', 'uav_sim', 'sim_node'], 'make train',
                  ['bash', '-c', 'cd /tmp && ros2 run uav_sim sim_node'],
@@ -42,3 +44,24 @@ def test_an_unmarked_test_cannot_start_a_ros_process():
                           text=True, timeout=60).stdout == '1\n'
     assert subprocess.run(['make', '-s', '-n', 'lint'], capture_output=True, cwd=ROOT,
                           timeout=60).returncode == 0          # make lint starts no node
+
+
+@pytest.mark.ros
+def test_make_test_fast_runs_the_unmarked_tests_and_deselects_the_ros_ones():
+    """``make test-fast`` itself (the README's command; its setup step only checks here): on a
+    file with both kinds it runs the unmarked tests and deselects the ``ros`` ones."""
+    res = subprocess.run(['make', '-s', 'test-fast',
+                          'PYTEST_ARGS=tests/test_encoder_node.py tests/test_bag_core.py -q '
+                          '-p no:cacheprovider'],
+                         cwd=ROOT, capture_output=True, text=True, timeout=280)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out[-3000:]
+    ros_tests = subprocess.run(
+        [sys.executable, '-m', 'pytest', '--collect-only', '-q', '-m', 'ros',
+         '-p', 'no:cacheprovider', 'tests/test_encoder_node.py', 'tests/test_bag_core.py'],
+        cwd=ROOT, capture_output=True, text=True, timeout=120).stdout
+    deselected = len([line for line in ros_tests.splitlines() if '::' in line])
+    assert deselected >= 6, ros_tests[-2000:]          # the encoder node's tests at least
+    m = re.search(r'(\d+) passed, (\d+) deselected', out)
+    assert m, out[-3000:]
+    assert int(m.group(1)) > 0 and int(m.group(2)) == deselected, out[-3000:]

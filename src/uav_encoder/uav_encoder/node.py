@@ -3,8 +3,11 @@
 Subscribes to ``camera/front/image_raw`` and ``camera/floor/image_raw`` (rgb8 64x64), pairs them
 by ``header.stamp``, encodes the pair with :class:`~uav_encoder.encoder.PairEncoder` and
 publishes ``uav_msgs/ImageCodes`` (front and floor codes, row-major code grid, and their
-reconstruction MSE) stamped like the images. Optionally trains online with the thesis rule in a
-worker thread (:class:`~uav_encoder.online.OnlineTrainer`); inference never waits for it.
+reconstruction MSE) stamped like the images. In lock-step mode the two image subscriptions
+are served by :func:`uav_common.hot_loop.spin_hot` (one reused wait set; parameter services
+and the summary timer between waits), in real-time mode by rclpy's executor. Optionally trains
+online with the thesis rule in a worker thread (:class:`~uav_encoder.online.OnlineTrainer`);
+inference never waits for it.
 """
 import array
 from dataclasses import fields
@@ -13,6 +16,7 @@ import sys
 import numpy as np
 
 from uav_common import topics
+from uav_common.hot_loop import spin_hot
 from uav_common.node_main import reject_unknown_parameters, run_node
 from uav_encoder.config import EncoderNodeConfig, field_docs
 
@@ -25,7 +29,7 @@ def _make_node():
     import torch
     from uav_msgs.msg import ImageCodes
 
-    from uav_common.qos import sensor_qos
+    from uav_common.qos import LOCKSTEP, sensor_qos
     from uav_encoder.checkpoint import (DEFAULT_CHECKPOINT, load_checkpoint, save_checkpoint)
     from uav_encoder.encoder import PairEncoder
     from uav_encoder.online import OnlineTrainer
@@ -70,10 +74,10 @@ def _make_node():
             self._floor_np = np.frombuffer(self._floor, dtype=np.float32)
             qos = sensor_qos(self.cfg.mode)
             self._pub = self.create_publisher(ImageCodes, topics.ENCODER_CODES, qos)
-            self.create_subscription(Image, topics.CAMERA_FRONT_IMAGE,
-                                     lambda m: self._on_image(0, m), qos)
-            self.create_subscription(Image, topics.CAMERA_FLOOR_IMAGE,
-                                     lambda m: self._on_image(1, m), qos)
+            self.image_subs = [
+                self.create_subscription(Image, topic, lambda m, i=i: self._on_image(i, m), qos)
+                for i, topic in enumerate((topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE))]
+            self.lockstep = self.cfg.mode == LOCKSTEP
             self.create_timer(self.cfg.log_period, self._log_summary,
                               clock=self._wall_clock())
             self.get_logger().info(
@@ -194,4 +198,13 @@ def _make_node():
 
 def main(args=None):
     """Entry point of ``encoder_node``."""
-    sys.exit(run_node(_make_node, args))
+    sys.exit(run_node(_make_node, args, spin=_spin))
+
+
+def _spin(node):
+    """Lock-step: both image subscriptions in the hot loop; real-time: the plain executor."""
+    if node.lockstep:
+        spin_hot(node, [(sub, sub.callback) for sub in node.image_subs])
+    else:
+        import rclpy
+        rclpy.spin(node)

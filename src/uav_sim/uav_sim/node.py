@@ -25,10 +25,8 @@ into preallocated templates (:class:`uav_common.cdr.WireStepMessages`; the same 
 wire, without rclpy's Python -> C conversion), ``motors/command`` is taken raw, and in lock-step
 mode :meth:`SimNode.spin_lockstep` waits on a wait set holding only the command subscription and
 the ``sim/reset`` service; the other entities (parameter services, watchdog timer) are served by
-an executor every ``HOUSEKEEPING_PERIOD`` s. rclpy's EventsExecutor is not used: in rclpy 7.1.5
-its ``spin()`` / ``spin_once()`` without a timeout busy-loops and never answers services (found
-while profiling; ``spin_once(timeout_sec=x)`` works and costs about what this loop costs, but
-the loop does not depend on an experimental executor).
+an executor every ``HOUSEKEEPING_PERIOD`` s (:mod:`uav_common.hot_loop`, which says why not
+rclpy's EventsExecutor).
 """
 import sys
 import time
@@ -38,10 +36,9 @@ import numpy as np
 from uav_common import qos, topics
 from uav_common.cdr import clock_bytes, command_from_wire, TfWire, WireStepMessages
 from uav_common.convert import set_stamp, start_from_request
+from uav_common.hot_loop import HOUSEKEEPING_PERIOD, spin_hot
 from uav_common.node_main import reject_unknown_parameters, run_node
 
-#: lock-step mode: period [s, wall] at which the executor serves everything but the hot path
-HOUSEKEEPING_PERIOD = 0.02
 #: ``scene/people`` is published this often while people walk [s of sim time] (5 Hz: a viewer
 #: sees them move; the per-step cost stays off the lock-step loop)
 PEOPLE_PERIOD_S = 0.2
@@ -414,50 +411,12 @@ def _make_node():
         def spin_lockstep(self):
             """Serve the lock-step hot path until shutdown (``run_node``'s ``spin``).
 
-            One wait set with the command subscription and the reset service, reused every
-            wait; the node's other entities go through a SingleThreadedExecutor every
-            ``HOUSEKEEPING_PERIOD`` s (at most that latency for parameter services and the
-            watchdog; the hot path itself is not delayed).
+            The command subscription and the reset service in one reused wait set
+            (:func:`uav_common.hot_loop.spin_hot`); the node's other entities (parameter
+            services, watchdog timer) are served every ``HOUSEKEEPING_PERIOD`` s.
             """
-            from rclpy.executors import SingleThreadedExecutor
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-            context = self.context
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(self)
-            sub, srv = self._command_sub, self._reset_srv
-            sub_handle, srv_handle = sub.handle, srv.handle
-            request_type, response_type = srv.srv_type.Request, srv.srv_type.Response
-            msg_type = sub.msg_type
-            wait_set = _rclpy.WaitSet(1, 0, 0, 0, 1, 0, context.handle)
-            timeout_ns = int(HOUSEKEEPING_PERIOD * 1e9)
-            housekeeping_at = time.monotonic() + HOUSEKEEPING_PERIOD
-            try:
-                while context.ok():
-                    with sub_handle, srv_handle:
-                        wait_set.clear_entities()
-                        wait_set.add_subscription(sub_handle)
-                        wait_set.add_service(srv_handle)
-                        wait_set.wait(timeout_ns)
-                        if wait_set.is_ready('subscription', 0):
-                            taken = sub_handle.take_message(msg_type, True)
-                            if taken is not None:
-                                self._on_command(taken[0])
-                        if wait_set.is_ready('service', 0):
-                            taken = srv_handle.service_take_request(request_type)
-                            if taken is not None:
-                                request, header = taken
-                                srv.send_response(self._on_reset(request, response_type()),
-                                                  header)
-                    now = time.monotonic()
-                    if now >= housekeeping_at:
-                        housekeeping_at = now + HOUSEKEEPING_PERIOD
-                        executor.spin_once(timeout_sec=0.0)
-            except Exception:
-                if context.ok():
-                    raise           # a real error; a shutdown race just ends the loop
-            finally:
-                executor.remove_node(self)
-                executor.shutdown(timeout_sec=0.0)
+            spin_hot(self, [(self._command_sub, self._on_command)],
+                     [(self._reset_srv, self._on_reset)], HOUSEKEEPING_PERIOD)
 
         def destroy_node(self):
             """Close the world, then destroy the node."""
