@@ -9,12 +9,21 @@
 2. Codes at the control rate (20 Hz, paced) while the online trainer (thesis rule) trains in its
    worker thread, against the same loop without it: code rate, latency p99, missed periods, and
    how many batches the trainer finished / dropped.
+3. ``--node-pairs N``: the ``encoder_node`` process itself in lock-step (the graph's mode),
+   fed N image pairs by this script, one pair after the codes of the last: the node's CPU per
+   pair (from /proc: deserialising both images, pairing, the network, publishing the codes,
+   its executor) and the round trip publish -> codes (p50, p99).
 
-Usage: ``source env.sh && python scripts/bench_encoder.py [--checkpoint PATH] [--seconds S]``
+Usage: ``source env.sh && python scripts/bench_encoder.py [--checkpoint PATH] [--seconds S]
+[--node-pairs N]``
 """
 import argparse
 import copy
+import os
+from pathlib import Path
 import platform
+import random
+import subprocess
 import time
 
 import numpy as np
@@ -69,6 +78,72 @@ def _paced(enc, pairs, seconds, period, trainer=None):
     return n / (time.perf_counter() - start), lat, misses
 
 
+def bench_node(pairs, n):
+    """Lock-step pairs through ``encoder_node``; returns (CPU ms per pair, round trips [s])."""
+    import rclpy
+    from sensor_msgs.msg import Image
+    from uav_common import topics
+    from uav_common.process import die_with_parent
+    from uav_common.qos import sensor_qos
+    from uav_msgs.msg import ImageCodes
+    from bench_agent import _cpu_s
+    os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))   # a domain of its own
+    ns = 'benchenc'
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen(
+        [str(root / 'install/uav_encoder/lib/uav_encoder/encoder_node'), '--ros-args', '-r',
+         f'__ns:=/{ns}', '--params-file', str(root / 'config/encoder.yaml'),
+         '-p', 'mode:=lockstep', '--log-level', 'warn'],
+        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True,
+        preexec_fn=die_with_parent)
+    rclpy.init()
+    node = rclpy.create_node('bench_encoder_client')
+    qos = sensor_qos('lockstep')
+    pubs = [node.create_publisher(Image, topics.resolve(ns, t), qos)
+            for t in (topics.CAMERA_FRONT_IMAGE, topics.CAMERA_FLOOR_IMAGE)]
+    got = set()
+    sub = node.create_subscription(
+        ImageCodes, topics.resolve(ns, topics.ENCODER_CODES),
+        lambda m: got.add(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), qos)
+    msgs = [[Image(height=64, width=64, encoding='rgb8', step=192, data=img.tobytes())
+             for img in pair] for pair in pairs]
+
+    def spin_until(predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        return predicate()
+
+    def one(i):
+        stamp = 1_000_000_000 + i * 50_000_000
+        t = time.perf_counter()
+        for k, msg in enumerate(msgs[i % len(msgs)]):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            pubs[k].publish(msg)
+        if not spin_until(lambda: stamp in got, 10.0):
+            raise SystemExit(f'bench_encoder: no codes for pair {i} within 10 s')
+        return time.perf_counter() - t
+    try:
+        if not spin_until(lambda: all(p.get_subscription_count() for p in pubs)
+                          and sub.get_publisher_count(), 60.0):
+            raise SystemExit('bench_encoder: encoder_node did not come up within 60 s')
+        time.sleep(0.5)                                 # its readers matched our writers
+        for i in range(50):                             # warm-up, as the graph's first steps
+            one(i)
+        cpu0 = _cpu_s(proc.pid)
+        trips = np.array([one(50 + i) for i in range(n)])
+        cpu = (_cpu_s(proc.pid) - cpu0) / n * 1e3
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.send_signal(2)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return cpu, trips
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--checkpoint', default=str(DEFAULT_CHECKPOINT))
@@ -76,6 +151,8 @@ def main():
     p.add_argument('--calls', type=int, default=2000)
     p.add_argument('--seconds', type=float, default=10.0, help='per paced run')
     p.add_argument('--period', type=float, default=0.05, help='control period [s]')
+    p.add_argument('--node-pairs', type=int, default=0,
+                   help='pairs through the encoder_node process in lock-step (0: skip)')
     a = p.parse_args()
     torch.set_num_threads(1)
     model, meta = load_checkpoint(a.checkpoint)
@@ -119,6 +196,11 @@ def main():
           f'{st.batches_trained} batches trained ({st.converged} reached loss <= '
           f'{trainer.config.loss_threshold}), {st.batches_dropped} dropped, '
           f'{st.epochs} Adam steps, {st.images_seen} images')
+    if a.node_pairs > 0:
+        cpu, trips = bench_node(pairs, a.node_pairs)
+        print(f'encoder_node, lock-step, {a.node_pairs} pairs: CPU {cpu:.2f} ms per pair, '
+              f'round trip p50 {np.median(trips) * 1e3:.2f} ms, p99 '
+              f'{np.percentile(trips, 99) * 1e3:.2f} ms ({1 / trips.mean():.0f} pairs/s)')
 
 
 if __name__ == '__main__':

@@ -61,7 +61,8 @@ def test_bench_bag_prints_writer_recorder_and_lockstep_figures():
 
 @pytest.mark.ros
 def test_bench_encoder_on_a_recorded_image_set(tmp_path):
-    """``--data <set.npz>`` (the README's command): the pairs of an image set, not synthetic."""
+    """``--data <set.npz>`` (the README's command): the pairs of an image set, not synthetic;
+    ``--node-pairs``: the same pairs through the encoder_node process in lock-step."""
     from uav_encoder.dataset import ImageSet
     rng = np.random.default_rng(0)
     n = 8
@@ -70,8 +71,11 @@ def test_bench_encoder_on_a_recorded_image_set(tmp_path):
                     position=np.zeros((n, 3)), orientation=np.tile([0, 0, 0, 1.0], (n, 1)),
                     stamp_ns=np.arange(n, dtype=np.int64), episode=np.zeros(n, np.int64)
                     ).save(tmp_path / 'set.npz')
-    out = _bench('bench_encoder.py', '--data', str(path), '--calls', '30', '--seconds', '0.3')
+    out = _bench('bench_encoder.py', '--data', str(path), '--calls', '30', '--seconds', '0.3',
+                 '--node-pairs', '20')
     assert f'{n} pairs of {path}' in out
+    _figures(out, rf'encoder_node, lock-step, 20 pairs: CPU {NUM} ms per pair, round trip '
+                  rf'p50 {NUM} ms, p99 {NUM} ms \((\d+) pairs/s\)')
     for name in ('naive baseline', 'PairEncoder, default layout', 'PairEncoder'):
         _figures(out, rf'\n{name} *: mean {NUM} ms, p50 {NUM} ms, p99 {NUM} ms, (\d+) pairs/s')
     _figures(out, rf'speed-up PairEncoder / baseline: {NUM}x; channels-last / default layout '
