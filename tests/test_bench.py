@@ -120,3 +120,23 @@ def test_bench_agent_fleet_and_stages_tables():
     assert all(v > 0 for v in values), values          # the encoder node's CPU among them
     parts, total = values[3:7], values[7]
     assert sum(parts) == pytest.approx(total, abs=0.15), values
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(900)
+def test_make_bench_runs_every_bench_script_to_the_end():
+    """``make bench`` (the README: "runs all"): every ``scripts/bench_*.py`` is in its loop,
+    and the whole target, default settings, exits 0 with each script's closing figure."""
+    dry = subprocess.run(['make', '-s', '-n', 'bench'], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60).stdout
+    looped = set(re.search(r'for b in ([\w ]+); do', dry).group(1).split())
+    assert looped == {p.stem[len('bench_'):] for p in (ROOT / 'scripts').glob('bench_*.py')}
+    res = subprocess.run(['make', '-s', 'bench'], cwd=ROOT, capture_output=True, text=True,
+                         timeout=850)
+    out = res.stdout
+    assert res.returncode == 0, (out + res.stderr)[-3000:]
+    for closing in (rf'\nSC2 rangers \+ cameras +raw +{NUM} ',            # bench_sim
+                    rf'\nbag size \(cameras\): {NUM} MB per 1,000 steps',    # bench_bag
+                    rf'code rate with / without online training: {NUM}',    # bench_encoder
+                    rf'trainer checkpoint, 150,000 transitions: {NUM} MB'):  # bench_agent
+        _figures(out, closing)
