@@ -23,6 +23,7 @@ import os
 from pathlib import Path
 import platform
 import random
+import signal
 import subprocess
 import time
 
@@ -88,7 +89,7 @@ def bench_node(pairs, n):
     from uav_msgs.msg import ImageCodes
     from bench_agent import _cpu_s
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))   # a domain of its own
-    ns = 'benchenc'
+    ns = f'benchenc{os.getpid()}'                                 # and a namespace
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.Popen(
         [str(root / 'install/uav_encoder/lib/uav_encoder/encoder_node'), '--ros-args', '-r',
@@ -136,7 +137,7 @@ def bench_node(pairs, n):
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        proc.send_signal(2)
+        proc.send_signal(signal.SIGINT)
         try:
             proc.wait(10)
         except subprocess.TimeoutExpired:

@@ -147,7 +147,8 @@ def ros_node():
 
 #: repo scripts that start ROS nodes themselves (run through python or bash)
 _NODE_SCRIPTS = ('train.sh', 'curriculum.sh', 'standin_flight.py', 'sim_to_real.py', 'soak.py',
-                 'bench_sim.py', 'bench_bag.py', 'bench_agent.py', 'standin_driver.py')
+                 'bench_sim.py', 'bench_bag.py', 'bench_agent.py', 'bench_encoder.py',
+                 'standin_driver.py')
 
 
 def _shell_commands(text):

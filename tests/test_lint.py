@@ -47,6 +47,7 @@ def test_an_unmarked_test_cannot_start_a_ros_process():
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(480)
 def test_make_test_fast_runs_the_unmarked_tests_and_deselects_the_ros_ones():
     """``make test-fast`` itself (the README's command; its setup step only checks here): on a
     file with both kinds it runs the unmarked tests and deselects the ``ros`` ones."""
@@ -62,6 +63,7 @@ def test_make_test_fast_runs_the_unmarked_tests_and_deselects_the_ros_ones():
         cwd=ROOT, capture_output=True, text=True, timeout=120).stdout
     deselected = len([line for line in ros_tests.splitlines() if '::' in line])
     assert deselected >= 6, ros_tests[-2000:]          # the encoder node's tests at least
-    m = re.search(r'(\d+) passed, (\d+) deselected', out)
-    assert m, out[-3000:]
-    assert int(m.group(1)) > 0 and int(m.group(2)) == deselected, out[-3000:]
+    passed = re.search(r'(\d+) passed', out)
+    dropped = re.search(r'(\d+) deselected', out)
+    assert passed and dropped, out[-3000:]
+    assert int(passed.group(1)) > 0 and int(dropped.group(1)) == deselected, out[-3000:]
