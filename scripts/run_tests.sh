@@ -11,6 +11,8 @@ if [ "$(id -u)" = 0 ] && [ -z "${UAV_IN_NETNS:-}" ] && unshare -n true 2>/dev/nu
   exec unshare -n env UAV_IN_NETNS=1 bash -c 'ip link set lo up && exec "$0" "$@"' \
     "$ROOT/scripts/run_tests.sh" "$@"
 fi
+[ -n "${UAV_IN_NETNS:-}" ] || echo "[tests] no private network namespace (needs root and unshare -n):" \
+  "loopback profile and a DDS domain private to the run only"
 # no test path given: the system tests in tests/ and every package's unit tests (src/<pkg>/test,
 # which `colcon test` runs per package)
 for arg in "$@"; do

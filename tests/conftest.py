@@ -17,8 +17,17 @@ PROFILE = ROOT / 'config' / 'fastdds_loopback.xml'
 os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)
 os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(PROFILE)
 os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
-# A domain of our own so that parallel runs on one machine do not see each other.
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(50, 99)))
+# A domain of our own, whatever the shell had (env.sh exports 42, the domain of every graph a
+# user starts by hand): a graph running elsewhere on this machine, or a second test run, must
+# not publish into these tests. UAV_TEST_DOMAIN_ID picks one on purpose.
+TEST_DOMAIN = os.environ.get('UAV_TEST_DOMAIN_ID') or str(
+    random.Random(f'{os.getpid()}-{time.time_ns()}').choice(
+        [d for d in range(1, 100) if d not in (42, 71)]))   # 42: env.sh, 71: standin_flight
+os.environ['ROS_DOMAIN_ID'] = TEST_DOMAIN
+# Every process a test starts inherits this mark: what still runs after a test's teardown is
+# found by it (see _no_process_left_behind).
+SESSION_MARK = f'UAV_TEST_SESSION={os.getpid()}-{time.time_ns()}'
+os.environ['UAV_TEST_SESSION'] = SESSION_MARK.split('=', 1)[1]
 os.environ.setdefault('UAV_WS', str(ROOT))
 os.environ['PYTHONUNBUFFERED'] = '1'
 os.environ['RCUTILS_COLORIZED_OUTPUT'] = '0'
@@ -101,6 +110,77 @@ class Proc:
         except (ProcessLookupError, PermissionError):
             pass
         self.popen.wait()
+
+
+def _marked_processes():
+    """{pid: cmdline} of the live processes (not zombies) that carry this session's mark."""
+    found = {}
+    mark = SESSION_MARK.encode()
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{entry}/environ', 'rb') as f:
+                if mark not in f.read().split(b'\0'):
+                    continue
+            with open(f'/proc/{entry}/stat') as f:
+                if f.read().rsplit(')', 1)[1].split()[0] == 'Z':
+                    continue
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                found[int(entry)] = f.read().replace(b'\0', b' ').decode('utf-8', 'replace')
+        except (OSError, IndexError):
+            continue
+    return found
+
+
+_LEFT_KEY = pytest.StashKey[list]()
+
+
+def pytest_configure(config):
+    """Start the run's list of processes left behind by tests."""
+    config.stash[_LEFT_KEY] = []
+
+
+def pytest_report_header(config):
+    """Name the run's DDS domain in the report header."""
+    return f'ROS_DOMAIN_ID={TEST_DOMAIN} (private to this run)'
+
+
+@pytest.fixture(autouse=True)
+def _no_process_left_behind(request):
+    """Processes a test started and that outlive its teardown are killed and reported.
+
+    A node orphaned by one test would otherwise publish into every later test of the run
+    (a stray graph in ``/uav``). Processes of wider-scoped fixtures (alive before the test)
+    are left alone. Grace: 10 s for shutdowns that follow a parent's death.
+    """
+    before = set(_marked_processes())
+    yield
+    deadline = time.monotonic() + 10
+    left = {}
+    while True:
+        left = {p: c for p, c in _marked_processes().items() if p not in before}
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if left:
+        lines = [f'{request.node.nodeid} left {len(left)} process(es) running (killed):'] + [
+            f'  {pid}: {cmd[:200]}' for pid, cmd in sorted(left.items())]
+        request.config.stash[_LEFT_KEY].append('\n'.join(lines))
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """List the processes tests left running, if any."""
+    left = config.stash.get(_LEFT_KEY, [])
+    if left:
+        terminalreporter.section('processes left running by tests (killed)')
+        for block in left:
+            terminalreporter.line(block)
 
 
 @pytest.fixture

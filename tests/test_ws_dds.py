@@ -2,6 +2,7 @@
 the test run's private network namespace holds only lo."""
 import os
 from pathlib import Path
+import time
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -117,3 +118,32 @@ def test_without_the_profile_the_same_node_binds_the_wildcard_address(spawn):
         proc.kill()
         proc.wait(10)
     assert any(addr == '00000000' for _, addr, _ in bound), bound
+
+
+def test_the_run_has_a_domain_of_its_own_not_env_sh_s_42():
+    """`make test` sources env.sh (ROS_DOMAIN_ID 42, the domain of graphs started by hand); the
+    tests move to a domain of their own so that such a graph cannot publish into them."""
+    import conftest
+    assert os.environ['ROS_DOMAIN_ID'] == conftest.TEST_DOMAIN
+    assert 1 <= int(conftest.TEST_DOMAIN) <= 99 and conftest.TEST_DOMAIN != '42'
+
+
+def test_a_detached_process_a_test_starts_is_found_by_the_leak_sweep():
+    """The sweep after each test finds processes by the run's mark in their environment, also
+    ones that left the test's process group (what an orphaned node does)."""
+    import subprocess
+    import conftest
+    proc = subprocess.Popen(['sleep', '60'], start_new_session=True)   # a session of its own
+    try:
+        deadline = time.monotonic() + 10
+        while proc.pid not in conftest._marked_processes() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert 'sleep 60' in conftest._marked_processes().get(proc.pid, '')
+        clean = subprocess.Popen(['sleep', '60'], env={'PATH': os.environ['PATH']})
+        assert clean.pid not in conftest._marked_processes()
+        clean.kill()
+        clean.wait()
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.pid not in conftest._marked_processes()
