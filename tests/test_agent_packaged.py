@@ -318,3 +318,24 @@ def test_hold_at_start_search_finds_a_recovery_the_pid_then_flies_out():
     bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
                           '--search', '-1'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--search must be >= 0' in bad.stderr, bad.stderr
+
+
+def test_hold_at_start_model_search_plans_in_the_rigid_model_and_flies_in_pybullet():
+    """hold_at_start.py --search --model (README, SC1): both failed starts among the first 11
+    searched as one batch in the rigid model; sampled 10's plan, flown in PyBullet, survives
+    its whole episode, sampled 9 finds none; the model's cost is printed beside each."""
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                          '--policy', 'sc1', '--episodes', '11', '--search', '30', '--model'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = res.stdout
+    assert re.search(r'search sampled 10: model cost 0\.\d\d; time_limit after 250 steps',
+                     out), out
+    assert re.search(r'search sampled 9: model cost 9\d0\.00; outside_arena', out), out
+    assert 'recoverable: 1 of 2 failed starts (open-loop search in the rigid model, verified ' \
+        'in PyBullet, 30 iterations, horizon 12, PWM <= 100, seed 0)' in out, out
+    assert 'search: 96 samples per iteration' in out
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
+                          '--search', '3', '--samples', '5'], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and '--samples >= 12 (got 3, 12, 100.0, 5)' in bad.stderr

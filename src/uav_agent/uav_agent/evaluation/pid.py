@@ -295,3 +295,99 @@ class PidController:
             out = self._pwm
         out[:] = pwm
         return out
+
+
+def _clip_norm_rows(vec, limit):
+    """Scale each row's (x, y) down to at most ``limit`` (scalar or (N,)) in place."""
+    norm = np.hypot(vec[:, 0], vec[:, 1])
+    scale = np.where(norm > limit, limit / np.where(norm > 0, norm, 1.0), 1.0)
+    vec[:, 0] *= scale
+    vec[:, 1] *= scale
+
+
+class BatchPidController:
+    """:class:`PidController` for N vehicles at once (numpy over the batch), for planning.
+
+    ``act(position, quaternion, velocity, rates, target) -> pwm (N, 4)``: world position (N, 3),
+    quaternion (N, 4) x, y, z, w, **world-frame** velocity (N, 3) (``StepState`` holds it in
+    base_link; :class:`uav_sim.rigid_model.BatchState` in world), body rates (N, 3), target
+    (N, 3) or (3,). The same cascade, gains and mixer as the scalar controller, step for step
+    (src/uav_agent/test/test_eval_pid_batch.py: to float32 rounding along flights); its
+    integrators and previous velocity are per vehicle, :meth:`reset` clears them.
+    """
+
+    def __init__(self, airframe, dt: float, n: int, config: PidConfig = PidConfig()):
+        """Hold the state of ``n`` vehicles of ``airframe`` at control period ``dt`` [s]."""
+        self._one = PidController(airframe, dt, config)
+        self.n = int(n)
+        self.reset()
+
+    def reset(self):
+        """Clear every vehicle's integrators."""
+        self.integral = np.zeros((self.n, 3))
+        self.prev_vel = np.zeros((self.n, 3))
+        self.has_prev = False
+
+    def act(self, position, quaternion, velocity, rates, target):
+        """PWM (N, 4) float64 [%] of the cascade for each vehicle."""
+        one, cfg = self._one, self._one.config
+        n = len(position)
+        from uav_sim.rigid_model import rotation_matrices
+        rot = rotation_matrices(quaternion)
+        vel = np.asarray(velocity, dtype=np.float64)
+        err = np.broadcast_to(target, (n, 3)) - position
+        _clip_norm_rows(err, cfg.pos_error_max_xy)
+        err[:, 2] = np.clip(err[:, 2], -cfg.pos_error_max_z, cfg.pos_error_max_z)
+        v_des = err * np.array([cfg.kp_pos_xy, cfg.kp_pos_xy, cfg.kp_pos_z])
+        _clip_norm_rows(v_des, cfg.vel_max_xy)
+        v_des[:, 2] = np.clip(v_des[:, 2], -cfg.vel_max_z, cfg.vel_max_z)
+        ev = v_des - vel
+        accel = (vel - self.prev_vel) / one.dt if self.has_prev else np.zeros((n, 3))
+        self.prev_vel = vel.copy()
+        self.has_prev = True
+        ki = np.array([cfg.ki_vel_xy, cfg.ki_vel_xy, cfg.ki_vel_z])
+        on = ki > 0
+        bound = cfg.integral_max / np.where(on, ki, 1.0)
+        self.integral = np.where(on, np.clip(self.integral + ev * one.dt, -bound, bound),
+                                 self.integral)
+        acc = ev * np.array([cfg.kp_vel_xy, cfg.kp_vel_xy, cfg.kp_vel_z]) + ki * self.integral
+        acc[:, :2] -= cfg.kd_vel_xy * accel[:, :2]
+        acc[:, 2] = np.clip(acc[:, 2], -cfg.acc_down_max, cfg.acc_up_max)
+        force = one.mass * (acc + np.array([0.0, 0.0, GRAVITY]))
+        force[:, 2] = np.maximum(force[:, 2], 1e-3)
+        _clip_norm_rows(force, force[:, 2] * math.tan(cfg.tilt_max))
+        z_d = force / np.linalg.norm(force, axis=1, keepdims=True)
+        x_c = np.array([math.cos(cfg.yaw_target), math.sin(cfg.yaw_target), 0.0])
+        y_d = np.cross(z_d, x_c)
+        y_d /= np.linalg.norm(y_d, axis=1, keepdims=True)
+        rot_d = np.stack([np.cross(y_d, z_d), y_d, z_d], axis=2)
+        e_mat = np.einsum('nji,njk->nik', rot_d, rot) - np.einsum('nji,njk->nik', rot, rot_d)
+        e_rot = 0.5 * np.stack([e_mat[:, 2, 1], e_mat[:, 0, 2], e_mat[:, 1, 0]], axis=1)
+        w_des = -e_rot * np.array([cfg.k_att_rp, cfg.k_att_rp, cfg.k_att_yaw])
+        w_des[:, :2] = np.clip(w_des[:, :2], -cfg.rate_max_rp, cfg.rate_max_rp)
+        w_des[:, 2] = np.clip(w_des[:, 2], -cfg.rate_max_yaw, cfg.rate_max_yaw)
+        w = np.asarray(rates, dtype=np.float64)
+        inertia = one.inertia
+        k_rate = np.array([cfg.k_rate_rp, cfg.k_rate_rp, cfg.k_rate_yaw])
+        tau = inertia * k_rate * (w_des - w) + np.cross(w, inertia * w)
+        tau[:, 2] = np.clip(tau[:, 2], -cfg.yaw_torque_max, cfg.yaw_torque_max)
+        along = np.einsum('ni,ni->n', force, rot[:, :, 2])
+        along = np.where(along < np.linalg.norm(force, axis=1) * one._cos_recovery, 0.0, along)
+        collective = np.maximum(along, 4.0 * one.t_min)
+        # the mixer, as PidController._mix, per row
+        per_rotor = one.unmix[:, 0][None] * collective[:, None]
+        torque_part = tau @ one.unmix[:, 1:].T
+        lo, hi = torque_part.min(axis=1), torque_part.max(axis=1)
+        base = per_rotor[:, 0]
+        room_up = (collective + cfg.thrust_boost_max) / 4.0
+        scale = np.ones(n)
+        neg = lo < 0.0
+        scale = np.where(neg, np.minimum(scale, np.maximum(
+            0.0, (room_up - one.t_min) / np.where(neg, -lo, 1.0))), scale)
+        pos = hi > 0.0
+        scale = np.where(pos, np.minimum(scale, np.maximum(
+            0.0, (one.t_max - np.maximum(base, one.t_min)) / np.where(pos, hi, 1.0))), scale)
+        torque_part *= scale[:, None]
+        shift = np.maximum(0.0, one.t_min - (base + scale * lo))
+        thrust = np.clip(per_rotor + shift[:, None] + torque_part, one.t_min, one.t_max)
+        return one.thrust_to_pwm(thrust)

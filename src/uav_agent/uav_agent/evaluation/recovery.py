@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from uav_agent.evaluation import protocol
+from uav_agent.evaluation.pid import BatchPidController
 
 
 class OpenLoopThen(protocol.Policy):
@@ -128,3 +129,93 @@ def record_demo(world, task, pwm_map, policy, spec, max_steps, encoder=None):
             break
         obs = next_obs
     return {name: np.asarray(values, dtype=np.float32) for name, values in rows.items()}
+
+
+def model_ends(model, state, target, bounds, max_distance, obstacles=None):
+    """Which vehicles of ``state`` (uav_sim.rigid_model.BatchState) end the episode now, (N,).
+
+    The task's terminal ends as far as the rigid model can tell: outside ``bounds`` (the
+    flight limit, uav_sim ArenaBounds), further than ``max_distance`` from ``target``, a hull
+    corner below the floor, inside a static body of ``obstacles``
+    (uav_sim.rigid_model.StaticObstacles, grown by its clearance; None: the floor at z = 0
+    only), or a non-finite state. People are not seen (the PyBullet flight that verifies a
+    plan is).
+    """
+    from uav_sim.rigid_model import rotation_matrices
+    p = state.position
+    hull = np.asarray(model.airframe.hull_half_extents)
+    low_corner = p[:, 2] - np.abs(rotation_matrices(state.quaternion)[:, 2, :]) @ hull
+    outside = ((p[:, 0] < bounds.xmin) | (p[:, 0] > bounds.xmax) | (p[:, 1] < bounds.ymin)
+               | (p[:, 1] > bounds.ymax) | (p[:, 2] < bounds.zmin) | (p[:, 2] > bounds.zmax))
+    far = np.linalg.norm(p - target, axis=1) > max_distance
+    floor = 0.0 if obstacles is None else obstacles.floor
+    ends = outside | far | (low_corner < floor) | ~np.isfinite(p).all(axis=1)
+    if obstacles is not None:
+        ends |= obstacles.hits(p)
+    return ends
+
+
+def search_recovery_model(model, pid, starts, targets, bounds, rng, iterations, horizon,
+                          samples=96, elites=12, score_steps=80, max_pwm=100.0,
+                          fly_on_max_pwm=100.0, max_distance=19.5, obstacles=None, init=None,
+                          init_std=None):
+    """:func:`search_recovery` for S starts at once, in the rigid model instead of PyBullet.
+
+    ``model``: uav_sim.rigid_model.RigidModel; ``pid``: a one-vehicle
+    :class:`uav_agent.evaluation.pid.BatchPidController` (its integrators start cleared);
+    ``starts``: a BatchState of S vehicles; ``targets`` (S, 3). The same cost (a terminal
+    end 1000 - 10 x the steps flown, a survivor its final distance from the target, after
+    ``score_steps``), sampling, elites and stop rule per start; every start's samples are
+    flown as one batch; ends as :func:`model_ends` (``obstacles`` passed on). ``init`` (S,
+    horizon, 4): the first sampling means (a warm start, e.g. the commands a policy flew from
+    there; default PWM min(20, max_pwm / 2)), ``init_std`` their spread (default 0.35 x
+    ``max_pwm``). Returns (best
+    sequences (S, horizon, 4), their model costs (S,)). A plan is an open-loop sequence for
+    the real simulator to verify: the model's contacts are shape tests, not PyBullet's.
+    """
+    n_starts = len(targets)
+    mean = np.full((n_starts, horizon, 4), min(20.0, max_pwm / 2))
+    if init is not None:
+        mean = np.clip(np.array(init, dtype=np.float64).reshape(mean.shape), 0.0, max_pwm)
+    std = np.full((n_starts, horizon, 4), 0.35 * max_pwm if init_std is None else init_std)
+
+    def cost(seqs):                      # seqs (S, K, horizon, 4) -> (S, K)
+        k = seqs.shape[1]
+        state = starts.take(np.repeat(np.arange(n_starts), k))
+        goal = np.repeat(targets, k, axis=0)
+        ctrl = BatchPidController(pid._one.airframe, pid._one.dt, n_starts * k,
+                                  pid._one.config)
+        flat = seqs.reshape(n_starts * k, horizon, 4)
+        alive = np.ones(n_starts * k, dtype=bool)
+        steps = np.zeros(n_starts * k)
+        for step in range(score_steps):
+            pwm = np.clip(ctrl.act(state.position, state.quaternion, state.velocity,
+                                   state.rates, goal), 0.0, fly_on_max_pwm)
+            if step < horizon:
+                pwm = flat[:, step]
+            model.step(state, pwm)
+            steps += alive
+            alive &= ~model_ends(model, state, goal, bounds, max_distance, obstacles)
+        out = np.where(alive, np.linalg.norm(state.position - goal, axis=1),
+                       1000.0 - 10.0 * steps)
+        return out.reshape(n_starts, k)
+
+    best = mean.copy()
+    best_cost = cost(mean[:, None])[:, 0]
+    searching = best_cost >= 0.3
+    for _ in range(iterations):
+        if not searching.any():
+            break
+        draws = np.clip(mean[:, None] + std[:, None] * rng.standard_normal(
+            (n_starts, samples, horizon, 4)), 0.0, max_pwm)
+        costs = cost(draws)
+        order = np.argsort(costs, axis=1, kind='stable')
+        rows = np.arange(n_starts)
+        better = searching & (costs[rows, order[:, 0]] < best_cost)
+        best[better] = draws[rows[better], order[better, 0]]
+        best_cost[better] = costs[rows[better], order[better, 0]]
+        top = np.take_along_axis(draws, order[:, :elites, None, None], axis=1)
+        mean = np.where(searching[:, None, None], top.mean(axis=1), mean)
+        std = np.where(searching[:, None, None], top.std(axis=1) + 2.0, std)
+        searching &= best_cost >= 0.3
+    return best, best_cost

@@ -1,0 +1,75 @@
+"""The rigid model (uav_sim.rigid_model) against the PyBullet world it models."""
+import numpy as np
+import pytest
+
+from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles, tilt_cos
+from uav_sim.scene import load_scene
+from uav_sim.world import StartState, World, WorldConfig
+
+
+@pytest.fixture(scope='module')
+def world():
+    with World(WorldConfig(scenario='SC0')) as w:
+        yield w
+
+
+def test_free_flight_matches_the_world_to_rounding(world):
+    """Random commands from tilted, spinning, moving starts high above the floor: position,
+    attitude and body rates agree with PyBullet after 1 s (20 control periods)."""
+    model = RigidModel(world.airframe)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        state = world.reset(start=StartState(
+            position=np.array([0.0, 0.0, 20.0]), rpy=rng.uniform(-0.8, 0.8, 3),
+            linear_velocity=rng.uniform(-1, 1, 3), angular_velocity=rng.uniform(-1, 1, 3)))
+        batch = BatchState.of(state)
+        for _ in range(20):
+            pwm = rng.uniform(0.0, 60.0, 4)
+            state = world.step(pwm)
+            model.step(batch, pwm[None])
+        assert not state.collision
+        np.testing.assert_allclose(batch.position[0], state.position, atol=1e-9)
+        assert abs(abs(batch.quaternion[0] @ state.orientation) - 1.0) < 1e-12
+        np.testing.assert_allclose(batch.rates[0], state.angular_velocity, atol=1e-9)
+        np.testing.assert_allclose(batch.velocity[0],
+                                   _rot(state.orientation) @ state.linear_velocity, atol=1e-9)
+
+
+def _rot(q):
+    from uav_sim.rigid_model import rotation_matrices
+    return rotation_matrices(np.asarray(q, dtype=np.float64)[None])[0]
+
+
+def test_a_batch_steps_each_vehicle_as_it_would_step_alone(world):
+    model = RigidModel(world.airframe)
+    rng = np.random.default_rng(4)
+    state = world.reset(start=StartState(position=np.array([1.0, 2.0, 5.0]),
+                                         rpy=np.array([0.3, -0.2, 0.1])))
+    pwm = rng.uniform(0.0, 100.0, (5, 4))
+    batch = model.step(BatchState.of(state, 5), pwm)
+    for i in range(5):
+        alone = model.step(BatchState.of(state), pwm[i:i + 1])
+        np.testing.assert_array_equal(alone.position[0], batch.position[i])
+    # hover PWM holds a level vehicle still; an out-of-range command is clipped as the world does
+    hover = world.airframe.hover_pwm()
+    still = model.step(BatchState.of(world.reset(start=StartState(
+        position=np.array([0.0, 0.0, 5.0]))), 2), np.array([[hover] * 4, [hover] * 4]))
+    np.testing.assert_allclose(still.position, [[0.0, 0.0, 5.0]] * 2, atol=1e-9)
+    high = model.step(BatchState.of(state), np.array([[150.0] * 4]))
+    capped = model.step(BatchState.of(state), np.array([[100.0] * 4]))
+    np.testing.assert_array_equal(high.position, capped.position)
+    assert tilt_cos(np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]])).tolist() == [1, -1]
+
+
+def test_static_obstacles_are_the_scenes_bodies_grown_by_the_clearance():
+    """SC1's base B1 (box, top at z 0.3) and corner rod 1 (cylinder r 0.05 at (-3.5, -2.625)),
+    the floor from the plane; points outside the grown shapes do not hit."""
+    obstacles = StaticObstacles(load_scene('SC1'), clearance=0.2)
+    assert obstacles.floor == pytest.approx(0.0)
+    points = np.array([[-2.5, 6.3, 0.45],       # 0.15 m above B1's top: within 0.2
+                       [-2.5, 6.3, 0.55],       # 0.25 m above: clear
+                       [-3.5 + 0.24, -2.625, 2.0],   # 0.24 m from the rod axis: within 0.25
+                       [-3.5 + 0.30, -2.625, 2.0],   # 0.30 m: clear
+                       [-3.5, -2.625, 3.8],     # above the 3.5 m rod's top by 0.3: clear
+                       [1.0, 1.0, 1.5]])
+    assert obstacles.hits(points).tolist() == [True, False, True, False, False, False]

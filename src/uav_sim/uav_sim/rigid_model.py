@@ -1,0 +1,167 @@
+"""The sim's airframe dynamics without PyBullet, vectorised over a batch of vehicles (numpy).
+
+What :class:`uav_sim.world.World` integrates, for N vehicles at once: a rigid body with the
+airframe's mass and principal inertia, gravity, per rotor the thrust of thesis eq. 4.1 along
+body +z and the reaction torque about body +z, no damping, the command held for the control
+period and ``physics_hz / control_hz`` semi-implicit Euler substeps (velocities first, then
+positions; the orientation turned by the world-frame angular velocity, gyroscopic term
+included). Motor lag and command delay (off by default in the world) are not modelled, nor
+contacts: the model flies through floors and obstacles, so a caller checks heights and limits
+itself. Meant for planning and search (thousands of candidate command sequences in the time one
+PyBullet world flies a few), not as a second simulator: in free flight it agrees with the world
+to rounding (src/uav_sim/test/test_sim_rigid_model.py), and it knows nothing of contacts
+(:class:`StaticObstacles` tests positions against a scene's bodies instead).
+
+State arrays, batch first, world ENU unless said: ``position`` (N, 3) [m], ``quaternion``
+(N, 4) x, y, z, w (PyBullet's order), ``velocity`` (N, 3) [m/s, world; ``StepState`` holds it
+in base_link], ``rates`` (N, 3) body rates [rad/s, base_link FLU] (as ``StepState``).
+Pure numpy, no rclpy.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from uav_sim.airframe import GRAVITY, PWM_MAX, PWM_MIN
+
+
+@dataclass
+class BatchState:
+    """N vehicles' rigid-body state (see the module docstring for frames and units)."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+    velocity: np.ndarray
+    rates: np.ndarray
+
+    @classmethod
+    def of(cls, step_state, n=1):
+        """N copies of one ``StepState`` (its linear velocity is in base_link: turned to world)."""
+        def rep(a):
+            return np.repeat(np.asarray(a, dtype=np.float64)[None], n, axis=0)
+        quaternion = rep(step_state.orientation)
+        velocity = rotation_matrices(quaternion[:1])[0] @ np.asarray(step_state.linear_velocity,
+                                                                     dtype=np.float64)
+        return cls(rep(step_state.position), quaternion, rep(velocity),
+                   rep(step_state.angular_velocity))
+
+    def copy(self):
+        """Return an independent copy."""
+        return BatchState(self.position.copy(), self.quaternion.copy(), self.velocity.copy(),
+                          self.rates.copy())
+
+    def take(self, index):
+        """Return the vehicles at ``index`` (an integer array or a boolean mask) as a new state."""
+        return BatchState(self.position[index], self.quaternion[index], self.velocity[index],
+                          self.rates[index])
+
+
+def rotation_matrices(quaternion):
+    """Body-to-world rotation matrices (N, 3, 3) of unit quaternions (N, 4) x, y, z, w."""
+    x, y, z, w = (quaternion[:, i] for i in range(4))
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return np.stack([
+        np.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)], axis=-1),
+        np.stack([2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)], axis=-1),
+        np.stack([2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], axis=-1)], axis=1)
+
+
+def tilt_cos(quaternion):
+    """Cosine of the angle between body +z and world +z, (N,) (1 = level, < 0 = inverted)."""
+    x, y = quaternion[:, 0], quaternion[:, 1]
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
+class RigidModel:
+    """Steps :class:`BatchState` one control period at a time (see the module docstring)."""
+
+    def __init__(self, airframe, physics_hz=240, control_hz=20):
+        if physics_hz % control_hz:
+            raise ValueError(f'physics_hz {physics_hz} is not a multiple of control_hz '
+                             f'{control_hz}')
+        self.airframe = airframe
+        self.substeps = physics_hz // control_hz
+        self.dt = 1.0 / control_hz
+        self._h = 1.0 / physics_hz
+        rp = airframe.rotor_positions
+        # body torque per unit thrust of each rotor: r_i x (0, 0, 1) = (y_i, -x_i, 0)
+        self._moment = np.stack([rp[:, 1], -rp[:, 0]], axis=1)          # (4, 2)
+        self._yaw = airframe.yaw_torque_coeff * np.asarray(airframe.yaw_signs, dtype=np.float64)
+        self._inertia = np.asarray(airframe.inertia, dtype=np.float64)
+        self._mass = float(airframe.mass)
+
+    def wrench(self, pwm):
+        """Total thrust (N,) [N] and body torque (N, 3) [N m] of PWM commands (N, 4) [%]."""
+        pwm = np.clip(np.asarray(pwm, dtype=np.float64), PWM_MIN, PWM_MAX)
+        thrust = self.airframe.thrust(pwm)                                 # (N, 4)
+        torque = np.concatenate([thrust @ self._moment, (pwm @ self._yaw)[:, None]], axis=1)
+        return thrust.sum(axis=1), torque
+
+    def step(self, state, pwm):
+        """Advance ``state`` in place by one control period under ``pwm`` (N, 4); returns it."""
+        total, torque = self.wrench(pwm)
+        h, inertia, mass = self._h, self._inertia, self._mass
+        p, q, v, w = state.position, state.quaternion, state.velocity, state.rates
+        for _ in range(self.substeps):
+            rot = rotation_matrices(q)
+            v += h * (rot[:, :, 2] * (total / mass)[:, None])
+            v[:, 2] -= h * GRAVITY
+            w += h * (torque - np.cross(w, w * inertia)) / inertia
+            p += h * v
+            q[:] = _turn(q, np.einsum('nij,nj->ni', rot, w) * h)
+        return state
+
+
+def _turn(q, angle):
+    """Turn quaternions (N, 4) x, y, z, w by world-frame rotation vectors ``angle`` (N, 3)."""
+    theta = np.linalg.norm(angle, axis=1)
+    half = 0.5 * theta
+    small = theta < 1e-12
+    scale = np.where(small, 0.5, np.sin(half) / np.where(small, 1.0, theta))
+    dx, dy, dz = (angle[:, i] * scale for i in range(3))
+    dw = np.cos(half)
+    x, y, z, w = (q[:, i] for i in range(4))
+    out = np.stack([dw * x + dx * w + dy * z - dz * y,
+                    dw * y - dx * z + dy * w + dz * x,
+                    dw * z + dx * y - dy * x + dz * w,
+                    dw * w - dx * x - dy * y - dz * z], axis=1)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+class StaticObstacles:
+    """A scene's static bodies as shapes to test batches of positions against (no PyBullet).
+
+    Boxes, cylinders (axis along their local z) and spheres in their own posed frames, each
+    grown by ``clearance`` [m] (a vehicle's hull radius: a conservative test); planes give the
+    floor height (the highest plane top, 0 without one). People are not static and not in it.
+    """
+
+    def __init__(self, scene, clearance):
+        from uav_common.convert import quat_to_matrix, rpy_to_quat
+        self.clearance = float(clearance)
+        self.floor = 0.0
+        self._shapes = []
+        planes = [b for b in scene.bodies if b.shape == 'plane']
+        if planes:
+            self.floor = max(b.position[2] + b.size[2] for b in planes)
+        for body in scene.bodies:
+            if body.shape == 'plane':
+                continue
+            rot = np.asarray(quat_to_matrix(rpy_to_quat(body.rpy)), dtype=np.float64)
+            self._shapes.append((body.shape, np.asarray(body.position, dtype=np.float64), rot,
+                                 np.asarray(body.size, dtype=np.float64), body.name))
+
+    def hits(self, position):
+        """(N,) bool: which positions (N, 3) lie within ``clearance`` of a static body."""
+        out = np.zeros(len(position), dtype=bool)
+        c = self.clearance
+        for shape, centre, rot, size, _ in self._shapes:
+            local = (position - centre) @ rot          # world -> body frame: R^T (p - c)
+            if shape == 'box':
+                out |= (np.abs(local) <= size + c).all(axis=1)
+            elif shape == 'cylinder':
+                out |= ((np.hypot(local[:, 0], local[:, 1]) <= size[0] + c)
+                        & (np.abs(local[:, 2]) <= size[1] / 2 + c))
+            else:                                      # sphere
+                out |= np.linalg.norm(local, axis=1) <= size[0] + c
+        return out
