@@ -201,6 +201,7 @@ def check(node):
                 contract.check_frames(node.records), contract.check_values(node.records),
                 _nan_check(node, ex), _timeout_check(node, ex)]
     ex.remove_node(node)
+    ex.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
     width = max(len(r.name) for r in results)
     lines = [f'contract check of {node.get_namespace()} ({node.mode}):']
     lines += [f'  {r.name:<{width}}  {r.result}  {r.detail}' for r in results]

@@ -80,7 +80,8 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
     ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback; ``input_errors``: more such
     types, e.g. the bag package's ``BagError``). Other exceptions propagate
     after cleanup so the process exits non-zero with a traceback. ``kill -USR1 <pid>`` prints
-    every thread's Python stack to stderr (a node that hangs, e.g. in shutdown, says where).
+    every thread's Python stack to stderr (a node that hangs, e.g. in shutdown, says where), as
+    a crash in native code does (faulthandler).
     """
     import faulthandler
     import os
@@ -92,6 +93,8 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
     _ARGV['argv'] = list(argv)
     prog = os.path.basename(argv[0]) if argv else 'node'
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    # a crash in native code (SIGSEGV, SIGABRT, ...) prints every thread's Python stack first
+    faulthandler.enable(all_threads=True)
     try:
         rclpy.init(args=argv)
     except RuntimeError as exc:   # rcl's RCLError: e.g. a malformed --params-file, a bad remap

@@ -51,4 +51,5 @@ def fly_lockstep(node, policy, required, task_config, episodes, seed, timeout_s)
     finally:
         stepper.close()
         ex.remove_node(node)
+        ex.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
     return 0

@@ -71,6 +71,7 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
         stepper.close()
     finally:
         executor.remove_node(node)
+        executor.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         if proc is not None:

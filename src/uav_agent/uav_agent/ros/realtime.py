@@ -162,4 +162,5 @@ def run(node, policy, required, settings):
         # after Ctrl-C the context is gone: a logger without the node's rosout publisher
         runner.report(rclpy.logging.get_logger(node.get_logger().name))
         ex.remove_node(node)
+        ex.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
     return 0
