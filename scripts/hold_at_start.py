@@ -22,10 +22,11 @@ that episode survives. Prints one line per searched start and ``recoverable: X o
 existence check in the real simulator (an open-loop plan that knows the start), not a
 controller: it says whether the flight limit leaves room for a recovery, not how to learn one.
 
-``--model``: the same search, every failed start's samples as one batch, in the rigid model of
-the airframe (uav_sim.rigid_model: the world's free flight to rounding, its static bodies as
-shape tests; some 10-50x cheaper than flying each sample in PyBullet), each start's best
-sequence then verified in PyBullet as above.
+``--model``: the same cost and sampling, every failed start's samples as one batch (so its plans
+differ from the PyBullet search's for the same seed), in the rigid model of the airframe
+(uav_sim.rigid_model: the world's free flight to rounding, its static bodies as shape tests;
+12-63x cheaper per vehicle step than a PyBullet world, src/uav_sim/README.md), each start's
+best sequence then verified in PyBullet as above.
 
 Usage: ``source env.sh && python scripts/hold_at_start.py --policy sc1|pid|<actor.pt>
 [--scenario SC1] [--episodes 100] [--search 30 [--model] [--samples 96] [--horizon 12]

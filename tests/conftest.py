@@ -174,6 +174,20 @@ def _no_process_left_behind(request):
         request.config.stash[_LEFT_KEY].append('\n'.join(lines))
 
 
+def pytest_sessionfinish(session, exitstatus):
+    """Sweep once more at the end: what a wider-scoped fixture's teardown left behind."""
+    left = _marked_processes()
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if left:
+        session.config.stash[_LEFT_KEY].append('\n'.join(
+            [f'the end of the run: {len(left)} process(es) still running (killed):']
+            + [f'  {pid}: {cmd[:200]}' for pid, cmd in sorted(left.items())]))
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """List the processes tests left running, if any."""
     left = config.stash.get(_LEFT_KEY, [])

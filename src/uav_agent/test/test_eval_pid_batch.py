@@ -1,5 +1,6 @@
 """BatchPidController: the cascaded PID for N vehicles, step for step the scalar controller."""
 import numpy as np
+import pytest
 
 from uav_agent.evaluation.pid import BatchPidController, PidConfig, PidController
 from uav_sim.airframe import load_airframe
@@ -27,7 +28,7 @@ def test_batch_pid_flies_as_the_scalar_pid_along_pybullet_flights():
                 got = batch.act(b.position, b.quaternion, b.velocity, b.rates, state.target)
                 worst = max(worst, float(np.abs(got[0] - pwm).max()))
                 state = world.step(pwm)
-        assert worst < 1e-4
+        assert worst < 1e-5          # float32 rounding of PWM <= 100: 6e-6
 
 
 def test_batch_rows_are_independent_and_reset_clears_their_integrators():
@@ -50,3 +51,5 @@ def test_batch_rows_are_independent_and_reset_clears_their_integrators():
     assert together.integral.any()
     together.reset()
     assert not together.integral.any() and together.n == n
+    with pytest.raises(ValueError, match='holds 6 vehicles, got 2 states'):
+        together.act(pos[:2], quat[:2], vel[:2], rates[:2], target[:2])

@@ -319,6 +319,7 @@ class BatchPidController:
     def __init__(self, airframe, dt: float, n: int, config: PidConfig = PidConfig()):
         """Hold the state of ``n`` vehicles of ``airframe`` at control period ``dt`` [s]."""
         self._one = PidController(airframe, dt, config)
+        self.airframe, self.dt, self.config = airframe, self._one.dt, config
         self.n = int(n)
         self.reset()
 
@@ -332,6 +333,8 @@ class BatchPidController:
         """PWM (N, 4) float64 [%] of the cascade for each vehicle."""
         one, cfg = self._one, self._one.config
         n = len(position)
+        if n != self.n:
+            raise ValueError(f'BatchPidController holds {self.n} vehicles, got {n} states')
         from uav_sim.rigid_model import rotation_matrices
         rot = rotation_matrices(quaternion)
         vel = np.asarray(velocity, dtype=np.float64)

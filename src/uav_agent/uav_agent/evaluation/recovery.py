@@ -165,12 +165,14 @@ def search_recovery_model(model, pid, starts, targets, bounds, rng, iterations, 
     :class:`uav_agent.evaluation.pid.BatchPidController` (its integrators start cleared);
     ``starts``: a BatchState of S vehicles; ``targets`` (S, 3). The same cost (a terminal
     end 1000 - 10 x the steps flown, a survivor its final distance from the target, after
-    ``score_steps``), sampling, elites and stop rule per start; every start's samples are
-    flown as one batch; ends as :func:`model_ends` (``obstacles`` passed on). ``init`` (S,
-    horizon, 4): the first sampling means (a warm start, e.g. the commands a policy flew from
-    there; default PWM min(20, max_pwm / 2)), ``init_std`` their spread (default 0.35 x
-    ``max_pwm``). Returns (best
-    sequences (S, horizon, 4), their model costs (S,)). A plan is an open-loop sequence for
+    ``score_steps``), sampling, elites and stop rule per start (at least one iteration, then
+    until a cost below 0.3); every start's samples are flown as one batch, drawn from ``rng``
+    as one block per iteration for all starts (so a start's plan depends on the batch it is
+    searched in, and differs from :func:`search_recovery`'s with the same seed); ends as
+    :func:`model_ends` (``obstacles`` passed on). ``init`` (S, horizon, 4): the first
+    sampling means (a warm start, e.g. the commands a policy flew from there; default PWM
+    min(20, max_pwm / 2)), ``init_std`` their spread (default 0.35 x ``max_pwm``). Returns
+    (best sequences (S, horizon, 4), their model costs (S,)). A plan is an open-loop sequence for
     the real simulator to verify: the model's contacts are shape tests, not PyBullet's.
     """
     n_starts = len(targets)
@@ -183,8 +185,7 @@ def search_recovery_model(model, pid, starts, targets, bounds, rng, iterations, 
         k = seqs.shape[1]
         state = starts.take(np.repeat(np.arange(n_starts), k))
         goal = np.repeat(targets, k, axis=0)
-        ctrl = BatchPidController(pid._one.airframe, pid._one.dt, n_starts * k,
-                                  pid._one.config)
+        ctrl = BatchPidController(pid.airframe, pid.dt, n_starts * k, pid.config)
         flat = seqs.reshape(n_starts * k, horizon, 4)
         alive = np.ones(n_starts * k, dtype=bool)
         steps = np.zeros(n_starts * k)
@@ -202,7 +203,7 @@ def search_recovery_model(model, pid, starts, targets, bounds, rng, iterations, 
 
     best = mean.copy()
     best_cost = cost(mean[:, None])[:, 0]
-    searching = best_cost >= 0.3
+    searching = np.ones(n_starts, dtype=bool)
     for _ in range(iterations):
         if not searching.any():
             break

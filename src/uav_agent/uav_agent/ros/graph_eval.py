@@ -71,11 +71,11 @@ def run_through_graph(policy, specs, task_config: TaskConfig = TaskConfig(), sce
         stepper.close()
     finally:
         executor.remove_node(node)
+        if proc is not None:
+            stop_graph(proc)
         executor.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        if proc is not None:
-            stop_graph(proc)
     return out
 
 

@@ -290,9 +290,9 @@ def _train(node: TrainerNode):
         for st in steppers:
             st.close()
         executor.remove_node(node)
-        executor.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
         if graph_proc is not None:
             stop_graph(graph_proc)
+        executor.shutdown(timeout_sec=0.0)   # before the node goes: no executor outlives it
 
 
 def main(args=None):
