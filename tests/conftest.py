@@ -163,29 +163,25 @@ def _no_process_left_behind(request):
         if not left or time.monotonic() > deadline:
             break
         time.sleep(0.2)
+    _kill_and_list(request.config, left, f'{request.node.nodeid} left')
+
+
+def _kill_and_list(config, left, who):
+    """SIGKILL the processes ``left`` ({pid: cmdline}) and list them for the run's summary."""
     for pid in left:
         try:
             os.kill(pid, signal.SIGKILL)
         except OSError:
             pass
     if left:
-        lines = [f'{request.node.nodeid} left {len(left)} process(es) running (killed):'] + [
-            f'  {pid}: {cmd[:200]}' for pid, cmd in sorted(left.items())]
-        request.config.stash[_LEFT_KEY].append('\n'.join(lines))
+        config.stash[_LEFT_KEY].append('\n'.join(
+            [f'{who} {len(left)} process(es) running (killed):']
+            + [f'  {pid}: {cmd[:200]}' for pid, cmd in sorted(left.items())]))
 
 
 def pytest_sessionfinish(session, exitstatus):
     """Sweep once more at the end: what a wider-scoped fixture's teardown left behind."""
-    left = _marked_processes()
-    for pid in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except OSError:
-            pass
-    if left:
-        session.config.stash[_LEFT_KEY].append('\n'.join(
-            [f'the end of the run: {len(left)} process(es) still running (killed):']
-            + [f'  {pid}: {cmd[:200]}' for pid, cmd in sorted(left.items())]))
+    _kill_and_list(session.config, _marked_processes(), 'the end of the run found')
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
