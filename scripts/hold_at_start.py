@@ -135,9 +135,7 @@ def _model_plans(world, task, specs, rng, args):
     from uav_sim.scene import load_scene
     states = [world.reset(seed=s.seed, start=start_state(s.start), target=s.target)
               for s in specs]
-    one = [BatchState.of(s) for s in states]
-    starts = BatchState(*(np.concatenate([getattr(b, f) for b in one]) for f in
-                          ('position', 'quaternion', 'velocity', 'rates')))
+    starts = BatchState.stack(states)
     targets = np.array([s.target for s in states])
     model = RigidModel(world.airframe, world.config.physics_hz, world.config.control_hz)
     pid = BatchPidController(world.airframe, world.dt, 1)

@@ -40,8 +40,7 @@ def test_a_plan_found_in_the_model_flies_the_same_in_pybullet():
         from uav_agent.loop import start_state
         states = [world.reset(seed=s.seed, start=start_state(s.start), target=s.target)
                   for s in specs]
-        starts = BatchState(*(np.concatenate([getattr(BatchState.of(s), f) for s in states])
-                              for f in ('position', 'quaternion', 'velocity', 'rates')))
+        starts = BatchState.stack(states)
         model = RigidModel(world.airframe)
         pid = BatchPidController(world.airframe, world.dt, 1)
         plans, costs = search_recovery_model(

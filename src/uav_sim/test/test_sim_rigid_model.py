@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles, tilt_cos
+from uav_common.convert import quat_to_matrix
+from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles
 from uav_sim.scene import load_scene
 from uav_sim.world import StartState, World, WorldConfig
 
@@ -32,12 +33,8 @@ def test_free_flight_matches_the_world_to_rounding(world):
         assert abs(abs(batch.quaternion[0] @ state.orientation) - 1.0) < 1e-12
         np.testing.assert_allclose(batch.rates[0], state.angular_velocity, atol=1e-9)
         np.testing.assert_allclose(batch.velocity[0],
-                                   _rot(state.orientation) @ state.linear_velocity, atol=1e-9)
-
-
-def _rot(q):
-    from uav_sim.rigid_model import rotation_matrices
-    return rotation_matrices(np.asarray(q, dtype=np.float64)[None])[0]
+                                   quat_to_matrix(state.orientation) @ state.linear_velocity,
+                                   atol=1e-9)
 
 
 def test_a_batch_steps_each_vehicle_as_it_would_step_alone(world):
@@ -58,7 +55,6 @@ def test_a_batch_steps_each_vehicle_as_it_would_step_alone(world):
     high = model.step(BatchState.of(state), np.array([[150.0] * 4]))
     capped = model.step(BatchState.of(state), np.array([[100.0] * 4]))
     np.testing.assert_array_equal(high.position, capped.position)
-    assert tilt_cos(np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]])).tolist() == [1, -1]
 
 
 def test_static_obstacles_are_the_scenes_bodies_grown_by_the_clearance():

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uav_common.convert import quat_to_matrix
 from uav_sim.airframe import GRAVITY, PWM_MAX, PWM_MIN
 
 
@@ -38,16 +39,17 @@ class BatchState:
         """N copies of one ``StepState`` (its linear velocity is in base_link: turned to world)."""
         def rep(a):
             return np.repeat(np.asarray(a, dtype=np.float64)[None], n, axis=0)
-        quaternion = rep(step_state.orientation)
-        velocity = rotation_matrices(quaternion[:1])[0] @ np.asarray(step_state.linear_velocity,
-                                                                     dtype=np.float64)
-        return cls(rep(step_state.position), quaternion, rep(velocity),
+        velocity = quat_to_matrix(step_state.orientation) @ np.asarray(
+            step_state.linear_velocity, dtype=np.float64)
+        return cls(rep(step_state.position), rep(step_state.orientation), rep(velocity),
                    rep(step_state.angular_velocity))
 
-    def copy(self):
-        """Return an independent copy."""
-        return BatchState(self.position.copy(), self.quaternion.copy(), self.velocity.copy(),
-                          self.rates.copy())
+    @classmethod
+    def stack(cls, step_states):
+        """One vehicle per ``StepState`` of ``step_states``, in order."""
+        ones = [cls.of(s) for s in step_states]
+        return cls(*(np.concatenate([getattr(o, f) for o in ones])
+                     for f in ('position', 'quaternion', 'velocity', 'rates')))
 
     def take(self, index):
         """Return the vehicles at ``index`` (an integer array or a boolean mask) as a new state."""
@@ -64,12 +66,6 @@ def rotation_matrices(quaternion):
         np.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)], axis=-1),
         np.stack([2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)], axis=-1),
         np.stack([2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], axis=-1)], axis=1)
-
-
-def tilt_cos(quaternion):
-    """Cosine of the angle between body +z and world +z, (N,) (1 = level, < 0 = inverted)."""
-    x, y = quaternion[:, 0], quaternion[:, 1]
-    return 1.0 - 2.0 * (x * x + y * y)
 
 
 class RigidModel:
@@ -137,7 +133,7 @@ class StaticObstacles:
     """
 
     def __init__(self, scene, clearance):
-        from uav_common.convert import quat_to_matrix, rpy_to_quat
+        from uav_common.convert import rpy_to_quat
         self.clearance = float(clearance)
         self.floor = 0.0
         self._shapes = []
