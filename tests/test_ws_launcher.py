@@ -383,6 +383,54 @@ def test_shutdown_escalates_sigint_to_sigterm_then_sigkill_per_node(tmp_path):
     assert codes == [-signal.SIGTERM, -signal.SIGKILL] and took < 5.0
 
 
+# The launcher's supervision loop with one live node (a sleep); request_stop is called at the
+# k-th line the main thread runs once the loop is up, as a SIGTERM handler may run there (a
+# handler runs in the main thread between two bytecodes, wherever it is). A stop request that
+# takes a lock the loop may hold (threading.Event.set inside Event.wait) never returns there.
+_STOP_AT_EVERY_LINE = r"""
+import faulthandler, io, subprocess, sys, threading
+from uav_common.launch_config import LaunchSpec, NodeSpec
+from uav_common.launcher import _Proc, Launcher
+for k in range(1, int(sys.argv[1]) + 1):
+    faulthandler.dump_traceback_later(10, exit=True)   # a hang: the stacks, exit 1
+    spec = NodeSpec(name='n', package='p', executable='e', namespace='/')
+    launcher = Launcher(LaunchSpec(source='t', nodes=(spec,)), out=io.StringIO())
+    lines = [0]
+
+    def tracer(frame, event, arg):
+        if event == 'line':
+            lines[0] += 1
+            if lines[0] == k:
+                launcher.request_stop('SIGTERM')
+        return tracer
+
+    def start():
+        popen = subprocess.Popen(['sleep', '60'], stdout=subprocess.PIPE,
+                                 start_new_session=True)
+        proc = _Proc(spec, popen)
+        proc.reader = threading.Thread(target=launcher._pump, args=(proc,), daemon=True)
+        proc.reader.start()
+        launcher._procs.append(proc)
+        sys._getframe(1).f_trace = tracer     # run()'s own lines, then every call's
+        sys.settrace(tracer)      # (the main thread only)
+    launcher.start = start
+    launcher.run()
+    sys.settrace(None)
+    assert launcher._procs[0].popen.returncode is not None
+print('stopped at every line', flush=True)
+"""
+
+
+def test_a_stop_request_at_any_line_of_the_main_loop_stops_the_graph():
+    """A SIGTERM (a trainer's kill -9 through PR_SET_PDEATHSIG) or SIGINT (stop_graph) handler
+    may run at any line of the launcher's main thread; the graph stops wherever it lands."""
+    import subprocess
+    res = subprocess.run([sys.executable, '-c', _STOP_AT_EVERY_LINE, '60'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and 'stopped at every line' in res.stdout, \
+        res.stdout[-2000:] + res.stderr[-4000:]
+
+
 @pytest.mark.ros
 def test_ros2_run_stand_in_resolves_through_the_ament_index():
     import subprocess

@@ -77,7 +77,12 @@ class Launcher:
         self._out = out or sys.stdout
         self._lock = threading.Lock()
         self._procs = []
-        self._stop = threading.Event()
+        # a plain flag, not a threading.Event: the SIGINT/SIGTERM handlers set it, and a handler
+        # runs in the main thread between two of its bytecodes, maybe while the main loop holds
+        # the Event's (non-reentrant) lock inside Event.wait: Event.set() there never returned,
+        # and a launcher whose trainer was kill -9ed (SIGTERM by PR_SET_PDEATHSIG) kept its
+        # sim and recorder running for good
+        self._stopping = False
         self._stop_reason = None
 
     def _print(self, line):
@@ -92,10 +97,10 @@ class Launcher:
         proc.popen.stdout.close()
 
     def request_stop(self, reason='signal'):
-        """Ask the launcher to shut the graph down (thread- and signal-safe)."""
+        """Ask the launcher to shut the graph down (thread- and signal-safe: it takes no lock)."""
         if self._stop_reason is None:
             self._stop_reason = reason
-        self._stop.set()
+        self._stopping = True
 
     def start(self):
         """Resolve every executable first (fail before starting anything), then start all."""
@@ -166,7 +171,7 @@ class Launcher:
         self.start()
         code = 0
         reported = set()
-        while not self._stop.is_set():
+        while not self._stopping:
             for proc in self._procs:
                 rc = proc.popen.poll()
                 if rc is None or proc.spec.name in reported:
@@ -185,7 +190,7 @@ class Launcher:
                                 'graph goes on)')
             if len(reported) == len(self._procs):
                 self.request_stop('every node exited')
-            self._stop.wait(0.05)
+            time.sleep(0.05)         # a handler sets the flag; it is seen within 50 ms
         self.shutdown()
         self._print(f'[launch] all nodes exited ({self._stop_reason})')
         return code
