@@ -4,6 +4,10 @@
     python scripts/package_policy.py runs/sc0-main-s1 --name sc0 \\
         --command "make train RUN=sc0-main-s1"
 
+``--apg``: ``<run>`` is an output directory of ``scripts/train_apg.py``; its best actor
+(critics inside, from the file it started from) is packaged, and the card compares it with the
+actor it started from and the PID on the same episodes.
+
 Copies ``<run>/actor.pt`` (the last actor) to ``src/uav_agent/uav_agent/data/policies/<name>.pt``
 (``--out-dir DIR``: to DIR instead)
 (re-saved with the run, command and date in its metadata), scores it on the evaluation protocol
@@ -36,11 +40,16 @@ def main():
                         help='where the .pt and the card go (default: the packaged policies)')
     parser.add_argument('--episodes', type=int, default=100,
                         help='stage runs (SC1-SC3): seeded draws scored (default 100)')
+    parser.add_argument('--apg', action='store_true',
+                        help='run_dir is an output of scripts/train_apg.py (its best actor, '
+                             'critics inside), not a trainer run')
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error('--episodes must be >= 1')
     run = Path(args.run_dir)
     actor, cfg, pwm, meta = checkpoint.load_actor(run / 'actor.pt')
+    if args.apg:
+        return _apg_card(args, run, cfg, meta)
     if cfg.scenario == 'SC0' and args.episodes != 100:     # before anything is written
         sys.exit('--episodes: SC0 cards score the 216 corners and 100 fresh starts')
     date = datetime.date.today().isoformat()
@@ -233,6 +242,71 @@ def _stage_card(args, run, out, cfg, meta, date):
         lines += ['', f"The trainer's own final test of this actor (`final_eval.json`, {same}"
                       f"): success {last.get('success')}/{last.get('episodes')}, SPL "
                       f"{last.get('spl', float('nan')):.3f}."]
+    lines += ['', 'Full config (JSON):', '', '```json',
+              json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
+    (out.parent / f'{args.name}.md').write_text('\n'.join(lines))
+    print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
+    return 0
+
+
+def _apg_card(args, run, cfg, meta):
+    """Package a train_apg.py output: its best actor, scored beside its start and the PID."""
+    from uav_agent import checkpoint
+    from uav_agent.config import to_dict
+    if cfg.scenario == 'SC0':
+        sys.exit('--apg: a stage actor is expected (train_apg.py flies SC1 or SC3)')
+    apg = meta.get('apg') or {}
+    if 'args' not in apg:
+        sys.exit(f'{run}/actor.pt: not written by train_apg.py (no apg metadata)')
+    date = datetime.date.today().isoformat()
+    out_dir = Path(args.out_dir) if args.out_dir else checkpoint.POLICY_DIR
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f'{args.name}.pt'
+    actor, _, _, _ = checkpoint.load_actor(run / 'actor.pt')
+    checkpoint.replace_actor(run / 'actor.pt', out, actor, meta=dict(
+        meta, packaged_as=args.name, command=args.command, date=date))
+    a = apg['args']
+    summary = json.loads((run / 'summary.json').read_text())
+    scores = stage_scores(out, cfg.scenario, args.episodes)
+    start = stage_scores(a['policy'], cfg.scenario, args.episodes, with_pid=False)['actor']
+    rows = [
+        ('command', f'`{args.command}`'), ('date', date),
+        ('started from', f'`{a["policy"]}` (its config, PWM map, critics and temperature are '
+                         'kept; only the actor\'s weights changed)'),
+        ('method', 'analytic policy gradients through the rigid model of the airframe '
+                   '(`uav_agent.apg`, `scripts/train_apg.py`): the deterministic actor flown '
+                   f'{a["horizon"]} steps from batches of {a["batch"]} training-distribution '
+                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}.., half of each batch '
+                   'within 1 m of the flight limit), loss minus the stage reward with a '
+                   f'barrier ({a["margin"]} m) for the terminal penalty, anchored (w = '
+                   f'{a["anchor"]}) to the start on its own successful flights; Adam lr '
+                   f'{a["lr"]}'),
+        ('selection', f'iteration {apg["iteration"]} of {a["iterations"]}: the most '
+                      f'successes on {a["val"]} other draws (seeds {a["val_seed"]}..) flown '
+                      f'in PyBullet every {a["check_every"]} iterations '
+                      f'({summary["best_successes"]}/{a["val"]}; the start '
+                      f'{summary["checks"][0]["successes"]})'),
+        ('critics', 'the start\'s (not trained here): the next stage can start from them'),
+        ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
+    lines = [f'# Packaged policy `{args.name}`: {cfg.scenario}, `{a["policy"]}` fine-tuned '
+             'through the rigid model', '', 'Fly it:', '',
+             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {cfg.scenario} '
+             f'--episodes {args.episodes} --out report', '', '| field | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in rows]
+    lines += ['', f'Scores on {args.episodes} seeded {cfg.scenario} episodes (world draws '
+                  f'seeded 7..{6 + args.episodes}, never used in training or selection; '
+                  'in-process, deterministic; success = survived and final error <= 0.3 m):',
+              '', '| policy | success | survival | collisions | SPL | path efficiency | mean '
+              'distance | ends |', '|---|---|---|---|---|---|---|---|']
+    for label, r in ((f'`{args.name}`', scores['actor']),
+                     (f'its start `{a["policy"]}`', start), ('PID baseline', scores['pid'])):
+        lines.append(f"| {label} | {100 * r['success_rate']:.0f} % | "
+                     f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
+                     f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
+                     f"{r['mean_distance']:.3f} m | {r['ends']} |")
+    if args.episodes >= 10:
+        lines += ['', f"First 10 of these episodes (seeds 7..16): "
+                      f"{scores['actor']['first10_success']}/10 successes."]
     lines += ['', 'Full config (JSON):', '', '```json',
               json.dumps(to_dict(cfg), indent=1, sort_keys=True), '```', '']
     (out.parent / f'{args.name}.md').write_text('\n'.join(lines))

@@ -339,3 +339,50 @@ def test_hold_at_start_model_search_plans_in_the_rigid_model_and_flies_in_pybull
                           '--search', '3', '--samples', '5'], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and '--samples >= 12 (got 3, 12, 100.0, 5)' in bad.stderr
+
+
+def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path):
+    """scripts/train_apg.py (README, SC1): two iterations on a small pool; it prints the
+    start's check and each check, writes each checked actor (critics kept from the start's
+    file), the best as actor.pt, curve.csv/png and summary.json; the weights moved."""
+    import json
+
+    import torch
+
+    from uav_agent import checkpoint
+    out = tmp_path / 'apg'
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--policy',
+                          'sc1', '--out', str(out), '--iterations', '2', '--batch', '8',
+                          '--horizon', '5', '--draws', '20', '--anchor-draws', '2', '--val',
+                          '2', '--check-every', '1', '--log-every', '1'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    text = res.stdout
+    assert re.search(r'start pool: 20 draws \(seeds 300000\.\.\), \d+ within 1 m', text), text
+    assert re.search(r'check 0 \(the start, sc1\): \d/2 successes', text), text
+    assert re.search(r'it 2/2 [0-9.]+ it/s  loss [-0-9.]+  model failures \d/8', text), text
+    assert 'check 2:' in text and 'best: iteration' in text
+    for name in ('actor_1.pt', 'actor_2.pt', 'actor.pt', 'curve.csv', 'curve.png'):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / 'summary.json').read_text())
+    assert [c['iteration'] for c in summary['checks']] == [0, 1, 2]
+    tuned, _, _, meta = checkpoint.load_actor(out / 'actor_2.pt')
+    start, _, _, _ = checkpoint.load_actor('sc1')
+    assert meta['apg']['iteration'] == 2
+    assert not torch.equal(tuned.mu.weight, start.mu.weight)
+    assert {'q', 'q_target'} <= set(checkpoint.load_start(out / 'actor_2.pt')[1])
+    # --focus risk mines the starts at risk; --boost flies and stores the boosted map
+    boosted = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
+                              '--policy', 'sc1', '--out', str(tmp_path / 'b'), '--iterations',
+                              '1', '--batch', '8', '--horizon', '5', '--draws', '20',
+                              '--anchor-draws', '2', '--val', '2', '--focus', 'risk',
+                              '--mine-every', '1', '--boost', '0.9'],
+                             capture_output=True, text=True, timeout=300)
+    assert boosted.returncode == 0, boosted.stderr[-3000:]
+    assert re.search(r'it 1: \d+ of 20 starts at risk in the model', boosted.stdout)
+    from uav_agent.evaluation import protocol
+    assert protocol.ActorPolicy(tmp_path / 'b' / 'actor.pt').pwm_map.pwm_range == (0.0, 100.0)
+    assert protocol.ActorPolicy('sc1').pwm_map.pwm_range == (0.0, 60.0)
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
+                          str(out), '--lr', '0'], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and '--lr > 0' in bad.stderr, bad.stderr

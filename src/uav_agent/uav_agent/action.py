@@ -171,6 +171,24 @@ class PwmMap:
         np.clip(out, PWM_MIN, PWM_MAX, out=out)
         return out
 
+    def to_pwm_torch(self, action):
+        """:meth:`to_pwm` for a torch tensor (..., 4), differentiable (uav_agent.apg).
+
+        The same map and clip as :meth:`to_pwm`; the gradient is the map's slope (0 where the
+        clip bites).
+        """
+        import torch
+        a = action
+        if self._cubic is not None:
+            c1, c2, c3 = (float(c) for c in self._cubic)
+            out = self.mid + a * (c1 + a * (c2 + a * c3))
+        else:
+            out = self.mid + a * torch.where(a < 0.0, self._neg, self._pos)
+        if self._boost is not None:
+            k, at_k, slope = (float(c) for c in self._boost)
+            out = torch.where(a > k, at_k + (a - k) * slope, out)
+        return out.clamp(PWM_MIN, PWM_MAX)
+
     def to_action(self, pwm):
         """PWM [%] -> action units (inverse of the map; float32, same shape).
 

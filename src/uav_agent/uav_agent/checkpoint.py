@@ -7,6 +7,7 @@ arbitrary code. Writes are atomic (temporary file + ``os.replace``) so a kill -9
 the previous checkpoint intact. Loading checks the format name, the format version and the
 observation layout id, and raises :class:`CheckpointError` naming the file and the mismatch.
 """
+import copy
 import json
 import os
 from pathlib import Path
@@ -121,6 +122,24 @@ def save_actor(path, actor: Actor, config: AgentConfig, pwm_params, meta=None, s
             critics['q_target'] = sac.q_target.state_dict()
         data['critics'] = critics
         data['log_alpha'] = sac.log_alpha.detach().clone()
+    return _atomic_save(data, path)
+
+
+def replace_actor(source, path, actor: Actor, meta=None, config: AgentConfig = None):
+    """Write ``source`` (an actor checkpoint) to ``path`` with ``actor``'s weights and ``meta``.
+
+    Config, PWM map, layout, critics and temperature stay the source's: a fine-tuned actor
+    (``scripts/train_apg.py``) that a later stage can start from as it would from the source.
+    ``config``: store this AgentConfig instead (e.g. a boosted ``pwm_map``); its observation
+    layout must be the source's.
+    """
+    data, old = _load(source, ACTOR_FORMAT)
+    data = dict(data, actor=copy.deepcopy(actor.state_dict()), meta=json.dumps(meta or {}))
+    if config is not None:
+        if layout_id(config.observation) != layout_id(old.observation):
+            raise CheckpointError(f'{source}: a replaced config must keep the observation '
+                                  'layout')
+        data['config'] = to_json(config)
     return _atomic_save(data, path)
 
 

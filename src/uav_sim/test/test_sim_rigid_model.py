@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 from uav_common.convert import quat_to_matrix
-from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles
+from uav_sim.rigid_model import (BatchState, RigidModel, rotation_matrices, StaticObstacles,
+                                 StaticRangers)
+from uav_sim.sensors import RangerArray
 from uav_sim.scene import load_scene
 from uav_sim.world import StartState, World, WorldConfig
 
@@ -69,3 +71,33 @@ def test_static_obstacles_are_the_scenes_bodies_grown_by_the_clearance():
                        [-3.5, -2.625, 3.8],     # above the 3.5 m rod's top by 0.3: clear
                        [1.0, 1.0, 1.5]])
     assert obstacles.hits(points).tolist() == [True, False, True, False, False, False]
+
+
+@pytest.mark.parametrize('scenario', ['SC1', 'SC2'])
+def test_static_rangers_read_what_the_world_reads(scenario):
+    """400 random poses over the arena (inside bodies and under the floor included): the
+    analytic rays give PyBullet's readings; the few that differ are grazing rays (PyBullet hits
+    a thin rod ~1 mm outside its radius), under 1 % of them and never a reading off by
+    more than 5 mm where both see the same surface."""
+    import pybullet as pb
+    with World(WorldConfig(scenario=scenario, rangers=True)) as world:
+        af, cfg = world.airframe, world.config
+        rays = RangerArray(pb, world.client_id, af.hull_half_extents, cfg.ray_count,
+                           cfg.ranger_fov, cfg.ranger_max_range)
+        rng = np.random.default_rng(0)
+        position = rng.uniform([-3.5, -2.6, 0.05], [6.3, 7.3, 3.4], size=(400, 3))
+        quat = rng.normal(size=(400, 4))
+        rot = rotation_matrices(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+        mine = StaticRangers(world.scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
+                             cfg.ranger_max_range).read(position, rot)
+        theirs = np.array([rays.read(position[i], rot[i]) for i in range(400)])
+        batch = rays.read_batch(position, rot)
+    assert mine.shape == (400, 10) and np.isfinite(theirs).mean() > 0.2
+    both = np.isfinite(mine) & np.isfinite(theirs)
+    close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
+    agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
+    assert agree.mean() > 0.99, agree.mean()
+    # the world's own rays cast for many poses at once (8,192 per call): its single reads
+    np.testing.assert_array_equal(np.isfinite(batch), np.isfinite(theirs))
+    np.testing.assert_allclose(batch[np.isfinite(batch)], theirs[np.isfinite(theirs)],
+                               atol=5e-4)  # ray origins rounded otherwise

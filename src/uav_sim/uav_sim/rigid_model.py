@@ -161,3 +161,110 @@ class StaticObstacles:
             else:                                      # sphere
                 out |= np.linalg.norm(local, axis=1) <= size[0] + c
         return out
+
+
+class StaticRangers:
+    """The rangers' rays cast against a scene's static bodies analytically, for N poses at once.
+
+    The same rays as :class:`uav_sim.sensors.RangerArray` (each ranger's cone, its nearest hit
+    or +inf) against the floor planes, boxes, cylinders and spheres of ``scene`` (people are
+    not static and not seen), in numpy instead of PyBullet's ``rayTestBatch`` (which costs
+    ~0.2 ms per vehicle): a planner's readings of states that the world never visits. A ray
+    that starts inside a body does not see it (as PyBullet's); rays that graze a surface
+    within ~1 mm may differ from PyBullet's, whose thin rods are hit ~1 mm outside
+    their radius.
+    """
+
+    def __init__(self, scene, hull_half_extents, ray_count, fov, max_range):
+        from uav_common.convert import rpy_to_quat
+        from uav_sim.sensors import cone_directions, ranger_axes, ranger_origins, RANGER_COUNT
+        self.max_range = float(max_range)
+        self.ray_count = int(ray_count)
+        self._count = RANGER_COUNT
+        self._origins = np.repeat(ranger_origins(hull_half_extents), ray_count, axis=0)
+        self._rays = np.vstack([cone_directions(a, ray_count, fov)
+                                for a in ranger_axes()]) * self.max_range       # (R, 3)
+        self._planes = [b.position[2] + b.size[2] for b in scene.bodies if b.shape == 'plane']
+        reach = self.max_range + float(np.linalg.norm(self._origins, axis=1).max())
+        self._shapes = []
+        for b in scene.bodies:
+            if b.shape == 'plane':
+                continue
+            size = np.asarray(b.size, dtype=np.float64)
+            bound = {'box': np.linalg.norm(size), 'cylinder': np.hypot(size[0], size[1] / 2),
+                     'sphere': size[0]}[b.shape]
+            self._shapes.append((b.shape, np.asarray(b.position, dtype=np.float64),
+                                 np.asarray(quat_to_matrix(rpy_to_quat(b.rpy)),
+                                            dtype=np.float64), size, bound + reach))
+
+    def read(self, position, rotation):
+        """Return the ranges (N, 10) float32 [m] (+inf: nothing within range) of N poses.
+
+        ``position`` (N, 3) [m, world], ``rotation`` (N, 3, 3) body -> world.
+        """
+        position = np.asarray(position, dtype=np.float64)
+        start = np.einsum('nij,rj->nri', rotation, self._origins) + position[:, None]
+        ray = np.einsum('nij,rj->nri', rotation, self._rays)                    # (N, R, 3)
+        best = np.full(start.shape[:2], np.inf)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            for top in self._planes:
+                t = (top - start[..., 2]) / ray[..., 2]
+                best = np.where((ray[..., 2] < 0) & (t >= 0) & (t <= 1), np.minimum(best, t),
+                                best)
+            for shape, centre, rot, size, reach in self._shapes:
+                near = np.flatnonzero(np.linalg.norm(position - centre, axis=1) <= reach)
+                if not len(near):
+                    continue
+                s = (start[near] - centre) @ rot                               # body frame
+                d = ray[near] @ rot
+                if shape == 'box':
+                    t = _slab(s, d, size)
+                elif shape == 'cylinder':
+                    t = _cylinder(s, d, size[0], size[1] / 2)
+                else:
+                    t = _sphere(s, d, size[0])
+                best[near] = np.minimum(best[near], t)
+        nearest = best.reshape(len(position), self._count, self.ray_count).min(axis=2)
+        return (nearest * self.max_range).astype(np.float32)
+
+
+def _slab(s, d, half):
+    """Entry fraction in [0, 1] of rays s + t d into a centred box (inf: none)."""
+    inv = 1.0 / d
+    t1, t2 = (-half - s) * inv, (half - s) * inv
+    lo = np.nanmax(np.minimum(t1, t2), axis=-1)
+    hi = np.nanmin(np.maximum(t1, t2), axis=-1)
+    # a ray parallel to a slab and outside it: (±half - s) / 0 gives +-inf of one sign
+    parallel_out = ((d == 0) & (np.abs(s) > half)).any(axis=-1)
+    hit = (lo <= hi) & (lo >= 0) & (lo <= 1) & ~parallel_out     # from inside: no hit
+    return np.where(hit, lo, np.inf)
+
+
+def _cylinder(s, d, radius, half_len):
+    """Entry fraction of rays into a capped cylinder along local z (inf: none)."""
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = 2 * (s[..., 0] * d[..., 0] + s[..., 1] * d[..., 1])
+    c = s[..., 0] ** 2 + s[..., 1] ** 2 - radius ** 2
+    disc = b * b - 4 * a * c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t_side = (-b - root) / (2 * a)
+    z = s[..., 2] + t_side * d[..., 2]
+    side = np.where((disc >= 0) & (a > 0) & (t_side >= 0) & (t_side <= 1)
+                    & (np.abs(z) <= half_len), t_side, np.inf)
+    out = side
+    for cap in (half_len, -half_len):
+        t = (cap - s[..., 2]) / d[..., 2]
+        x, y = s[..., 0] + t * d[..., 0], s[..., 1] + t * d[..., 1]
+        out = np.minimum(out, np.where((t >= 0) & (t <= 1) & (x * x + y * y <= radius ** 2),
+                                       t, np.inf))
+    return out
+
+
+def _sphere(s, d, radius):
+    """Entry fraction of rays into a centred sphere (inf: none)."""
+    a = (d * d).sum(-1)
+    b = 2 * (s * d).sum(-1)
+    c = (s * s).sum(-1) - radius ** 2
+    disc = b * b - 4 * a * c
+    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2 * a)
+    return np.where((disc >= 0) & (t >= 0) & (t <= 1), t, np.inf)

@@ -1,0 +1,292 @@
+#!/usr/bin/env python3
+"""Fine-tune a stage actor's first second by analytic policy gradients through the rigid model.
+
+From ``--draws`` training-distribution starts of the scenario (world draws seeded from
+``--seed``, disjoint from the test's 7..106 and the checks' 1000..), each iteration flies a batch
+of ``--batch`` of them ``--horizon`` steps through ``uav_agent.apg.TorchRigidModel`` with the
+actor in the loop (rangers cast analytically against the scene, ``uav_sim.rigid_model.
+StaticRangers``) and takes one Adam step on minus the discounted stage reward with a barrier in
+place of the terminal penalty (``--reward-weight`` x the reward: 0 = survival alone), plus
+``--anchor`` x the squared distance to the start actor's actions on states of its own
+successful PyBullet flights (``--anchor-draws`` of them). A share ``--edge-fraction`` of each
+batch comes from a focus set: the starts within 1 m of the flight limit (``--focus edge``)
+or, ``--focus risk``, those whose model rollout under the current actor comes within
+``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations). Every
+``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
+in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
+successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
+A progress line per ``--log-every`` iterations (iterations/s, loss, the batch's model-side
+failures, the anchor term, ETA); ``OUT/curve.csv`` and ``OUT/curve.png`` the checks.
+
+Usage: ``source env.sh && python scripts/train_apg.py --policy sc1 --out runs/apg/NAME
+[--iterations 600] [--batch 128] [--horizon 30] [--lr 1e-4] [--anchor 10] [--focus risk]``.
+"""
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--policy', default='sc1', help='packaged name or actor checkpoint')
+    parser.add_argument('--scenario', default='SC1', choices=('SC1', 'SC3'),
+                        help='SC3: its static bodies only (no people in the model); SC2 reads '
+                             'camera codes, which the model has no images for')
+    parser.add_argument('--out', required=True, help='output directory')
+    parser.add_argument('--iterations', type=int, default=600)
+    parser.add_argument('--batch', type=int, default=128)
+    parser.add_argument('--horizon', type=int, default=30)
+    parser.add_argument('--lr', type=float, default=1e-4)
+    parser.add_argument('--anchor', type=float, default=10.0)
+    parser.add_argument('--margin', type=float, default=0.2, help='barrier margin [m]')
+    parser.add_argument('--reward-weight', type=float, default=1.0,
+                        help='weight of the stage reward in the loss (0: the barrier alone)')
+    parser.add_argument('--draws', type=int, default=2000)
+    parser.add_argument('--seed', type=int, default=300000)
+    parser.add_argument('--anchor-draws', type=int, default=200)
+    parser.add_argument('--val', type=int, default=200)
+    parser.add_argument('--val-seed', type=int, default=900000)
+    parser.add_argument('--check-every', type=int, default=100)
+    parser.add_argument('--log-every', type=int, default=10)
+    parser.add_argument('--edge-fraction', type=float, default=0.5,
+                        help='share of each batch drawn from the focus set (the rest from all '
+                             'starts)')
+    parser.add_argument('--focus', choices=('edge', 'risk'), default='edge',
+                        help='edge: the starts within 1 m of the flight limit; risk: those '
+                             'whose model rollout under the current actor comes within '
+                             '--risk-clearance of an end, recomputed every --mine-every '
+                             'iterations')
+    parser.add_argument('--risk-clearance', type=float, default=0.3)
+    parser.add_argument('--mine-every', type=int, default=50)
+    parser.add_argument('--boost', type=float, default=0.0, metavar='K',
+                        help='fly and store the actor with its PWM map boosted above a = K to '
+                             'PWM 100 (pwm_map.boost_from; 0 = the start\'s map)')
+    args = parser.parse_args(argv)
+    if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
+           args.log_every, args.mine_every) < 1 or args.lr <= 0 or args.anchor < 0 \
+            or not 0 <= args.edge_fraction <= 1 or args.reward_weight < 0 \
+            or not 0 <= args.boost < 1:
+        parser.error('counts must be >= 1, --lr > 0, --anchor >= 0, --reward-weight >= 0, '
+                     '--edge-fraction in [0, 1], --boost in [0, 1)')
+
+    import torch
+
+    from uav_agent.apg import (anchor_loss, ApgConfig, rollout_loss, Starts, TorchObservation,
+                               TorchObstacles, TorchRigidModel)
+    from uav_agent.checkpoint import load_actor, replace_actor
+    from uav_agent.evaluation import protocol
+    from uav_agent.evaluation.metrics import evaluate_episodes
+    from uav_agent.loop import start_state
+    from uav_sim.rigid_model import StaticRangers
+    from uav_sim.world import World, WorldConfig
+
+    torch.manual_seed(0)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start_policy = protocol.ActorPolicy(args.policy)
+    source = start_policy.path
+    _, config, pwm_params, meta = load_actor(source)
+    if args.boost:
+        # the start with the boosted map: what every check, the anchor and the result fly
+        config = dataclasses.replace(config, pwm_map=dataclasses.replace(
+            config.pwm_map, boost_from=args.boost, boost_pwm=100.0))
+        source = replace_actor(source, out / 'start.pt', start_policy.actor, meta=meta,
+                               config=config)
+        start_policy = protocol.ActorPolicy(source)
+    pwm_map = start_policy.pwm_map
+    task = dataclasses.replace(config.task, terminate_outside_arena=True)
+    world = World(WorldConfig(scenario=args.scenario, rangers=True))
+    af, wc = world.airframe, world.config
+    bounds = world.arena
+    hull = float(np.linalg.norm(af.hull_half_extents))
+    rangers = StaticRangers(world.scene, af.hull_half_extents, wc.ray_count, wc.ranger_fov,
+                            wc.ranger_max_range)
+    obstacles = TorchObstacles(world.scene, hull)
+    model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
+    observe = TorchObservation(config.observation)
+    apg = ApgConfig(horizon=args.horizon, barrier_margin=args.margin,
+                    anchor_weight=args.anchor, gamma=config.sac.gamma,
+                    reward_weight=args.reward_weight)
+
+    def flown(policy, first_seed, count):
+        specs = protocol.build_protocol(protocol.ProtocolConfig(
+            scenario=args.scenario, sampled=count, seed=first_seed))
+        return protocol.run_in_process(policy, specs, world, task)
+
+    began = time.monotonic()
+    # the start pool: each draw's first state, as the trainer's episodes begin
+    specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=args.scenario,
+                                                            sampled=args.draws, seed=args.seed))
+    states = [world.reset(seed=s.seed, start=start_state(s.start), target=s.target)
+              for s in specs]
+    from uav_common.convert import quat_to_matrix
+    pool = Starts(
+        torch.tensor(np.array([s.position for s in states]), dtype=torch.float32),
+        torch.tensor(np.array([s.orientation for s in states]), dtype=torch.float32),
+        torch.tensor(np.array([quat_to_matrix(s.orientation) @ s.linear_velocity
+                               for s in states]), dtype=torch.float32),
+        torch.tensor(np.array([s.angular_velocity for s in states]), dtype=torch.float32),
+        torch.tensor(np.array([s.target for s in states]), dtype=torch.float32),
+        torch.tensor(np.array([pwm_map.to_action(s.last_command) for s in states])),
+        torch.tensor(np.array([s.ranges for s in states]), dtype=torch.float32))
+    lo = np.array([bounds.xmin, bounds.ymin])
+    hi = np.array([bounds.xmax, bounds.ymax])
+    xy = pool.position.numpy()[:, :2]
+    edge = np.flatnonzero(np.minimum(xy - lo, hi - xy).min(axis=1) <= 1.0)
+    print(f'start pool: {args.draws} draws (seeds {args.seed}..), {len(edge)} within 1 m of '
+          f'the flight limit; {time.monotonic() - began:.0f} s', flush=True)
+
+    # anchor states: the start actor's own successful flights
+    recorder = _Recording(start_policy)
+    trajs = flown(recorder, args.seed + args.draws, args.anchor_draws)
+    keep = [ep for ep, t in zip(recorder.rows, trajs) if t.end_reason == 'time_limit']
+    anchor_obs = torch.tensor(np.concatenate(keep), dtype=torch.float32)
+    start_actor = start_policy.actor
+    with torch.no_grad():
+        anchor_act = start_actor(anchor_obs)
+    print(f'anchor: {len(anchor_obs)} states of {len(keep)} successful flights of '
+          f'{args.anchor_draws}; {time.monotonic() - began:.0f} s', flush=True)
+
+    def check(actor, it):
+        policy = protocol.ActorPolicy(source)
+        policy.actor = actor
+        per, _ = evaluate_episodes(flown(policy, args.val_seed, args.val))
+        success = sum(p['success'] for p in per)
+        spl = float(np.mean([p['spl'] for p in per]))
+        return int(success), spl
+
+    actor = copy.deepcopy(start_actor)
+    actor.train()
+    for p in start_actor.parameters():
+        p.requires_grad_(False)
+    succ0, spl0 = check(start_actor, 0)
+    print(f'check 0 (the start, {args.policy}): {succ0}/{args.val} successes, SPL {spl0:.3f}; '
+          f'{time.monotonic() - began:.0f} s', flush=True)
+    rows = [dict(iteration=0, successes=succ0, spl=spl0)]
+    best = (succ0, spl0, 0)
+    opt = torch.optim.Adam(actor.parameters(), lr=args.lr)
+    gen = torch.Generator().manual_seed(1)
+    edge_t = torch.as_tensor(edge)
+
+    def at_risk(policy_actor):
+        """Starts whose model rollout comes within --risk-clearance of an end."""
+        near = []
+        with torch.no_grad():
+            for lo_ in range(0, args.draws, 500):
+                idx_ = torch.arange(lo_, min(lo_ + 500, args.draws))
+                _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
+                                             bounds, pool.take(idx_), apg, rangers=rays,
+                                             obstacles=obstacles)
+                near.append(idx_[closest < args.risk_clearance])
+        return torch.cat(near)
+
+    def rays(p, rot):
+        return rangers.read(p, rot)
+
+    t_train = time.monotonic()
+    focus = edge_t
+    for it in range(1, args.iterations + 1):
+        if args.focus == 'risk' and (it - 1) % args.mine_every == 0:
+            actor.eval()
+            focus = at_risk(actor)
+            actor.train()
+            print(f'it {it}: {len(focus)} of {args.draws} starts at risk in the model', flush=True)
+        n_focus = int(round(args.batch * args.edge_fraction)) if len(focus) else 0
+        idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
+                         torch.randint(args.draws, (args.batch - n_focus,), generator=gen)])
+        loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
+                                      pool.take(idx), apg, rangers=rays, obstacles=obstacles)
+        j = torch.randint(len(anchor_obs), (256,), generator=gen)
+        anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
+        total = loss + apg.anchor_weight * anc
+        opt.zero_grad()
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)
+        opt.step()
+        if it % args.log_every == 0:
+            rate = it / (time.monotonic() - t_train)
+            print(f'it {it}/{args.iterations} {rate:.2f} it/s  loss {loss.item():.3f}  model '
+                  f'failures {int(ended.sum())}/{args.batch}  anchor {anc.item():.4f}  ETA '
+                  f'{(args.iterations - it) / rate / 60:.1f} min', flush=True)
+        if it % args.check_every == 0 or it == args.iterations:
+            actor.eval()
+            succ, spl = check(actor, it)
+            actor.train()
+            path = out / f'actor_{it}.pt'
+            replace_actor(source, path, actor, meta={
+                **meta, 'apg': {'iteration': it, 'args': vars(args)}})
+            rows.append(dict(iteration=it, successes=succ, spl=spl))
+            if (succ, spl) > best[:2]:
+                best = (succ, spl, it)
+            print(f'check {it}: {succ}/{args.val} successes, SPL {spl:.3f} (best: it '
+                  f'{best[2]}, {best[0]}); {time.monotonic() - began:.0f} s', flush=True)
+    with open(out / 'curve.csv', 'w', newline='') as f:
+        writer = csv.DictWriter(f, fieldnames=['iteration', 'successes', 'spl'])
+        writer.writeheader()
+        writer.writerows(rows)
+    _plot(rows, args, out / 'curve.png')
+    if best[2]:
+        shutil.copyfile(out / f'actor_{best[2]}.pt', out / 'actor.pt')
+    else:
+        replace_actor(source, out / 'actor.pt', start_actor, meta=meta)
+    (out / 'summary.json').write_text(json.dumps(
+        {'start': args.policy, 'best_iteration': best[2], 'best_successes': best[0],
+         'best_spl': best[1], 'val': args.val, 'checks': rows}, indent=1))
+    print(f'best: iteration {best[2]} ({best[0]}/{args.val} successes, SPL {best[1]:.3f}; the '
+          f'start {succ0}) -> {out / "actor.pt"}', flush=True)
+    world.close()
+    return 0
+
+
+class _Recording:
+    """A protocol Policy around an ActorPolicy that keeps each episode's observations."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.rows = []
+        self._fn = inner.act_fn
+        inner.act_fn = self._act
+
+    def _act(self, obs):
+        self.rows[-1].append(np.array(obs, dtype=np.float32))
+        return self._fn(obs)
+
+    def reset(self, state):
+        self.inner.reset(state)
+        self.rows.append([])
+
+    def warm_up(self):
+        self.inner.warm_up()
+
+    def act(self, state):
+        return self.inner.act(state)
+
+
+def _plot(rows, args, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    its = [r['iteration'] for r in rows]
+    ax.plot(its, [100.0 * r['successes'] / args.val for r in rows], 'o-', label='success %')
+    ax.plot(its, [100.0 * r['spl'] for r in rows], 's--', label='SPL x 100')
+    ax.set_xlabel('APG iteration')
+    ax.set_title(f'{args.policy} + APG on {args.val} {args.scenario} draws (seeds '
+                 f'{args.val_seed}..)', fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

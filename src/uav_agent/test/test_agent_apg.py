@@ -1,0 +1,167 @@
+"""The differentiable rigid model and the observation it feeds an actor (uav_agent.apg)."""
+import numpy as np
+import pytest
+import torch
+
+from uav_agent.action import PwmMap, PwmMapConfig
+from uav_agent.apg import (ApgConfig, clearance, rollout_loss, Starts, TorchObservation,
+                           TorchObstacles, TorchRigidModel)
+from uav_agent.errors import AgentConfigError
+from uav_agent.observation import ObservationBuilder, ObservationConfig
+from uav_agent.sac import Actor
+from uav_agent.task import TaskConfig
+from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles
+from uav_sim.scene import load_scene
+from uav_sim.world import StartState, World, WorldConfig
+
+
+def _tensors(state):
+    return [torch.tensor(getattr(state, f)) for f in
+            ('position', 'quaternion', 'velocity', 'rates')]
+
+
+def test_the_torch_model_is_the_numpy_model():
+    """float64, 20 periods of random commands from tilted, spinning starts: equal to 1e-10."""
+    with World(WorldConfig(scenario='SC1')) as world:
+        rng = np.random.default_rng(3)
+        state = BatchState.of(world.reset(seed=1), 8)
+        state.quaternion[:] = rng.normal(size=(8, 4))
+        state.quaternion /= np.linalg.norm(state.quaternion, axis=1, keepdims=True)
+        state.velocity[:] = rng.normal(size=(8, 3))
+        state.rates[:] = rng.normal(size=(8, 3)) * 3
+        state.rates[0] = 0.0                         # the zero-angle turn is smooth too
+        ref = RigidModel(world.airframe)
+        model = TorchRigidModel(world.airframe, dtype=torch.float64)
+        p, q, v, w = _tensors(state)
+        for _ in range(20):
+            pwm = rng.uniform(0, 100, size=(8, 4))
+            ref.step(state, pwm)
+            p, q, v, w = model.step(p, q, v, w, torch.as_tensor(pwm))
+        for mine, theirs in zip((p, q, v, w), _tensors(state)):
+            assert torch.allclose(mine, theirs, atol=1e-10, rtol=0)
+
+
+def test_the_observation_is_the_builders_on_world_states():
+    """SC1 layout (clipped error, rangers, limit flag, absolute position) on PyBullet states
+    after random commands, the rangers read by the world: equal to float32 rounding."""
+    config = ObservationConfig(stage='SC1', position_clip=2.5)
+    with World(WorldConfig(scenario='SC1', rangers=True)) as world:
+        pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), world.airframe.hover_pwm())
+        builder = ObservationBuilder(config, pwm_map)
+        observe = TorchObservation(config)
+        rng = np.random.default_rng(0)
+        state = world.reset(seed=4, start=StartState(np.array([5.9, 6.9, 0.6]),
+                                                     np.array([0.3, -0.2, 0.5]), np.zeros(3),
+                                                     np.zeros(3)))
+        builder.reset(state)
+        path = 0.0
+        last = state.position.copy()
+        for _ in range(6):
+            path += float(np.linalg.norm(state.position - last))
+            last = state.position.copy()
+            want = builder.build(state)
+            b = BatchState.of(state)
+            got = observe(*(torch.as_tensor(x, dtype=torch.float32) for x in
+                            (b.position, b.quaternion, b.velocity, b.rates)),
+                          torch.as_tensor(state.target[None], dtype=torch.float32),
+                          torch.as_tensor(pwm_map.to_action(state.last_command)[None]),
+                          torch.as_tensor(state.ranges[None]),
+                          torch.tensor([float(state.inside_arena)]),
+                          torch.tensor([path], dtype=torch.float32))
+            assert np.isfinite(state.ranges).any()      # a rod or a base is within 3 m
+            np.testing.assert_allclose(got[0].numpy(), want, atol=2e-6)
+            state = world.step(rng.uniform(5, 20, size=4).astype(np.float32))
+
+
+def test_stages_with_camera_codes_are_refused():
+    with pytest.raises(AgentConfigError, match='camera codes'):
+        TorchObservation(ObservationConfig(stage='SC2'))
+
+
+def test_the_obstacles_clearance_agrees_with_the_shape_test():
+    """Signed clearance < 0 exactly where StaticObstacles.hits says inside (random points)."""
+    scene = load_scene('SC1')
+    rng = np.random.default_rng(1)
+    points = np.concatenate([rng.uniform([-4, -3, 0], [7, 8, 3.5], size=(4000, 3)),
+                             rng.normal([-2.5, 6.3, 0.2], 0.4, size=(1000, 3)),
+                             rng.normal([6.35, 7.375, 1.0], 0.3, size=(1000, 3))])
+    c = TorchObstacles(scene, 0.3)(torch.as_tensor(points, dtype=torch.float32)).numpy()
+    hits = StaticObstacles(scene, 0.3).hits(points)
+    near = np.abs(c) < 1e-4                             # on a surface: either answer
+    assert hits.sum() > 100
+    # the shape test grows boxes by the clearance per axis (corners squared off): a point
+    # inside the rounded grown box is inside the squared one too, and a point inside the
+    # squared one is at most sqrt(3) x the clearance from the body
+    assert not ((c < 0) & ~hits & ~near).any()
+    assert ((c >= 0) & hits).any()
+    assert c[hits].max() <= 0.3 * (np.sqrt(3.0) - 1.0) + 1e-4
+
+
+def test_the_loss_gradient_pushes_a_vehicle_away_from_the_flight_limit():
+    """One vehicle 0.1 m inside the +x face flying out at 1 m/s under a bias-only actor: the
+    loss's gradient on the x thrust bias is non-zero, and one step against it makes the
+    clearance at the horizon larger."""
+    with World(WorldConfig(scenario='SC1')) as world:
+        airframe, bounds = world.airframe, world.arena
+    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), airframe.hover_pwm())
+    config = ObservationConfig(stage='SC1', position_clip=2.5)
+    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for param in actor.parameters():
+            param.zero_()
+    model = TorchRigidModel(airframe)
+    starts = Starts(torch.tensor([[bounds.xmax - 0.1, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
+                    torch.tensor([[1.0, 0.0, 0.0]]), torch.zeros(1, 3),
+                    torch.tensor([[2.0, 2.0, 1.5]]), torch.zeros(1, 4),
+                    torch.full((1, 10), float('inf')))
+    cfg = ApgConfig(horizon=8)
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    loss, ended, closest = rollout_loss(actor, model, TorchObservation(config), pwm_map, task,
+                                        bounds, starts, cfg)
+    assert ended.tolist() == [True]                   # flies out within 0.4 s at hover thrust
+    assert -0.1 < closest.item() < 0.0                # its clearance at the crossing step
+    loss.backward()
+    grad = actor.mu.bias.grad.clone()
+    assert grad.abs().sum() > 0
+    with torch.no_grad():
+        actor.mu.bias -= 0.5 * grad / grad.norm()
+    loss2, _, _ = rollout_loss(actor, model, TorchObservation(config), pwm_map, task, bounds,
+                               starts, cfg)
+    assert loss2 < loss
+
+
+def test_clearance_counts_the_hull_below_the_floor():
+    p = torch.tensor([[1.0, 1.0, 0.03], [1.0, 1.0, 1.0]])
+    q = torch.tensor([[0., 0, 0, 1]] * 2)
+    with World(WorldConfig(scenario='SC1')) as world:
+        c = clearance(p, q, world.arena, world.airframe.hull_half_extents)
+    assert c[0] < 0 < c[1]
+
+
+@pytest.mark.parametrize('config', [PwmMapConfig('hover', hover_max_pwm=60.0),
+                                    PwmMapConfig('hover', hover_max_pwm=60.0, boost_from=0.9),
+                                    PwmMapConfig('smooth', hover_max_pwm=60.0),
+                                    PwmMapConfig('affine')])
+def test_the_torch_pwm_map_is_the_numpy_map(config):
+    pwm_map = PwmMap(config, 9.0)
+    a = np.linspace(-1.0, 1.0, 400, dtype=np.float32).reshape(-1, 4)
+    want = np.array([pwm_map.to_pwm(x) for x in a])
+    got = pwm_map.to_pwm_torch(torch.as_tensor(a)).numpy()
+    np.testing.assert_allclose(got, want, atol=1e-4)
+
+
+def test_replace_actor_keeps_everything_but_the_weights(tmp_path):
+    """The fine-tuned actor's file: its weights and meta, the source's config, PWM map and
+    critics (so a later stage starts from it as from the source)."""
+    from uav_agent.checkpoint import load_actor, load_start, replace_actor
+    actor, config, pwm, _ = load_actor('sc1')
+    with torch.no_grad():
+        actor.mu.bias += 0.25
+    path = replace_actor('sc1', tmp_path / 'tuned.pt', actor, meta={'apg': {'iteration': 3}})
+    tuned, config2, pwm2, meta = load_actor(path)
+    assert torch.equal(tuned.mu.bias, actor.mu.bias) and meta == {'apg': {'iteration': 3}}
+    assert config2 == config and pwm2 == pwm
+    _, weights, _ = load_start(path)
+    _, source, _ = load_start('sc1')
+    for key in ('q', 'q_target'):
+        assert all(torch.equal(weights[key][k], source[key][k]) for k in source[key])

@@ -1,0 +1,336 @@
+"""Analytic policy gradients through the rigid model of the airframe (torch, no rclpy).
+
+Every stage actor fails from steep starts near the flight limit within the first second
+(README, "Where they fail"); SAC fine-tuning, retried starts, searched demonstrations and a
+DAgger round labelled by a search have not taught the recovery. ``uav_sim.rigid_model`` is the
+world's free flight to rounding; :class:`TorchRigidModel` is the same integration in torch, so
+the return of an actor's first ``horizon`` steps from a batch of starts is a differentiable
+function of its weights and can be climbed directly (the short-horizon analytic gradient of
+SHAC, Xu et al. 2022, without its learnt critic): the loss of :func:`rollout_loss` is the
+stage reward (thesis eq. 4.3 with the stage's options) minus a smooth stand-in for the
+terminal penalty (a quadratic barrier that reaches the penalty at the flight limit, the floor
+or a static body, and is 0 beyond ``barrier_margin`` inside), and :func:`anchor_loss` holds
+the actor to its start's actions on states of the start's own flights elsewhere.
+
+What the model does not have is given from outside, without gradient: the ranger readings
+(a callable that casts the rays of each state, e.g. in a PyBullet world of the scene). Stages
+whose observation has camera codes are refused (no images in the model). People are not in
+the model (SC3's starts are trained as SC1's). Frames and units as ``uav_sim.rigid_model``.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from uav_agent.errors import AgentConfigError
+from uav_agent.observation import (IMAGE_GROUPS, OBS_DIM, RANGE_MAX, SLICES, STAGES,
+                                   stage_mask)
+from uav_sim.airframe import GRAVITY
+
+
+def rotation_matrices(q):
+    """Body-to-world rotation matrices (N, 3, 3) of unit quaternions (N, 4) x, y, z, w."""
+    x, y, z, w = q.unbind(1)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return torch.stack([
+        torch.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)], dim=-1),
+        torch.stack([2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)], dim=-1),
+        torch.stack([2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], dim=-1)], dim=1)
+
+
+def _turn(q, angle):
+    """Turn quaternions (N, 4) by world-frame rotation vectors (N, 3); smooth at angle 0."""
+    theta = torch.sqrt((angle * angle).sum(1) + 1e-24)
+    half = 0.5 * theta
+    scale = torch.sin(half) / theta
+    dx, dy, dz = (angle * scale[:, None]).unbind(1)
+    dw = torch.cos(half)
+    x, y, z, w = q.unbind(1)
+    out = torch.stack([dw * x + dx * w + dy * z - dz * y,
+                       dw * y - dx * z + dy * w + dz * x,
+                       dw * z + dx * y - dy * x + dz * w,
+                       dw * w - dx * x - dy * y - dz * z], dim=1)
+    return out / out.norm(dim=1, keepdim=True)
+
+
+class TorchRigidModel:
+    """``uav_sim.rigid_model.RigidModel`` in torch: the same substeps, differentiable."""
+
+    def __init__(self, airframe, physics_hz=240, control_hz=20, dtype=torch.float32):
+        if physics_hz % control_hz:
+            raise ValueError(f'physics_hz {physics_hz} is not a multiple of control_hz '
+                             f'{control_hz}')
+        self.airframe = airframe
+        self.substeps = physics_hz // control_hz
+        self.dt = 1.0 / control_hz
+        self._h = 1.0 / physics_hz
+        rp = torch.tensor(np.asarray(airframe.rotor_positions), dtype=dtype)
+        self._moment = torch.stack([rp[:, 1], -rp[:, 0]], dim=1)              # (4, 2)
+        self._yaw = torch.as_tensor(airframe.yaw_signs, dtype=dtype) * airframe.yaw_torque_coeff
+        self._inertia = torch.as_tensor(airframe.inertia, dtype=dtype)
+        self._mass = float(airframe.mass)
+        self._coeffs = tuple(float(c) for c in airframe.thrust_coeffs)
+
+    def step(self, p, q, v, w, pwm):
+        """State (p, q, v, w) after one control period under ``pwm`` (N, 4) [%] (new tensors)."""
+        a2, a1, a0 = self._coeffs
+        pwm = pwm.clamp(0.0, 100.0)
+        thrust = (a2 * pwm + a1) * pwm + a0                                   # (N, 4)
+        total = thrust.sum(1)
+        torque = torch.cat([thrust @ self._moment, (pwm @ self._yaw)[:, None]], dim=1)
+        h, inertia = self._h, self._inertia
+        down = torch.zeros_like(v)
+        down[:, 2] = GRAVITY
+        for _ in range(self.substeps):
+            rot = rotation_matrices(q)
+            v = v + h * (rot[:, :, 2] * (total / self._mass)[:, None] - down)
+            w = w + h * (torque - torch.cross(w, w * inertia, dim=1)) / inertia
+            p = p + h * v
+            q = _turn(q, torch.einsum('nij,nj->ni', rot, w) * h)
+        return p, q, v, w
+
+
+class TorchObservation:
+    """:class:`uav_agent.observation.ObservationBuilder`'s vector from model states (B, 54).
+
+    Same groups, order and scaling; the rangers (B, 10) [m, +inf = nothing] and the inside
+    flag come in from outside (no gradient). Refuses a stage with camera codes.
+    """
+
+    def __init__(self, config):
+        """``config``: the actor's ObservationConfig."""
+        if any(name in IMAGE_GROUPS for name in STAGES[config.stage]):
+            raise AgentConfigError(f'uav_agent.apg: stage {config.stage} reads camera codes, '
+                                   'which the rigid model has no images for')
+        self.config = config
+        self.mask = torch.as_tensor(stage_mask(config.stage), dtype=torch.float32)
+        self._enabled = set(STAGES[config.stage])
+
+    def __call__(self, p, q, v, w, target, last_action, ranges, inside, path):
+        """Observation (B, 54) float32; ``path`` (B,) the path flown so far [m]."""
+        cfg = self.config
+        en = self._enabled
+        n = p.shape[0]
+        rot = rotation_matrices(q)
+        err = p - target
+        if cfg.position_clip > 0:
+            norm = torch.sqrt((err * err).sum(1, keepdim=True) + 1e-12)
+            err = err * torch.clamp(cfg.position_clip / norm, max=1.0)
+        if cfg.position_knee > 0:
+            k = cfg.position_knee
+            err = torch.sign(err) * k * torch.log1p(err.abs() / k)
+        vel = v if cfg.velocity_frame == 'world' else torch.einsum('nji,nj->ni', rot, v)
+        parts = [err * cfg.position_scale, rot.reshape(n, 9), w * cfg.rate_scale,
+                 vel * cfg.velocity_scale, last_action]
+        zeros = p.new_zeros
+        if 'UAV_Ultrasonic_Sensors' in en:
+            r = torch.nan_to_num(torch.as_tensor(ranges, dtype=p.dtype), posinf=RANGE_MAX)
+            r = r.clamp(max=RANGE_MAX) / RANGE_MAX
+            parts.append(1.0 - r if cfg.ranger_encoding == 'proximity' else r)
+        else:
+            parts.append(zeros(n, 10))
+        parts.append(torch.as_tensor(inside, dtype=p.dtype).reshape(n, 1)
+                     if 'UAV_Global_Limit' in en else zeros(n, 1))
+        parts.append((path * cfg.path_scale).reshape(n, 1) if 'UAV_Travelled_Path' in en
+                     else zeros(n, 1))
+        parts.append(zeros(n, SLICES['UAV_Position_Env'].start
+                           - SLICES['UAV_Last_Floor_Image'].start))
+        parts.append(p * cfg.env_position_scale if 'UAV_Position_Env' in en else zeros(n, 3))
+        out = torch.cat(parts, dim=1)
+        assert out.shape[1] == OBS_DIM
+        return out * self.mask.to(out.dtype)
+
+
+class TorchObstacles:
+    """Signed clearance (N,) [m] of positions to a scene's static boxes and cylinders.
+
+    Distance from the position to the nearest body's surface minus ``clearance`` (negative:
+    inside a body grown by it, as ``uav_sim.rigid_model.StaticObstacles.hits``); spheres
+    too. +inf without bodies. Differentiable almost everywhere.
+    """
+
+    def __init__(self, scene, clearance):
+        from uav_common.convert import quat_to_matrix, rpy_to_quat
+        self.clearance = float(clearance)
+        self._shapes = []
+        for body in scene.bodies:
+            if body.shape == 'plane':
+                continue
+            rot = torch.as_tensor(quat_to_matrix(rpy_to_quat(body.rpy)), dtype=torch.float32)
+            self._shapes.append((body.shape, torch.as_tensor(body.position, dtype=torch.float32),
+                                 rot, torch.as_tensor(body.size, dtype=torch.float32)))
+
+    def __call__(self, p):
+        """Signed clearance (N,) of positions ``p`` (N, 3)."""
+        best = torch.full((p.shape[0],), float('inf'), dtype=p.dtype)
+        for shape, centre, rot, size in self._shapes:
+            local = (p - centre.to(p.dtype)) @ rot.to(p.dtype)
+            if shape == 'box':
+                d = _box_sdf(local, size.to(p.dtype))
+            elif shape == 'cylinder':
+                radial = torch.sqrt(local[:, 0] ** 2 + local[:, 1] ** 2 + 1e-12) - size[0]
+                axial = local[:, 2].abs() - size[1] / 2
+                d = _sdf(torch.stack([radial, axial], dim=1))
+            else:
+                d = torch.sqrt((local * local).sum(1) + 1e-12) - size[0]
+            best = torch.minimum(best, d)
+        return best - self.clearance
+
+
+def _box_sdf(local, half):
+    """Signed distance of points (N, k) to a centred box of half sizes ``half`` (k,)."""
+    return _sdf(local.abs() - half)
+
+
+def _sdf(q):
+    """Signed distance from per-axis excesses q (N, k) over a box's faces (> 0: outside)."""
+    outside = torch.sqrt((q.clamp(min=0.0) ** 2).sum(1) + 1e-12)
+    inside = q.max(dim=1).values.clamp(max=0.0)
+    return torch.where((q > 0).any(dim=1), outside, inside)
+
+
+@dataclass(frozen=True)
+class ApgConfig:
+    """Settings of the analytic policy gradient (:func:`rollout_loss`, :func:`anchor_loss`)."""
+
+    horizon: int = 30
+    """Control steps flown through the model per start (1.5 s at 20 Hz)."""
+    barrier_margin: float = 0.2
+    """[m] the barrier is 0 this far inside the flight limit, the floor and static bodies,
+    and reaches the task's terminal penalty on them (quadratic in between, growing beyond)."""
+    lookahead_s: float = 0.5
+    """[s] after the last step, the barrier also on position + velocity x this (a vehicle
+    still flying out at the horizon is charged for it)."""
+    anchor_weight: float = 10.0
+    """w in + w mean ||a - a_start||^2 on the anchor states (the start actor's flights)."""
+    gamma: float = 0.99
+    """Discount of the rollout's rewards."""
+    reward_weight: float = 1.0
+    """Weight of the stage reward in the loss (0: the barrier alone, i.e. only survival)."""
+
+    def __post_init__(self):
+        """Check values."""
+        if self.horizon < 1 or self.barrier_margin <= 0 or self.lookahead_s < 0 \
+                or self.anchor_weight < 0 or not 0 < self.gamma <= 1 or self.reward_weight < 0:
+            raise AgentConfigError(f'uav_agent.apg: bad ApgConfig {self}')
+
+
+def _limit_clearance(p, bounds):
+    """Signed distance (N,) [m] of positions to the flight limit's faces (negative outside)."""
+    lo = p.new_tensor([bounds.xmin, bounds.ymin, bounds.zmin])
+    hi = p.new_tensor([bounds.xmax, bounds.ymax, bounds.zmax])
+    return torch.minimum(p - lo, hi - p).min(dim=1).values
+
+
+def clearance(p, q, bounds, hull_half_extents, obstacles=None, floor=0.0):
+    """Return the smallest signed distance (N,) [m] to the flight limit, floor and bodies.
+
+    The hull's low corner is measured to ``floor``.
+
+    Negative where the task ends the episode (outside the limit, the hull below the floor,
+    inside a body grown by the obstacles' clearance): the model's stand-in for the terminal
+    checks of ``uav_agent.evaluation.recovery.model_ends``.
+    """
+    hull = p.new_tensor(hull_half_extents)
+    low = p[:, 2] - rotation_matrices(q)[:, 2, :].abs() @ hull - floor
+    out = torch.minimum(_limit_clearance(p, bounds), low)
+    if obstacles is not None:
+        out = torch.minimum(out, obstacles(p))
+    return out
+
+
+def barrier(c, margin, penalty):
+    """Penalty (N,) of clearances ``c``: 0 beyond ``margin``, ``penalty`` at 0, quadratic."""
+    return penalty * (1.0 - c / margin).clamp(min=0.0) ** 2
+
+
+def stage_reward(task, p, w, target):
+    """Return the reward (N,) of eq. 4.3 with the task's distance clip (uav_agent.task.reward).
+
+    No term that needs the velocity (``k_cross_track`` is refused by :func:`rollout_loss`).
+    """
+    d = torch.sqrt(((target - p) ** 2).sum(1) + 1e-12)
+    if task.distance_clip > 0:
+        d = d.clamp(max=task.distance_clip)
+    return (task.r_alive - task.k_distance * d - task.k_roll * w[:, 0].abs()
+            - task.k_pitch * w[:, 1].abs() - task.k_yaw * w[:, 2].abs())
+
+
+@dataclass
+class Starts:
+    """A batch of episode starts for :func:`rollout_loss` (torch, float32, world frame)."""
+
+    position: torch.Tensor
+    quaternion: torch.Tensor
+    velocity: torch.Tensor
+    rates: torch.Tensor
+    target: torch.Tensor
+    last_action: torch.Tensor
+    """(N, 4) the last command in action units (PwmMap.to_action of StepState.last_command)."""
+    ranges: torch.Tensor
+    """(N, 10) the first state's ranger readings [m]."""
+
+    def take(self, index):
+        """Return the starts at ``index``."""
+        return Starts(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
+
+
+def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: ApgConfig,
+                 rangers=None, obstacles=None, floor=0.0):
+    """Fly ``actor`` (deterministic, tanh(mu)) from ``starts`` through ``model``.
+
+    ``observe``: a :class:`TorchObservation`; ``pwm_map``: the actor's PwmMap; ``task``: its
+    TaskConfig (reward and terminal penalty); ``rangers``: callable (positions (N, 3),
+    rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
+    start's readings held). Returns (loss, scalar: minus the mean discounted return per step
+    with the barrier in place of the terminal penalty; ended (N,) bool: which rollouts
+    reached a negative clearance within the horizon, a model-side count of failures;
+    closest (N,) [m]: each rollout's smallest clearance up to its end, for picking the starts
+    at risk).
+    """
+    if task.k_cross_track:
+        raise AgentConfigError('uav_agent.apg: task.k_cross_track is not modelled')
+    hull = model.airframe.hull_half_extents
+    penalty = max(task.terminal_penalty, 1.0)
+    p, q, v, w = starts.position, starts.quaternion, starts.velocity, starts.rates
+    target, last, ranges = starts.target, starts.last_action, starts.ranges
+    path = p.new_zeros(p.shape[0])
+    total = p.new_zeros(p.shape[0])
+    ended = torch.zeros(p.shape[0], dtype=torch.bool)
+    closest = torch.full((p.shape[0],), float('inf'))
+    discount = 1.0
+    for _ in range(config.horizon):
+        with torch.no_grad():
+            inside = (_limit_clearance(p, bounds) >= 0).float()
+        obs = observe(p, q, v, w, target, last, ranges, inside, path)
+        a = actor(obs)
+        p_next, q, v, w = model.step(p, q, v, w, pwm_map.to_pwm_torch(a))
+        path = path + torch.sqrt(((p_next - p) ** 2).sum(1) + 1e-12)
+        p, last = p_next, a
+        c = clearance(p, q, bounds, hull, obstacles, floor)
+        # as the episode would: the step that ends it is charged (the barrier, at most 4 x
+        # the penalty), nothing after it (a model vehicle flies on through the limit)
+        alive = (~ended).float()
+        closest = torch.where(ended, closest, torch.minimum(closest, c.detach()))
+        total = total + discount * alive * (
+            config.reward_weight * stage_reward(task, p, w, target)
+            - barrier(c.clamp(min=-config.barrier_margin), config.barrier_margin, penalty))
+        ended = ended | (c < 0).detach()
+        discount *= config.gamma
+        if rangers is not None:
+            with torch.no_grad():
+                ranges = torch.as_tensor(rangers(p.detach().numpy(),
+                                                 rotation_matrices(q).detach().numpy()),
+                                         dtype=p.dtype)
+    if config.lookahead_s > 0:
+        ahead = clearance(p + v * config.lookahead_s, q, bounds, hull, obstacles, floor)
+        total = total - discount * (~ended).float() * barrier(
+            ahead.clamp(min=-config.barrier_margin), config.barrier_margin, penalty)
+    loss = -total.mean() / config.horizon
+    return loss, ended, closest
+
+
+def anchor_loss(actor, obs, actions):
+    """Mean squared distance (scalar) of ``actor``'s actions on ``obs`` to ``actions``."""
+    return ((actor(obs) - actions) ** 2).sum(1).mean()
