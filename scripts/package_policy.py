@@ -268,18 +268,28 @@ def _apg_card(args, run, cfg, meta):
     a = apg['args']
     summary = json.loads((run / 'summary.json').read_text())
     scores = stage_scores(out, cfg.scenario, args.episodes)
-    start = stage_scores(a['policy'], cfg.scenario, args.episodes, with_pid=False)['actor']
+    boost = a.get('boost', 0.0)
+    # the start as the run flew it (with --boost: its boosted copy, run/start.pt)
+    start = stage_scores(run / 'start.pt' if boost else a['policy'], cfg.scenario,
+                         args.episodes, with_pid=False)['actor']
+    focus = ('the starts within 1 m of the flight limit' if a.get('focus', 'edge') == 'edge'
+             else f'the starts whose model rollout came within {a["risk_clearance"]} m of an '
+                  f'end under the current actor (every {a["mine_every"]} iterations)')
+    kept = ('its config, critics and temperature are kept; its PWM map boosted above a = '
+            f'{boost:g} to PWM 100 (`pwm_map.boost_from`)' if boost else
+            'its config, PWM map, critics and temperature are kept; only the actor\'s weights '
+            'changed')
     rows = [
         ('command', f'`{args.command}`'), ('date', date),
-        ('started from', f'`{a["policy"]}` (its config, PWM map, critics and temperature are '
-                         'kept; only the actor\'s weights changed)'),
+        ('started from', f'`{a["policy"]}` ({kept})'),
         ('method', 'analytic policy gradients through the rigid model of the airframe '
                    '(`uav_agent.apg`, `scripts/train_apg.py`): the deterministic actor flown '
                    f'{a["horizon"]} steps from batches of {a["batch"]} training-distribution '
-                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}.., half of each batch '
-                   'within 1 m of the flight limit), loss minus the stage reward with a '
-                   f'barrier ({a["margin"]} m) for the terminal penalty, anchored (w = '
-                   f'{a["anchor"]}) to the start on its own successful flights; Adam lr '
+                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}..; '
+                   f'{100 * a["edge_fraction"]:g} % of each batch from {focus}), loss minus '
+                   f'{a.get("reward_weight", 1.0):g} x the stage reward with a barrier '
+                   f'({a["margin"]} m) for the terminal penalty, anchored (w = {a["anchor"]}) '
+                   'to the start on its own flights that survived; Adam lr '
                    f'{a["lr"]}'),
         ('selection', f'iteration {apg["iteration"]} of {a["iterations"]}: the most '
                       f'successes on {a["val"]} other draws (seeds {a["val_seed"]}..) flown '
@@ -299,7 +309,8 @@ def _apg_card(args, run, cfg, meta):
               '', '| policy | success | survival | collisions | SPL | path efficiency | mean '
               'distance | ends |', '|---|---|---|---|---|---|---|---|']
     for label, r in ((f'`{args.name}`', scores['actor']),
-                     (f'its start `{a["policy"]}`', start), ('PID baseline', scores['pid'])):
+                     (f'its start `{a["policy"]}`' + (' (boosted map)' if boost else ''), start),
+                     ('PID baseline', scores['pid'])):
         lines.append(f"| {label} | {100 * r['success_rate']:.0f} % | "
                      f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
                      f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "

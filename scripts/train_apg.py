@@ -8,7 +8,7 @@ actor in the loop (rangers cast analytically against the scene, ``uav_sim.rigid_
 StaticRangers``) and takes one Adam step on minus the discounted stage reward with a barrier in
 place of the terminal penalty (``--reward-weight`` x the reward: 0 = survival alone), plus
 ``--anchor`` x the squared distance to the start actor's actions on states of its own
-successful PyBullet flights (``--anchor-draws`` of them). A share ``--edge-fraction`` of each
+PyBullet flights that survived (of ``--anchor-draws``). A share ``--edge-fraction`` of each
 batch comes from a focus set: the starts within 1 m of the flight limit (``--focus edge``)
 or, ``--focus risk``, those whose model rollout under the current actor comes within
 ``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations). Every
@@ -27,6 +27,7 @@ import csv
 import dataclasses
 import json
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -75,6 +76,16 @@ def main(argv=None):
             or not 0 <= args.boost < 1:
         parser.error('counts must be >= 1, --lr > 0, --anchor >= 0, --reward-weight >= 0, '
                      '--edge-fraction in [0, 1], --boost in [0, 1)')
+    ranges = {'the start pool and anchor flights (--seed)':
+              (args.seed, args.seed + args.draws + args.anchor_draws),
+              'the checks (--val-seed)': (args.val_seed, args.val_seed + args.val),
+              "the test's episodes": (7, 107), "the trainer's checks": (1000, 1024)}
+    named = list(ranges.items())
+    for i, (a_name, (a0, a1)) in enumerate(named):
+        for b_name, (b0, b1) in named[i + 1:]:
+            if a0 < b1 and b0 < a1:
+                parser.error(f'the seeds of {a_name} [{a0}, {a1}) overlap those of {b_name} '
+                             f'[{b0}, {b1})')
 
     import torch
 
@@ -84,7 +95,7 @@ def main(argv=None):
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.metrics import evaluate_episodes
     from uav_agent.loop import start_state
-    from uav_sim.rigid_model import StaticRangers
+    from uav_sim.rigid_model import StaticObstacles, StaticRangers
     from uav_sim.world import World, WorldConfig
 
     torch.manual_seed(0)
@@ -93,6 +104,10 @@ def main(argv=None):
     start_policy = protocol.ActorPolicy(args.policy)
     source = start_policy.path
     _, config, pwm_params, meta = load_actor(source)
+    if config.policy.integral_gain > 0 or config.policy.avoid_gain > 0:
+        sys.exit(f'{args.policy}: flies with the set-point integrator or the reactive '
+                 'avoidance (policy.integral_gain / avoid_gain > 0), which the model rollout '
+                 'does not; tune a raw actor')
     if args.boost:
         # the start with the boosted map: what every check, the anchor and the result fly
         config = dataclasses.replace(config, pwm_map=dataclasses.replace(
@@ -102,13 +117,14 @@ def main(argv=None):
         start_policy = protocol.ActorPolicy(source)
     pwm_map = start_policy.pwm_map
     task = dataclasses.replace(config.task, terminate_outside_arena=True)
-    world = World(WorldConfig(scenario=args.scenario, rangers=True))
+    world = World(WorldConfig(scenario=args.scenario, airframe=config.airframe, rangers=True))
     af, wc = world.airframe, world.config
     bounds = world.arena
     hull = float(np.linalg.norm(af.hull_half_extents))
     rangers = StaticRangers(world.scene, af.hull_half_extents, wc.ray_count, wc.ranger_fov,
                             wc.ranger_max_range)
     obstacles = TorchObstacles(world.scene, hull)
+    floor = StaticObstacles(world.scene, hull).floor
     model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
     observe = TorchObservation(config.observation)
     apg = ApgConfig(horizon=args.horizon, barrier_margin=args.margin,
@@ -139,19 +155,22 @@ def main(argv=None):
     lo = np.array([bounds.xmin, bounds.ymin])
     hi = np.array([bounds.xmax, bounds.ymax])
     xy = pool.position.numpy()[:, :2]
-    edge = np.flatnonzero(np.minimum(xy - lo, hi - xy).min(axis=1) <= 1.0)
+    edge = np.flatnonzero(np.minimum(xy - lo, hi - xy).min(axis=1) <= 1.0)   # x, y faces
     print(f'start pool: {args.draws} draws (seeds {args.seed}..), {len(edge)} within 1 m of '
           f'the flight limit; {time.monotonic() - began:.0f} s', flush=True)
 
-    # anchor states: the start actor's own successful flights
+    # anchor states: the start actor's own flights that survived their episode
     recorder = _Recording(start_policy)
     trajs = flown(recorder, args.seed + args.draws, args.anchor_draws)
     keep = [ep for ep, t in zip(recorder.rows, trajs) if t.end_reason == 'time_limit']
+    if not keep:
+        sys.exit(f'{args.policy}: none of its {args.anchor_draws} anchor flights survived: '
+                 'nothing to anchor to (raise --anchor-draws)')
     anchor_obs = torch.tensor(np.concatenate(keep), dtype=torch.float32)
     start_actor = start_policy.actor
     with torch.no_grad():
         anchor_act = start_actor(anchor_obs)
-    print(f'anchor: {len(anchor_obs)} states of {len(keep)} successful flights of '
+    print(f'anchor: {len(anchor_obs)} states of {len(keep)} surviving flights of '
           f'{args.anchor_draws}; {time.monotonic() - began:.0f} s', flush=True)
 
     def check(actor, it):
@@ -176,14 +195,14 @@ def main(argv=None):
     edge_t = torch.as_tensor(edge)
 
     def at_risk(policy_actor):
-        """Starts whose model rollout comes within --risk-clearance of an end."""
+        """Return the starts whose model rollout comes within --risk-clearance of an end."""
         near = []
         with torch.no_grad():
             for lo_ in range(0, args.draws, 500):
                 idx_ = torch.arange(lo_, min(lo_ + 500, args.draws))
                 _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
                                              bounds, pool.take(idx_), apg, rangers=rays,
-                                             obstacles=obstacles)
+                                             obstacles=obstacles, floor=floor)
                 near.append(idx_[closest < args.risk_clearance])
         return torch.cat(near)
 
@@ -202,7 +221,8 @@ def main(argv=None):
         idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
                          torch.randint(args.draws, (args.batch - n_focus,), generator=gen)])
         loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
-                                      pool.take(idx), apg, rangers=rays, obstacles=obstacles)
+                                      pool.take(idx), apg, rangers=rays, obstacles=obstacles,
+                                      floor=floor)
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
         total = loss + apg.anchor_weight * anc
@@ -234,8 +254,9 @@ def main(argv=None):
     _plot(rows, args, out / 'curve.png')
     if best[2]:
         shutil.copyfile(out / f'actor_{best[2]}.pt', out / 'actor.pt')
-    else:
-        replace_actor(source, out / 'actor.pt', start_actor, meta=meta)
+    else:                                 # the start stayed best: it is the result
+        replace_actor(source, out / 'actor.pt', start_actor,
+                      meta={**meta, 'apg': {'iteration': 0, 'args': vars(args)}})
     (out / 'summary.json').write_text(json.dumps(
         {'start': args.policy, 'best_iteration': best[2], 'best_successes': best[0],
          'best_spl': best[1], 'val': args.val, 'checks': rows}, indent=1))

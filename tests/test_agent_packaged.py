@@ -386,3 +386,8 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
                           str(out), '--lr', '0'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--lr > 0' in bad.stderr, bad.stderr
+    on_test = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
+                              str(out), '--val-seed', '50'], capture_output=True, text=True,
+                             timeout=120)
+    assert on_test.returncode == 2 and "overlap those of the test's episodes [7, 107)" in \
+        on_test.stderr, on_test.stderr

@@ -41,10 +41,15 @@ def test_the_torch_model_is_the_numpy_model():
             assert torch.allclose(mine, theirs, atol=1e-10, rtol=0)
 
 
-def test_the_observation_is_the_builders_on_world_states():
-    """SC1 layout (clipped error, rangers, limit flag, absolute position) on PyBullet states
-    after random commands, the rangers read by the world: equal to float32 rounding."""
-    config = ObservationConfig(stage='SC1', position_clip=2.5)
+@pytest.mark.parametrize('config', [
+    ObservationConfig(stage='SC1', position_clip=2.5),
+    ObservationConfig(stage='SC3', velocity_frame='body', position_knee=0.3,
+                      ranger_encoding='range'),
+    ObservationConfig(stage='SC0', position_scale=2.0)])
+def test_the_observation_is_the_builders_on_world_states(config):
+    """Stage layouts (clipped or logarithmic error, rangers either encoding, limit flag,
+    travelled path, absolute position, world or body velocity) on PyBullet states after random
+    commands, the rangers read by the world: equal to float32 rounding."""
     with World(WorldConfig(scenario='SC1', rangers=True)) as world:
         pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), world.airframe.hover_pwm())
         builder = ObservationBuilder(config, pwm_map)
@@ -71,6 +76,59 @@ def test_the_observation_is_the_builders_on_world_states():
             assert np.isfinite(state.ranges).any()      # a rod or a base is within 3 m
             np.testing.assert_allclose(got[0].numpy(), want, atol=2e-6)
             state = world.step(rng.uniform(5, 20, size=4).astype(np.float32))
+
+
+def test_the_float32_model_stays_near_the_numpy_model():
+    """The training dtype: after 1 s of random commands from tilted starts within 1e-3 m."""
+    with World(WorldConfig(scenario='SC1')) as world:
+        rng = np.random.default_rng(5)
+        state = BatchState.of(world.reset(seed=2), 16)
+        state.quaternion[:] = rng.normal(size=(16, 4))
+        state.quaternion /= np.linalg.norm(state.quaternion, axis=1, keepdims=True)
+        ref = RigidModel(world.airframe)
+        model = TorchRigidModel(world.airframe)
+        p, q, v, w = (t.float() for t in _tensors(state))
+        for _ in range(20):
+            pwm = rng.uniform(0, 60, size=(16, 4))
+            ref.step(state, pwm)
+            p, q, v, w = model.step(p, q, v, w, torch.as_tensor(pwm, dtype=torch.float32))
+        assert np.abs(p.double().numpy() - state.position).max() < 1e-3
+
+
+def test_a_rollout_earns_nothing_after_the_step_that_ends_it():
+    """The vehicle that flies out of the limit within 8 steps: its loss x horizon is the same
+    flown 8 or 16 steps (no lookahead), and the rangers callable is used."""
+    with World(WorldConfig(scenario='SC1')) as world:
+        airframe, bounds = world.airframe, world.arena
+    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), airframe.hover_pwm())
+    config = ObservationConfig(stage='SC1', position_clip=2.5)
+    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for param in actor.parameters():
+            param.zero_()
+    starts = Starts(torch.tensor([[bounds.xmax - 0.1, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
+                    torch.tensor([[1.0, 0.0, 0.0]]), torch.zeros(1, 3),
+                    torch.tensor([[2.0, 2.0, 1.5]]), torch.zeros(1, 4),
+                    torch.full((1, 10), float('inf')))
+    calls = []
+
+    def rangers(p, rot):
+        calls.append(len(p))
+        return np.full((len(p), 10), np.inf, dtype=np.float32)
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    totals = []
+    for horizon in (8, 16):
+        loss, ended, _ = rollout_loss(actor, TorchRigidModel(airframe), TorchObservation(config),
+                                      pwm_map, task, bounds, starts,
+                                      ApgConfig(horizon=horizon, lookahead_s=0.0),
+                                      rangers=rangers)
+        assert ended.tolist() == [True]
+        totals.append(loss.item() * horizon)
+    assert totals[0] == pytest.approx(totals[1], rel=1e-6)
+    assert calls == [1] * 24
+    with pytest.raises(AgentConfigError, match="mode 'original'"):
+        rollout_loss(actor, TorchRigidModel(airframe), TorchObservation(config),
+                     PwmMap(PwmMapConfig('original')), task, bounds, starts, ApgConfig())
 
 
 def test_stages_with_camera_codes_are_refused():
@@ -165,3 +223,14 @@ def test_replace_actor_keeps_everything_but_the_weights(tmp_path):
     _, source, _ = load_start('sc1')
     for key in ('q', 'q_target'):
         assert all(torch.equal(weights[key][k], source[key][k]) for k in source[key])
+    # another config may be stored (a boosted map), not another observation layout
+    import dataclasses
+    boosted = dataclasses.replace(config, pwm_map=dataclasses.replace(
+        config.pwm_map, boost_from=0.9, boost_pwm=100.0))
+    replace_actor('sc1', tmp_path / 'boosted.pt', actor, config=boosted)
+    assert load_actor(tmp_path / 'boosted.pt')[1].pwm_map.boost_from == 0.9
+    from uav_agent.errors import CheckpointError
+    other = dataclasses.replace(config, observation=dataclasses.replace(
+        config.observation, position_clip=1.0))
+    with pytest.raises(CheckpointError, match='observation layout'):
+        replace_actor('sc1', tmp_path / 'other.pt', actor, config=other)

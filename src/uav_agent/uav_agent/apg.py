@@ -146,8 +146,9 @@ class TorchObstacles:
     """Signed clearance (N,) [m] of positions to a scene's static boxes and cylinders.
 
     Distance from the position to the nearest body's surface minus ``clearance`` (negative:
-    inside a body grown by it, as ``uav_sim.rigid_model.StaticObstacles.hits``); spheres
-    too. +inf without bodies. Differentiable almost everywhere.
+    inside a body grown by it with rounded edges; ``uav_sim.rigid_model.StaticObstacles.hits``
+    grows boxes per axis, so it also hits within sqrt(3) x ``clearance`` of a corner);
+    spheres too. +inf without bodies. Differentiable almost everywhere.
     """
 
     def __init__(self, scene, clearance):
@@ -230,7 +231,8 @@ def clearance(p, q, bounds, hull_half_extents, obstacles=None, floor=0.0):
 
     Negative where the task ends the episode (outside the limit, the hull below the floor,
     inside a body grown by the obstacles' clearance): the model's stand-in for the terminal
-    checks of ``uav_agent.evaluation.recovery.model_ends``.
+    checks of ``uav_agent.evaluation.recovery.model_ends`` (not its ``max_distance`` and
+    non-finite checks: a rollout of 1.5 s does not fly 19.5 m).
     """
     hull = p.new_tensor(hull_half_extents)
     low = p[:, 2] - rotation_matrices(q)[:, 2, :].abs() @ hull - floor
@@ -283,14 +285,19 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     ``observe``: a :class:`TorchObservation`; ``pwm_map``: the actor's PwmMap; ``task``: its
     TaskConfig (reward and terminal penalty); ``rangers``: callable (positions (N, 3),
     rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
-    start's readings held). Returns (loss, scalar: minus the mean discounted return per step
-    with the barrier in place of the terminal penalty; ended (N,) bool: which rollouts
+    start's readings held). Returns (loss, ended, closest): loss a scalar, minus the mean
+    discounted return per step with the barrier in place of the terminal penalty; ended (N,)
+    bool: which rollouts
     reached a negative clearance within the horizon, a model-side count of failures;
     closest (N,) [m]: each rollout's smallest clearance up to its end, for picking the starts
     at risk).
     """
     if task.k_cross_track:
         raise AgentConfigError('uav_agent.apg: task.k_cross_track is not modelled')
+    if pwm_map.config.mode == 'original':
+        # its clip at PWM 0 makes the observed last command max(a, 0), not the action
+        raise AgentConfigError("uav_agent.apg: pwm_map mode 'original' is not supported (its "
+                               'last command does not read back as the action)')
     hull = model.airframe.hull_half_extents
     penalty = max(task.terminal_penalty, 1.0)
     p, q, v, w = starts.position, starts.quaternion, starts.velocity, starts.rates

@@ -75,7 +75,7 @@ def test_static_obstacles_are_the_scenes_bodies_grown_by_the_clearance():
 
 @pytest.mark.parametrize('scenario', ['SC1', 'SC2'])
 def test_static_rangers_read_what_the_world_reads(scenario):
-    """400 random poses over the arena (inside bodies and under the floor included): the
+    """400 random poses over the arena (inside a base and a rod included): the
     analytic rays give PyBullet's readings; the few that differ are grazing rays (PyBullet hits
     a thin rod ~1 mm outside its radius), under 1 % of them and never a reading off by
     more than 5 mm where both see the same surface."""
@@ -86,6 +86,8 @@ def test_static_rangers_read_what_the_world_reads(scenario):
                            cfg.ranger_fov, cfg.ranger_max_range)
         rng = np.random.default_rng(0)
         position = rng.uniform([-3.5, -2.6, 0.05], [6.3, 7.3, 3.4], size=(400, 3))
+        position[0] = [-2.5, 6.3, 0.1]          # inside base B1 (rays from inside see nothing)
+        position[1] = [-3.5, -2.625, 1.0]       # inside corner rod 1
         quat = rng.normal(size=(400, 4))
         rot = rotation_matrices(quat / np.linalg.norm(quat, axis=1, keepdims=True))
         mine = StaticRangers(world.scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
@@ -97,6 +99,7 @@ def test_static_rangers_read_what_the_world_reads(scenario):
     close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
     agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
     assert agree.mean() > 0.99, agree.mean()
+    np.testing.assert_array_equal(np.isfinite(mine[:2]), np.isfinite(theirs[:2]))
     # the world's own rays cast for many poses at once (8,192 per call): its single reads
     np.testing.assert_array_equal(np.isfinite(batch), np.isfinite(theirs))
     np.testing.assert_allclose(batch[np.isfinite(batch)], theirs[np.isfinite(theirs)],

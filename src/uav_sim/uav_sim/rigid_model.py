@@ -257,7 +257,8 @@ def _cylinder(s, d, radius, half_len):
         x, y = s[..., 0] + t * d[..., 0], s[..., 1] + t * d[..., 1]
         out = np.minimum(out, np.where((t >= 0) & (t <= 1) & (x * x + y * y <= radius ** 2),
                                        t, np.inf))
-    return out
+    inside = (c <= 0) & (np.abs(s[..., 2]) <= half_len)          # from inside: no hit
+    return np.where(inside, np.inf, out)
 
 
 def _sphere(s, d, radius):
@@ -267,4 +268,4 @@ def _sphere(s, d, radius):
     c = (s * s).sum(-1) - radius ** 2
     disc = b * b - 4 * a * c
     t = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2 * a)
-    return np.where((disc >= 0) & (t >= 0) & (t <= 1), t, np.inf)
+    return np.where((disc >= 0) & (t >= 0) & (t <= 1) & (c > 0), t, np.inf)
