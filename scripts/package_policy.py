@@ -227,11 +227,7 @@ def _stage_card(args, run, out, cfg, meta, date):
     table = [(f'`{args.name}`', scores['actor']),
              (f'the stage\'s start (`{cfg.trainer.init_from}` through the switch, untrained)',
               start), ('PID baseline', scores['pid'])]
-    for label, r in table:
-        lines.append(f"| {label} | {100 * r['success_rate']:.0f} % | "
-                     f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
-                     f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
-                     f"{r['mean_distance']:.3f} m | {r['ends']} |")
+    lines += [_score_row(label, r) for label, r in table]
     if args.episodes >= 10:
         lines += ['', f"First 10 of these episodes (seeds 7..16): "
                       f"{scores['actor']['first10_success']}/10 successes (a quick check: "
@@ -247,6 +243,13 @@ def _stage_card(args, run, out, cfg, meta, date):
     (out.parent / f'{args.name}.md').write_text('\n'.join(lines))
     print(f'packaged {out} ({out.stat().st_size} bytes) and {args.name}.md')
     return 0
+
+
+def _score_row(label, r):
+    """One row of a stage card's score table."""
+    return (f"| {label} | {100 * r['success_rate']:.0f} % | {100 * r['survival_rate']:.0f} % | "
+            f"{100 * r['collision_rate']:.0f} % | {r['spl']:.3f} | "
+            f"{100 * r['path_efficiency']:.1f} % | {r['mean_distance']:.3f} m | {r['ends']} |")
 
 
 def _apg_card(args, run, cfg, meta):
@@ -308,13 +311,10 @@ def _apg_card(args, run, cfg, meta):
                   'in-process, deterministic; success = survived and final error <= 0.3 m):',
               '', '| policy | success | survival | collisions | SPL | path efficiency | mean '
               'distance | ends |', '|---|---|---|---|---|---|---|---|']
-    for label, r in ((f'`{args.name}`', scores['actor']),
-                     (f'its start `{a["policy"]}`' + (' (boosted map)' if boost else ''), start),
-                     ('PID baseline', scores['pid'])):
-        lines.append(f"| {label} | {100 * r['success_rate']:.0f} % | "
-                     f"{100 * r['survival_rate']:.0f} % | {100 * r['collision_rate']:.0f} % | "
-                     f"{r['spl']:.3f} | {100 * r['path_efficiency']:.1f} % | "
-                     f"{r['mean_distance']:.3f} m | {r['ends']} |")
+    lines += [_score_row(label, r) for label, r in (
+        (f'`{args.name}`', scores['actor']),
+        (f'its start `{a["policy"]}`' + (' (boosted map)' if boost else ''), start),
+        ('PID baseline', scores['pid']))]
     if args.episodes >= 10:
         lines += ['', f"First 10 of these episodes (seeds 7..16): "
                       f"{scores['actor']['first10_success']}/10 successes."]

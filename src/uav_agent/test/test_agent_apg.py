@@ -20,6 +20,24 @@ def _tensors(state):
             ('position', 'quaternion', 'velocity', 'rates')]
 
 
+def _flying_out():
+    """SC1's airframe, limit, hover map and layout; a bias-only actor at zero (hover PWM); one
+    vehicle 0.1 m inside the +x face flying out at 1 m/s."""
+    with World(WorldConfig(scenario='SC1')) as world:
+        airframe, bounds = world.airframe, world.arena
+    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), airframe.hover_pwm())
+    config = ObservationConfig(stage='SC1', position_clip=2.5)
+    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for param in actor.parameters():
+            param.zero_()
+    starts = Starts(torch.tensor([[bounds.xmax - 0.1, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
+                    torch.tensor([[1.0, 0.0, 0.0]]), torch.zeros(1, 3),
+                    torch.tensor([[2.0, 2.0, 1.5]]), torch.zeros(1, 4),
+                    torch.full((1, 10), float('inf')))
+    return airframe, bounds, pwm_map, config, actor, starts
+
+
 def test_the_torch_model_is_the_numpy_model():
     """float64, 20 periods of random commands from tilted, spinning starts: equal to 1e-10."""
     with World(WorldConfig(scenario='SC1')) as world:
@@ -98,18 +116,7 @@ def test_the_float32_model_stays_near_the_numpy_model():
 def test_a_rollout_earns_nothing_after_the_step_that_ends_it():
     """The vehicle that flies out of the limit within 8 steps: its loss x horizon is the same
     flown 8 or 16 steps (no lookahead), and the rangers callable is used."""
-    with World(WorldConfig(scenario='SC1')) as world:
-        airframe, bounds = world.airframe, world.arena
-    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), airframe.hover_pwm())
-    config = ObservationConfig(stage='SC1', position_clip=2.5)
-    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        for param in actor.parameters():
-            param.zero_()
-    starts = Starts(torch.tensor([[bounds.xmax - 0.1, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
-                    torch.tensor([[1.0, 0.0, 0.0]]), torch.zeros(1, 3),
-                    torch.tensor([[2.0, 2.0, 1.5]]), torch.zeros(1, 4),
-                    torch.full((1, 10), float('inf')))
+    airframe, bounds, pwm_map, config, actor, starts = _flying_out()
     calls = []
 
     def rangers(p, rot):
@@ -157,21 +164,10 @@ def test_the_obstacles_clearance_agrees_with_the_shape_test():
 
 def test_the_loss_gradient_pushes_a_vehicle_away_from_the_flight_limit():
     """One vehicle 0.1 m inside the +x face flying out at 1 m/s under a bias-only actor: the
-    loss's gradient on the x thrust bias is non-zero, and one step against it makes the
-    clearance at the horizon larger."""
-    with World(WorldConfig(scenario='SC1')) as world:
-        airframe, bounds = world.airframe, world.arena
-    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), airframe.hover_pwm())
-    config = ObservationConfig(stage='SC1', position_clip=2.5)
-    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        for param in actor.parameters():
-            param.zero_()
+    loss's gradient on the output biases is non-zero, and one step against it lowers the
+    loss."""
+    airframe, bounds, pwm_map, config, actor, starts = _flying_out()
     model = TorchRigidModel(airframe)
-    starts = Starts(torch.tensor([[bounds.xmax - 0.1, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
-                    torch.tensor([[1.0, 0.0, 0.0]]), torch.zeros(1, 3),
-                    torch.tensor([[2.0, 2.0, 1.5]]), torch.zeros(1, 4),
-                    torch.full((1, 10), float('inf')))
     cfg = ApgConfig(horizon=8)
     task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
     loss, ended, closest = rollout_loss(actor, model, TorchObservation(config), pwm_map, task,

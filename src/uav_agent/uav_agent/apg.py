@@ -58,18 +58,16 @@ class TorchRigidModel:
     """``uav_sim.rigid_model.RigidModel`` in torch: the same substeps, differentiable."""
 
     def __init__(self, airframe, physics_hz=240, control_hz=20, dtype=torch.float32):
-        if physics_hz % control_hz:
-            raise ValueError(f'physics_hz {physics_hz} is not a multiple of control_hz '
-                             f'{control_hz}')
+        from uav_sim.rigid_model import RigidModel
+        ref = RigidModel(airframe, physics_hz, control_hz)     # its checks and constants
         self.airframe = airframe
-        self.substeps = physics_hz // control_hz
-        self.dt = 1.0 / control_hz
-        self._h = 1.0 / physics_hz
-        rp = torch.tensor(np.asarray(airframe.rotor_positions), dtype=dtype)
-        self._moment = torch.stack([rp[:, 1], -rp[:, 0]], dim=1)              # (4, 2)
-        self._yaw = torch.as_tensor(airframe.yaw_signs, dtype=dtype) * airframe.yaw_torque_coeff
-        self._inertia = torch.as_tensor(airframe.inertia, dtype=dtype)
-        self._mass = float(airframe.mass)
+        self.substeps = ref.substeps
+        self.dt = ref.dt
+        self._h = ref._h
+        self._moment, self._yaw, self._inertia = (
+            torch.tensor(np.asarray(a), dtype=dtype) for a in (ref._moment, ref._yaw,
+                                                               ref._inertia))
+        self._mass = ref._mass
         self._coeffs = tuple(float(c) for c in airframe.thrust_coeffs)
 
     def step(self, p, q, v, w, pwm):
