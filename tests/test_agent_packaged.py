@@ -53,7 +53,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc2, sc2t, sc3, sc3t' in bad.stderr
+    assert 'packaged: sc0, sc1, sc1apg, sc2, sc2t, sc3, sc3t' in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -107,7 +107,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc2', 'sc2t', 'sc3', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc2', 'sc2t', 'sc3', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -147,6 +147,21 @@ def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
     cfg, trajs = _flies_its_card_row('sc1', 'SC1')
     assert cfg.trainer.init_from == 'sc0'
     assert early_ends(trajs) == {'collision': 2, 'too_far': 0, 'outside_arena': 10}
+
+
+def test_packaged_sc1apg_flies_the_sc1_protocol_as_its_model_card_says():
+    """sc1apg (sc1 fine-tuned by analytic policy gradients through the rigid model,
+    scripts/train_apg.py): the card's row on the 100 seeded SC1 episodes; sc1's config but the
+    boosted PWM map; its 7 failures all end within the first second (sc1: 12)."""
+    from uav_agent import checkpoint
+    from uav_agent.evaluation.strata import early_ends
+    cfg, trajs = _flies_its_card_row('sc1apg', 'SC1')
+    _, sc1, _, _ = checkpoint.load_actor('sc1')
+    assert cfg.pwm_map.boost_from == 0.9 and cfg.pwm_map.boost_pwm == 100.0
+    assert cfg.observation == sc1.observation and cfg.task == sc1.task
+    meta = checkpoint.load_actor('sc1apg')[3]
+    assert meta['apg']['iteration'] == 150 and meta['apg']['args']['policy'] == 'sc1'
+    assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 6}
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])

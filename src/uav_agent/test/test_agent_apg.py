@@ -230,3 +230,41 @@ def test_replace_actor_keeps_everything_but_the_weights(tmp_path):
         config.observation, position_clip=1.0))
     with pytest.raises(CheckpointError, match='observation layout'):
         replace_actor('sc1', tmp_path / 'other.pt', actor, config=other)
+
+
+def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
+    """sc1 from 100 training-distribution draws (seeds 300000..), 30 steps: the rollouts that
+    reach a negative clearance in the model are the episodes PyBullet ends, but for at most 3."""
+    import dataclasses
+
+    from uav_agent.evaluation import protocol
+    from uav_common.convert import quat_to_matrix
+    from uav_sim.rigid_model import StaticRangers
+    policy = protocol.ActorPolicy('sc1')
+    task = dataclasses.replace(policy.config.task, max_steps=30)
+    with World(WorldConfig(scenario='SC1', rangers=True)) as world:
+        specs = protocol.build_protocol(protocol.ProtocolConfig(scenario='SC1', sampled=100,
+                                                                seed=300000))
+        states = [world.reset(seed=s.seed) for s in specs]
+        ended_pb = np.array([t.end_reason != 'time_limit' for t in
+                             protocol.run_in_process(policy, specs, world, task)])
+        af, cfg, scene, bounds = world.airframe, world.config, world.scene, world.arena
+    f32 = torch.float32
+    starts = Starts(torch.tensor(np.array([s.position for s in states]), dtype=f32),
+                    torch.tensor(np.array([s.orientation for s in states]), dtype=f32),
+                    torch.tensor(np.array([quat_to_matrix(s.orientation) @ s.linear_velocity
+                                           for s in states]), dtype=f32),
+                    torch.tensor(np.array([s.angular_velocity for s in states]), dtype=f32),
+                    torch.tensor(np.array([s.target for s in states]), dtype=f32),
+                    torch.tensor(np.array([policy.pwm_map.to_action(s.last_command)
+                                           for s in states])),
+                    torch.tensor(np.array([s.ranges for s in states]), dtype=f32))
+    rays = StaticRangers(scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
+                         cfg.ranger_max_range)
+    with torch.no_grad():
+        _, ended, _ = rollout_loss(
+            policy.actor, TorchRigidModel(af), TorchObservation(policy.config.observation),
+            policy.pwm_map, task, bounds, starts, ApgConfig(horizon=30), rangers=rays.read,
+            obstacles=TorchObstacles(scene, float(np.linalg.norm(af.hull_half_extents))))
+    assert ended_pb.sum() >= 5
+    assert (ended.numpy() != ended_pb).sum() <= 3, (ended.numpy().sum(), ended_pb.sum())
