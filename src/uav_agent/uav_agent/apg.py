@@ -225,12 +225,11 @@ def _limit_clearance(p, bounds):
 def clearance(p, q, bounds, hull_half_extents, obstacles=None, floor=0.0):
     """Return the smallest signed distance (N,) [m] to the flight limit, floor and bodies.
 
-    The hull's low corner is measured to ``floor``.
-
-    Negative where the task ends the episode (outside the limit, the hull below the floor,
-    inside a body grown by the obstacles' clearance): the model's stand-in for the terminal
-    checks of ``uav_agent.evaluation.recovery.model_ends`` (not its ``max_distance`` and
-    non-finite checks: a rollout of 1.5 s does not fly 19.5 m).
+    The hull's low corner is measured to ``floor``. Negative where the task ends the episode
+    (outside the limit, the hull below the floor, inside a body grown by the obstacles'
+    clearance): the model's stand-in for the terminal checks of
+    ``uav_agent.evaluation.recovery.model_ends`` (not its ``max_distance`` and non-finite
+    checks: a rollout of 1.5 s does not fly 19.5 m).
     """
     hull = p.new_tensor(hull_half_extents)
     low = p[:, 2] - rotation_matrices(q)[:, 2, :].abs() @ hull - floor
@@ -285,10 +284,9 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
     start's readings held). Returns (loss, ended, closest): loss a scalar, minus the mean
     discounted return per step with the barrier in place of the terminal penalty; ended (N,)
-    bool: which rollouts
-    reached a negative clearance within the horizon, a model-side count of failures;
-    closest (N,) [m]: each rollout's smallest clearance up to its end, for picking the starts
-    at risk).
+    bool, which rollouts reached a negative clearance within the horizon (a model-side count
+    of failures); closest (N,) [m], each rollout's smallest clearance up to its end (for
+    picking the starts at risk).
     """
     if task.k_cross_track:
         raise AgentConfigError('uav_agent.apg: task.k_cross_track is not modelled')
