@@ -388,12 +388,14 @@ def test_shutdown_escalates_sigint_to_sigterm_then_sigkill_per_node(tmp_path):
 # handler runs in the main thread between two bytecodes, wherever it is). A stop request that
 # takes a lock the loop may hold (threading.Event.set inside Event.wait) never returns there.
 _STOP_AT_EVERY_LINE = r"""
-import faulthandler, io, subprocess, sys, threading
+import faulthandler, io, signal, subprocess, sys, threading
 from uav_common.launch_config import LaunchSpec, NodeSpec
 from uav_common.launcher import _Proc, Launcher
 for k in range(1, int(sys.argv[1]) + 1):
     faulthandler.dump_traceback_later(10, exit=True)   # a hang: the stacks, exit 1
-    spec = NodeSpec(name='n', package='p', executable='e', namespace='/')
+    # short escalation: a node that ignores SIGINT (inherited SIG_IGN) costs 1 s, not 5
+    spec = NodeSpec(name='n', package='p', executable='e', namespace='/', sigterm_timeout=0.5,
+                    sigkill_timeout=0.5)
     launcher = Launcher(LaunchSpec(source='t', nodes=(spec,)), out=io.StringIO())
     lines = [0]
 
@@ -406,7 +408,8 @@ for k in range(1, int(sys.argv[1]) + 1):
 
     def start():
         popen = subprocess.Popen(['sleep', '60'], stdout=subprocess.PIPE,
-                                 start_new_session=True)
+                                 start_new_session=True,
+                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         proc = _Proc(spec, popen)
         proc.reader = threading.Thread(target=launcher._pump, args=(proc,), daemon=True)
         proc.reader.start()
