@@ -142,16 +142,7 @@ def main(argv=None):
                                                             sampled=args.draws, seed=args.seed))
     states = [world.reset(seed=s.seed, start=start_state(s.start), target=s.target)
               for s in specs]
-    from uav_common.convert import quat_to_matrix
-    pool = Starts(
-        torch.tensor(np.array([s.position for s in states]), dtype=torch.float32),
-        torch.tensor(np.array([s.orientation for s in states]), dtype=torch.float32),
-        torch.tensor(np.array([quat_to_matrix(s.orientation) @ s.linear_velocity
-                               for s in states]), dtype=torch.float32),
-        torch.tensor(np.array([s.angular_velocity for s in states]), dtype=torch.float32),
-        torch.tensor(np.array([s.target for s in states]), dtype=torch.float32),
-        torch.tensor(np.array([pwm_map.to_action(s.last_command) for s in states])),
-        torch.tensor(np.array([s.ranges for s in states]), dtype=torch.float32))
+    pool = Starts.of(states, pwm_map)
     lo = np.array([bounds.xmin, bounds.ymin])
     hi = np.array([bounds.xmax, bounds.ymax])
     xy = pool.position.numpy()[:, :2]
@@ -173,7 +164,7 @@ def main(argv=None):
     print(f'anchor: {len(anchor_obs)} states of {len(keep)} surviving flights of '
           f'{args.anchor_draws}; {time.monotonic() - began:.0f} s', flush=True)
 
-    def check(actor, it):
+    def check(actor):
         policy = protocol.ActorPolicy(source)
         policy.actor = actor
         per, _ = evaluate_episodes(flown(policy, args.val_seed, args.val))
@@ -185,7 +176,7 @@ def main(argv=None):
     actor.train()
     for p in start_actor.parameters():
         p.requires_grad_(False)
-    succ0, spl0 = check(start_actor, 0)
+    succ0, spl0 = check(start_actor)
     print(f'check 0 (the start, {args.policy}): {succ0}/{args.val} successes, SPL {spl0:.3f}; '
           f'{time.monotonic() - began:.0f} s', flush=True)
     rows = [dict(iteration=0, successes=succ0, spl=spl0)]
@@ -201,13 +192,10 @@ def main(argv=None):
             for lo_ in range(0, args.draws, 500):
                 idx_ = torch.arange(lo_, min(lo_ + 500, args.draws))
                 _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
-                                             bounds, pool.take(idx_), apg, rangers=rays,
+                                             bounds, pool.take(idx_), apg, rangers=rangers.read,
                                              obstacles=obstacles, floor=floor)
                 near.append(idx_[closest < args.risk_clearance])
         return torch.cat(near)
-
-    def rays(p, rot):
-        return rangers.read(p, rot)
 
     t_train = time.monotonic()
     focus = edge_t
@@ -221,8 +209,8 @@ def main(argv=None):
         idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
                          torch.randint(args.draws, (args.batch - n_focus,), generator=gen)])
         loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
-                                      pool.take(idx), apg, rangers=rays, obstacles=obstacles,
-                                      floor=floor)
+                                      pool.take(idx), apg, rangers=rangers.read,
+                                      obstacles=obstacles, floor=floor)
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
         total = loss + apg.anchor_weight * anc
@@ -237,7 +225,7 @@ def main(argv=None):
                   f'{(args.iterations - it) / rate / 60:.1f} min', flush=True)
         if it % args.check_every == 0 or it == args.iterations:
             actor.eval()
-            succ, spl = check(actor, it)
+            succ, spl = check(actor)
             actor.train()
             path = out / f'actor_{it}.pt'
             replace_actor(source, path, actor, meta={

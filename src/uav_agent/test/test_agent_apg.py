@@ -238,7 +238,6 @@ def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
     import dataclasses
 
     from uav_agent.evaluation import protocol
-    from uav_common.convert import quat_to_matrix
     from uav_sim.rigid_model import StaticRangers
     policy = protocol.ActorPolicy('sc1')
     task = dataclasses.replace(policy.config.task, max_steps=30)
@@ -249,16 +248,7 @@ def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
         ended_pb = np.array([t.end_reason != 'time_limit' for t in
                              protocol.run_in_process(policy, specs, world, task)])
         af, cfg, scene, bounds = world.airframe, world.config, world.scene, world.arena
-    f32 = torch.float32
-    starts = Starts(torch.tensor(np.array([s.position for s in states]), dtype=f32),
-                    torch.tensor(np.array([s.orientation for s in states]), dtype=f32),
-                    torch.tensor(np.array([quat_to_matrix(s.orientation) @ s.linear_velocity
-                                           for s in states]), dtype=f32),
-                    torch.tensor(np.array([s.angular_velocity for s in states]), dtype=f32),
-                    torch.tensor(np.array([s.target for s in states]), dtype=f32),
-                    torch.tensor(np.array([policy.pwm_map.to_action(s.last_command)
-                                           for s in states])),
-                    torch.tensor(np.array([s.ranges for s in states]), dtype=f32))
+    starts = Starts.of(states, policy.pwm_map)
     rays = StaticRangers(scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
                          cfg.ranger_max_range)
     with torch.no_grad():

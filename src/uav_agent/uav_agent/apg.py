@@ -270,6 +270,22 @@ class Starts:
     ranges: torch.Tensor
     """(N, 10) the first state's ranger readings [m]."""
 
+    @classmethod
+    def of(cls, step_states, pwm_map):
+        """One start per ``StepState`` (an episode's first state), via ``BatchState.stack``.
+
+        ``pwm_map``: the actor's PwmMap (the last command back in action units).
+        """
+        from uav_sim.rigid_model import BatchState
+        b = BatchState.stack(step_states)
+
+        def f32(a):
+            return torch.tensor(np.asarray(a), dtype=torch.float32)
+        return cls(f32(b.position), f32(b.quaternion), f32(b.velocity), f32(b.rates),
+                   f32([s.target for s in step_states]),
+                   f32([pwm_map.to_action(s.last_command) for s in step_states]),
+                   f32([s.ranges for s in step_states]))
+
     def take(self, index):
         """Return the starts at ``index``."""
         return Starts(*(getattr(self, f)[index] for f in self.__dataclass_fields__))

@@ -93,14 +93,9 @@ def test_static_rangers_read_what_the_world_reads(scenario):
         mine = StaticRangers(world.scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
                              cfg.ranger_max_range).read(position, rot)
         theirs = np.array([rays.read(position[i], rot[i]) for i in range(400)])
-        batch = rays.read_batch(position, rot)
     assert mine.shape == (400, 10) and np.isfinite(theirs).mean() > 0.2
     both = np.isfinite(mine) & np.isfinite(theirs)
     close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
     agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
     assert agree.mean() > 0.99, agree.mean()
     np.testing.assert_array_equal(np.isfinite(mine[:2]), np.isfinite(theirs[:2]))
-    # the world's own rays cast for many poses at once (8,192 per call): its single reads
-    np.testing.assert_array_equal(np.isfinite(batch), np.isfinite(theirs))
-    np.testing.assert_allclose(batch[np.isfinite(batch)], theirs[np.isfinite(theirs)],
-                               atol=5e-4)  # ray origins rounded otherwise

@@ -25,9 +25,6 @@ vehicle's box encloses every ray origin, and narrow-phase tests against it would
 of a ranger read for hits that cannot happen. (PyBullet's defaults: dynamic bodies group 1,
 static bodies group 2.)"""
 RAY_MASK = 0xFFFF & ~VEHICLE_GROUP
-RAY_BATCH = 8192
-"""Rays per ``rayTestBatch`` call of :meth:`RangerArray.read_batch` (PyBullet 3.2.7 refuses
-more than 16,384 and returns no results for exactly 16,384)."""
 
 
 def ranger_axes():
@@ -135,29 +132,6 @@ class RangerArray:
         out = (nearest * self.max_range).astype(np.float32)
         self.ranges[:] = out
         return out
-
-    def read_batch(self, positions, rotations):
-        """:meth:`read` for N poses at once, (N, 10) float32 [m] (+inf: no hit).
-
-        ``positions`` (N, 3) [m, world], ``rotations`` (N, 3, 3) body->world; the same rays
-        as :meth:`read`, cast in chunks of at most :data:`RAY_BATCH` rays. Leaves
-        :attr:`ranges` and :attr:`hit_ids` as they were (a planner's reads, not the vehicle's).
-        """
-        positions = np.asarray(positions, dtype=np.float64)
-        rotations = np.asarray(rotations, dtype=np.float64)
-        starts = np.einsum('rj,nij->nri', self._origins_b, rotations) + positions[:, None]
-        ends = starts + np.einsum('rj,nij->nri', self._rays_b, rotations)
-        starts, ends = starts.reshape(-1, 3), ends.reshape(-1, 3)
-        frac = np.empty(len(starts))
-        for lo in range(0, len(starts), RAY_BATCH):
-            hits = self._pb.rayTestBatch(starts[lo:lo + RAY_BATCH], ends[lo:lo + RAY_BATCH],
-                                         numThreads=1, collisionFilterMask=RAY_MASK,
-                                         physicsClientId=self._cid)
-            f = np.fromiter((h[2] if h[0] >= 0 else np.inf for h in hits), dtype=np.float64,
-                            count=len(hits))
-            frac[lo:lo + len(hits)] = f
-        nearest = frac.reshape(len(positions), RANGER_COUNT, self.ray_count).min(axis=2)
-        return (nearest * self.max_range).astype(np.float32)
 
 
 class Camera:
