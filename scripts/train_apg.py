@@ -11,7 +11,9 @@ place of the terminal penalty (``--reward-weight`` x the reward: 0 = survival al
 PyBullet flights that survived (of ``--anchor-draws``). A share ``--edge-fraction`` of each
 batch comes from a focus set: the starts within 1 m of the flight limit (``--focus edge``)
 or, ``--focus risk``, those whose model rollout under the current actor comes within
-``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations). Every
+``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations).
+``--flight-starts K`` adds every K-th later state of the anchor flights to the starts (where
+the flight to the target, not the recovery, fails: SC2's and SC3's obstacles). Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
@@ -37,9 +39,9 @@ import numpy as np
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--policy', default='sc1', help='packaged name or actor checkpoint')
-    parser.add_argument('--scenario', default='SC1', choices=('SC1', 'SC3'),
-                        help='SC3: its static bodies only (no people in the model); SC2 reads '
-                             'camera codes, which the model has no images for')
+    parser.add_argument('--scenario', default='SC1', choices=('SC1', 'SC2', 'SC3'),
+                        help='SC2: an actor that reads no camera codes (the model has no '
+                             'images), e.g. SC1\'s; SC3: its people walk in the model too')
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--iterations', type=int, default=600)
     parser.add_argument('--batch', type=int, default=128)
@@ -66,6 +68,10 @@ def main(argv=None):
                              'iterations')
     parser.add_argument('--risk-clearance', type=float, default=0.3)
     parser.add_argument('--mine-every', type=int, default=50)
+    parser.add_argument('--flight-starts', type=int, default=0, metavar='K',
+                        help='also start from every K-th state of the start actor\'s anchor '
+                             'flights (all of them, survived or not; 0 = only the draws\' '
+                             'first states)')
     parser.add_argument('--boost', type=float, default=0.0, metavar='K',
                         help='fly and store the actor with its PWM map boosted above a = K to '
                              'PWM 100 (pwm_map.boost_from; 0 = the start\'s map)')
@@ -73,9 +79,9 @@ def main(argv=None):
     if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
            args.log_every, args.mine_every) < 1 or args.lr <= 0 or args.anchor < 0 \
             or not 0 <= args.edge_fraction <= 1 or args.reward_weight < 0 \
-            or not 0 <= args.boost < 1:
+            or not 0 <= args.boost < 1 or args.flight_starts < 0:
         parser.error('counts must be >= 1, --lr > 0, --anchor >= 0, --reward-weight >= 0, '
-                     '--edge-fraction in [0, 1], --boost in [0, 1)')
+                     '--edge-fraction in [0, 1], --boost in [0, 1), --flight-starts >= 0')
     ranges = {'the start pool and anchor flights (--seed)':
               (args.seed, args.seed + args.draws + args.anchor_draws),
               'the checks (--val-seed)': (args.val_seed, args.val_seed + args.val),
@@ -90,8 +96,9 @@ def main(argv=None):
     import torch
 
     from uav_agent.apg import (anchor_loss, ApgConfig, rollout_loss, Starts, TorchObservation,
-                               TorchObstacles, TorchRigidModel)
+                               TorchObstacles, TorchPeople, TorchRigidModel)
     from uav_agent.checkpoint import load_actor, replace_actor
+    from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.metrics import evaluate_episodes
     from uav_agent.loop import start_state
@@ -125,8 +132,12 @@ def main(argv=None):
                             wc.ranger_max_range)
     obstacles = TorchObstacles(world.scene, hull)
     floor = StaticObstacles(world.scene, hull).floor
+    people = TorchPeople(world.scene, hull, wc.control_hz) if world.scene.people else None
     model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
-    observe = TorchObservation(config.observation)
+    try:
+        observe = TorchObservation(config.observation)
+    except AgentConfigError as exc:
+        sys.exit(f'{args.policy}: {exc}')
     apg = ApgConfig(horizon=args.horizon, barrier_margin=args.margin,
                     anchor_weight=args.anchor, gamma=config.sac.gamma,
                     reward_weight=args.reward_weight)
@@ -140,20 +151,32 @@ def main(argv=None):
     # the start pool: each draw's first state, as the trainer's episodes begin
     specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=args.scenario,
                                                             sampled=args.draws, seed=args.seed))
-    states = [world.reset(seed=s.seed, start=start_state(s.start), target=s.target)
-              for s in specs]
-    pool = Starts.of(states, pwm_map)
+    states, phases = [], []
+    for s in specs:
+        states.append(world.reset(seed=s.seed, start=start_state(s.start), target=s.target))
+        phases.append(world.people_phases)
+    # anchor states: the start actor's own flights that survived their episode
+    recorder = _Recording(start_policy, every=args.flight_starts,
+                          phases=lambda: world.people_phases)
+    trajs = flown(recorder, args.seed + args.draws, args.anchor_draws)
+    keep = [ep for ep, t in zip(recorder.rows, trajs) if t.end_reason == 'time_limit']
+    firsts = Starts.of(states, pwm_map, phases=phases)
+    if args.flight_starts:
+        # later states of the same flights: where the flight to the target fails
+        later = Starts.of(recorder.states, pwm_map, path=recorder.paths,
+                          phases=recorder.phases)
+        pool = Starts(*(torch.cat([getattr(firsts, f), getattr(later, f)])
+                        for f in Starts.__dataclass_fields__))
+    else:
+        pool = firsts
+    n_pool = len(pool.position)
     lo = np.array([bounds.xmin, bounds.ymin])
     hi = np.array([bounds.xmax, bounds.ymax])
     xy = pool.position.numpy()[:, :2]
     edge = np.flatnonzero(np.minimum(xy - lo, hi - xy).min(axis=1) <= 1.0)   # x, y faces
-    print(f'start pool: {args.draws} draws (seeds {args.seed}..), {len(edge)} within 1 m of '
-          f'the flight limit; {time.monotonic() - began:.0f} s', flush=True)
-
-    # anchor states: the start actor's own flights that survived their episode
-    recorder = _Recording(start_policy)
-    trajs = flown(recorder, args.seed + args.draws, args.anchor_draws)
-    keep = [ep for ep, t in zip(recorder.rows, trajs) if t.end_reason == 'time_limit']
+    print(f'start pool: {args.draws} draws (seeds {args.seed}..) and {n_pool - args.draws} '
+          f'later states of the anchor flights, {len(edge)} within 1 m of the flight limit; '
+          f'{time.monotonic() - began:.0f} s', flush=True)
     if not keep:
         sys.exit(f'{args.policy}: none of its {args.anchor_draws} anchor flights survived: '
                  'nothing to anchor to (raise --anchor-draws)')
@@ -189,11 +212,11 @@ def main(argv=None):
         """Return the starts whose model rollout comes within --risk-clearance of an end."""
         near = []
         with torch.no_grad():
-            for lo_ in range(0, args.draws, 500):
-                idx_ = torch.arange(lo_, min(lo_ + 500, args.draws))
+            for lo_ in range(0, n_pool, 500):
+                idx_ = torch.arange(lo_, min(lo_ + 500, n_pool))
                 _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
                                              bounds, pool.take(idx_), apg, rangers=rangers.read,
-                                             obstacles=obstacles, floor=floor)
+                                             obstacles=obstacles, floor=floor, people=people)
                 near.append(idx_[closest < args.risk_clearance])
         return torch.cat(near)
 
@@ -204,13 +227,13 @@ def main(argv=None):
             actor.eval()
             focus = at_risk(actor)
             actor.train()
-            print(f'it {it}: {len(focus)} of {args.draws} starts at risk in the model', flush=True)
+            print(f'it {it}: {len(focus)} of {n_pool} starts at risk in the model', flush=True)
         n_focus = int(round(args.batch * args.edge_fraction)) if len(focus) else 0
         idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
-                         torch.randint(args.draws, (args.batch - n_focus,), generator=gen)])
+                         torch.randint(n_pool, (args.batch - n_focus,), generator=gen)])
         loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
                                       pool.take(idx), apg, rangers=rangers.read,
-                                      obstacles=obstacles, floor=floor)
+                                      obstacles=obstacles, floor=floor, people=people)
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
         total = loss + apg.anchor_weight * anc
@@ -255,12 +278,20 @@ def main(argv=None):
 
 
 class _Recording:
-    """A protocol Policy around an ActorPolicy that keeps each episode's observations."""
+    """A protocol Policy around an ActorPolicy that keeps each episode's observations.
 
-    def __init__(self, inner):
+    ``every`` > 0: also every ``every``-th later state (``states``, copies), the path flown
+    before it (``paths`` [m]) and its episode's people phases (``phases``, from the callable
+    ``phases`` at each reset).
+    """
+
+    def __init__(self, inner, every=0, phases=tuple):
         self.inner = inner
         self.name = inner.name
         self.rows = []
+        self.states, self.paths, self.phases = [], [], []
+        self._every, self._phases, self._episode_phases = every, phases, ()
+        self._path, self._prev = 0.0, None
         self._fn = inner.act_fn
         inner.act_fn = self._act
 
@@ -271,11 +302,21 @@ class _Recording:
     def reset(self, state):
         self.inner.reset(state)
         self.rows.append([])
+        self._path, self._prev = 0.0, np.array(state.position, dtype=float)
+        self._episode_phases = tuple(self._phases())
 
     def warm_up(self):
         self.inner.warm_up()
 
     def act(self, state):
+        if self._every:
+            position = np.array(state.position, dtype=float)
+            self._path += float(np.linalg.norm(position - self._prev))
+            self._prev = position
+            if state.step > 0 and state.step % self._every == 0:
+                self.states.append(copy.deepcopy(state))
+                self.paths.append(self._path)
+                self.phases.append(self._episode_phases)
         return self.inner.act(state)
 
 

@@ -373,7 +373,8 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     text = res.stdout
-    assert re.search(r'start pool: 20 draws \(seeds 300000\.\.\), \d+ within 1 m', text), text
+    assert re.search(r'start pool: 20 draws \(seeds 300000\.\.\) and 0 later states of the '
+                     r'anchor flights, \d+ within 1 m', text), text
     assert re.search(r'check 0 \(the start, sc1\): \d/2 successes', text), text
     assert re.search(r'it 2/2 [0-9.]+ it/s  loss [-0-9.]+  model failures \d/8', text), text
     assert 'check 2:' in text and 'best: iteration' in text
@@ -398,6 +399,23 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     from uav_agent.evaluation import protocol
     assert protocol.ActorPolicy(tmp_path / 'b' / 'actor.pt').pwm_map.pwm_range == (0.0, 100.0)
     assert protocol.ActorPolicy('sc1').pwm_map.pwm_range == (0.0, 60.0)
+    # SC3 with its people walking in the model, from later states of the anchor flights too
+    walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
+                              '--policy', 'sc3t', '--scenario', 'SC3', '--out',
+                              str(tmp_path / 'p'), '--iterations', '1', '--batch', '8',
+                              '--horizon', '5', '--draws', '10', '--anchor-draws', '2', '--val',
+                              '2', '--focus', 'risk', '--mine-every', '1', '--flight-starts',
+                              '50'], capture_output=True, text=True, timeout=300)
+    assert walking.returncode == 0, walking.stderr[-3000:]
+    later = re.search(r'start pool: 10 draws \(seeds 300000\.\.\) and (\d+) later states',
+                      walking.stdout)
+    assert later and 2 <= int(later.group(1)) <= 8, walking.stdout    # steps 50..200 of 2
+    assert re.search(rf'it 1: \d+ of {10 + int(later.group(1))} starts at risk', walking.stdout)
+    codes = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--policy',
+                            'sc2t', '--scenario', 'SC2', '--out', str(tmp_path / 'c')],
+                           capture_output=True, text=True, timeout=120)
+    assert codes.returncode == 1 and 'sc2t: uav_agent.apg: stage SC2 reads camera codes' in \
+        codes.stderr, codes.stderr[-2000:]
     bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
                           str(out), '--lr', '0'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--lr > 0' in bad.stderr, bad.stderr

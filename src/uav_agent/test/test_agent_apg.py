@@ -5,7 +5,7 @@ import torch
 
 from uav_agent.action import PwmMap, PwmMapConfig
 from uav_agent.apg import (ApgConfig, clearance, rollout_loss, Starts, TorchObservation,
-                           TorchObstacles, TorchRigidModel)
+                           TorchObstacles, TorchPeople, TorchRigidModel)
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import ObservationBuilder, ObservationConfig
 from uav_agent.sac import Actor
@@ -258,3 +258,54 @@ def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
             obstacles=TorchObstacles(scene, float(np.linalg.norm(af.hull_half_extents))))
     assert ended_pb.sum() >= 5
     assert (ended.numpy() != ended_pb).sum() <= 3, (ended.numpy().sum(), ended_pb.sum())
+
+
+def test_a_person_walks_into_a_hovering_vehicle_in_the_model_as_in_pybullet():
+    """SC3: the vehicle level at rest where person 0 stands 1 s after the reset, hovering. In
+    PyBullet the person hits it; the model with the people ends the rollout no later (its hull
+    is a sphere, a conservative test), the model without them does not end it, and the
+    rangers callable is given where the people stand."""
+    from uav_sim.rigid_model import StaticRangers
+    with World(WorldConfig(scenario='SC3', rangers=True)) as world:
+        world.reset(seed=11)
+        people = TorchPeople(world.scene, float(np.linalg.norm(world.airframe.hull_half_extents)),
+                             world.config.control_hz)
+        xy = people.positions(np.array([world.people_phases]), [20])[0, 0]
+        state = world.reset(seed=11, start=StartState(position=np.array([xy[0], xy[1], 1.0])))
+        phases = world.people_phases
+        hover = world.airframe.hover_pwm()
+        hit = None
+        for k in range(1, 41):
+            st = world.step(np.full(4, hover))
+            if st.collision:
+                hit = (k, st.collision_with)
+                break
+        af, cfg, scene, bounds = world.airframe, world.config, world.scene, world.arena
+    assert hit is not None and hit[1] == scene.people[0].name, hit
+    pwm_map = PwmMap(PwmMapConfig('hover', hover_max_pwm=60.0), af.hover_pwm())
+    actor = Actor(54, 4, (8,), 'tanh', generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for param in actor.parameters():
+            param.zero_()                                       # a = 0: hover PWM
+    starts = Starts.of([state], pwm_map, phases=[phases])
+    rays = StaticRangers(scene, af.hull_half_extents, cfg.ray_count, cfg.ranger_fov,
+                         cfg.ranger_max_range)
+    seen = []
+
+    def rangers(p, rot, people=None):
+        seen.append(people is not None)
+        return rays.read(p, rot, people=people)
+    observe = TorchObservation(ObservationConfig(stage='SC3'))
+    task = TaskConfig(terminal_penalty=100.0)
+    cfg_apg = ApgConfig(horizon=hit[0], lookahead_s=0.0)
+    with torch.no_grad():
+        _, ended, closest = rollout_loss(actor, TorchRigidModel(af), observe, pwm_map, task,
+                                         bounds, starts, cfg_apg, rangers=rangers,
+                                         people=people)
+        _, blind, _ = rollout_loss(actor, TorchRigidModel(af), observe, pwm_map, task, bounds,
+                                   starts, cfg_apg)
+    assert ended.tolist() == [True] and closest.item() < 0
+    assert blind.tolist() == [False]
+    assert seen == [True] * hit[0]
+    d = people(torch.tensor([[xy[0], xy[1] + 1.0, 1.0]]), np.array([[xy] * len(scene.people)]))
+    assert d.item() == pytest.approx(1.0 - scene.people[0].radius - people.clearance, abs=1e-5)

@@ -14,8 +14,10 @@ the actor to its start's actions on states of the start's own flights elsewhere.
 
 What the model does not have is given from outside, without gradient: the ranger readings
 (a callable that casts the rays of each state, e.g. in a PyBullet world of the scene). Stages
-whose observation has camera codes are refused (no images in the model). People are not in
-the model (SC3's starts are trained as SC1's). Frames and units as ``uav_sim.rigid_model``.
+whose observation has camera codes are refused (no images in the model); an actor that reads
+no codes may still be flown in a scene with obstacles (SC2's, with SC1's observation). SC3's
+people walk their paths as in the world (:class:`TorchPeople`); they are obstacles there and
+the rangers see them. Frames and units as ``uav_sim.rigid_model``.
 """
 from dataclasses import dataclass
 
@@ -189,6 +191,44 @@ def _sdf(q):
     return torch.where((q > 0).any(dim=1), outside, inside)
 
 
+class TorchPeople:
+    """A scene's walking people in model rollouts: where they stand, the clearance to them.
+
+    Each person is the world's capsule (feet on z = 0) walking its ``PersonPath`` at its speed
+    from its episode's phase (``uav_sim.world.World.people_phases``); they do not react to the
+    vehicle, so their positions are given (no gradient) and only the vehicle's is
+    differentiated.
+    """
+
+    def __init__(self, scene, clearance, control_hz):
+        """``clearance``: the vehicle's hull radius [m]; ``control_hz``: steps per second."""
+        from uav_sim.scene import PersonPath
+        self.specs = tuple(scene.people)
+        self._paths = [PersonPath(spec) for spec in self.specs]
+        self.clearance = float(clearance)
+        self.dt = 1.0 / float(control_hz)
+
+    def positions(self, phases, step):
+        """Where each person stands (N, P, 2) numpy [m] at control ``step`` (N,) of episodes
+        whose phases are ``phases`` (N, P)."""
+        phases = np.asarray(phases, dtype=np.float64)
+        t = np.asarray(step, dtype=np.float64) * self.dt
+        return np.stack([path.xy(phases[:, k] + spec.speed * t) for k, (path, spec) in
+                         enumerate(zip(self._paths, self.specs))], axis=1).reshape(
+                             len(phases), len(self.specs), 2)
+
+    def __call__(self, p, xy):
+        """Signed clearance (N,) [m] of positions ``p`` (N, 3) to the people at ``xy``
+        (N, P, 2) less the hull radius (+inf without people)."""
+        best = torch.full((p.shape[0],), float('inf'), dtype=p.dtype)
+        xy = torch.as_tensor(xy, dtype=p.dtype)
+        for k, spec in enumerate(self.specs):
+            dz = p[:, 2] - p[:, 2].detach().clamp(spec.radius, spec.height - spec.radius)
+            d2 = ((p[:, :2] - xy[:, k]) ** 2).sum(1) + dz * dz
+            best = torch.minimum(best, torch.sqrt(d2 + 1e-12) - spec.radius)
+        return best - self.clearance
+
+
 @dataclass(frozen=True)
 class ApgConfig:
     """Settings of the analytic policy gradient (:func:`rollout_loss`, :func:`anchor_loss`)."""
@@ -269,12 +309,31 @@ class Starts:
     """(N, 4) the last command in action units (PwmMap.to_action of StepState.last_command)."""
     ranges: torch.Tensor
     """(N, 10) the first state's ranger readings [m]."""
+    path: torch.Tensor = None
+    """(N,) the path flown before the start [m] (None: 0, an episode's first state)."""
+    step: torch.Tensor = None
+    """(N,) the start's control step since its episode's reset (None: 0)."""
+    phases: torch.Tensor = None
+    """(N, P) float64, each person's arc length at its episode's step 0 [m]
+    (``World.people_phases``; None: no people, P = 0)."""
+
+    def __post_init__(self):
+        """Fill the defaults."""
+        n = self.position.shape[0]
+        if self.path is None:
+            self.path = self.position.new_zeros(n)
+        if self.step is None:
+            self.step = torch.zeros(n, dtype=torch.long)
+        if self.phases is None:
+            self.phases = torch.zeros((n, 0), dtype=torch.float64)
 
     @classmethod
-    def of(cls, step_states, pwm_map):
-        """One start per ``StepState`` (an episode's first state), via ``BatchState.stack``.
+    def of(cls, step_states, pwm_map, path=None, phases=None):
+        """One start per ``StepState``, via ``BatchState.stack``.
 
-        ``pwm_map``: the actor's PwmMap (the last command back in action units).
+        ``pwm_map``: the actor's PwmMap (the last command back in action units); ``path``:
+        (N,) the path flown before each state [m] (None: 0, each an episode's first state);
+        ``phases``: (N, P) the people's phases of each state's episode (None: no people).
         """
         from uav_sim.rigid_model import BatchState
         b = BatchState.stack(step_states)
@@ -284,7 +343,11 @@ class Starts:
         return cls(f32(b.position), f32(b.quaternion), f32(b.velocity), f32(b.rates),
                    f32([s.target for s in step_states]),
                    f32([pwm_map.to_action(s.last_command) for s in step_states]),
-                   f32([s.ranges for s in step_states]))
+                   f32([s.ranges for s in step_states]),
+                   None if path is None else f32(path),
+                   torch.tensor([s.step for s in step_states], dtype=torch.long),
+                   None if phases is None else torch.tensor(np.asarray(phases, dtype=float)
+                                                            .reshape(len(step_states), -1)))
 
     def take(self, index):
         """Return the starts at ``index``."""
@@ -292,13 +355,15 @@ class Starts:
 
 
 def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: ApgConfig,
-                 rangers=None, obstacles=None, floor=0.0):
+                 rangers=None, obstacles=None, floor=0.0, people=None):
     """Fly ``actor`` (deterministic, tanh(mu)) from ``starts`` through ``model``.
 
     ``observe``: a :class:`TorchObservation`; ``pwm_map``: the actor's PwmMap; ``task``: its
     TaskConfig (reward and terminal penalty); ``rangers``: callable (positions (N, 3),
     rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
-    start's readings held). Returns (loss, ended, closest): loss a scalar, minus the mean
+    start's readings held), called with ``people=`` (N, P, 2) where ``people`` (a
+    :class:`TorchPeople`) walks the starts' people (their clearance is then charged as a
+    body's). Returns (loss, ended, closest): loss a scalar, minus the mean
     discounted return per step with the barrier in place of the terminal penalty; ended (N,)
     bool, which rollouts reached a negative clearance within the horizon (a model-side count
     of failures); closest (N,) [m], each rollout's smallest clearance up to its end (for
@@ -314,12 +379,13 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     penalty = max(task.terminal_penalty, 1.0)
     p, q, v, w = starts.position, starts.quaternion, starts.velocity, starts.rates
     target, last, ranges = starts.target, starts.last_action, starts.ranges
-    path = p.new_zeros(p.shape[0])
+    path = starts.path
     total = p.new_zeros(p.shape[0])
     ended = torch.zeros(p.shape[0], dtype=torch.bool)
     closest = torch.full((p.shape[0],), float('inf'))
     discount = 1.0
-    for _ in range(config.horizon):
+    seen = {}
+    for k in range(config.horizon):
         with torch.no_grad():
             inside = (_limit_clearance(p, bounds) >= 0).float()
         obs = observe(p, q, v, w, target, last, ranges, inside, path)
@@ -328,6 +394,10 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         path = path + torch.sqrt(((p_next - p) ** 2).sum(1) + 1e-12)
         p, last = p_next, a
         c = clearance(p, q, bounds, hull, obstacles, floor)
+        if people is not None:
+            xy = people.positions(starts.phases.numpy(), starts.step.numpy() + k + 1)
+            c = torch.minimum(c, people(p, xy))
+            seen = {'people': xy}
         # as the episode would: the step that ends it is charged (the barrier, at most 4 x
         # the penalty), nothing after it (a model vehicle flies on through the limit)
         alive = (~ended).float()
@@ -340,10 +410,14 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         if rangers is not None:
             with torch.no_grad():
                 ranges = torch.as_tensor(rangers(p.detach().numpy(),
-                                                 rotation_matrices(q).detach().numpy()),
-                                         dtype=p.dtype)
+                                                 rotation_matrices(q).detach().numpy(),
+                                                 **seen), dtype=p.dtype)
     if config.lookahead_s > 0:
         ahead = clearance(p + v * config.lookahead_s, q, bounds, hull, obstacles, floor)
+        if people is not None:
+            lead = int(round(config.lookahead_s / people.dt))
+            ahead = torch.minimum(ahead, people(p + v * config.lookahead_s, people.positions(
+                starts.phases.numpy(), starts.step.numpy() + config.horizon + lead)))
         total = total - discount * (~ended).float() * barrier(
             ahead.clamp(min=-config.barrier_margin), config.barrier_margin, penalty)
     loss = -total.mean() / config.horizon

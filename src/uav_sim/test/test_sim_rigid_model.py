@@ -99,3 +99,47 @@ def test_static_rangers_read_what_the_world_reads(scenario):
     agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
     assert agree.mean() > 0.99, agree.mean()
     np.testing.assert_array_equal(np.isfinite(mine[:2]), np.isfinite(theirs[:2]))
+
+
+def test_static_rangers_see_the_people_where_the_world_has_them():
+    """SC3 after a seeded reset and 30 steps: 300 random poses within 2.5 m of a walking
+    person, people given where ``people_phases`` and ``PersonPath.xy`` put them: the analytic
+    capsules give PyBullet's readings (the same agreement as the static bodies); without the
+    people, the readings that hit one are lost."""
+    import pybullet as pb
+    from uav_sim.scene import PersonPath
+    with World(WorldConfig(scenario='SC3', rangers=True)) as world:
+        af, cfg = world.airframe, world.config
+        world.reset(seed=5)
+        for _ in range(30):
+            world.step(np.full(4, 40.0))
+        t = 30 / cfg.control_hz
+        paths = [PersonPath(spec) for spec in world.scene.people]
+        xy = np.array([path.xy(phase + spec.speed * t) for path, spec, phase in
+                       zip(paths, world.scene.people, world.people_phases)])
+        placed = np.array([pose[1:3] for pose in world.people_poses()])
+        np.testing.assert_allclose(xy, placed, atol=1e-9)
+        rays = RangerArray(pb, world.client_id, af.hull_half_extents, cfg.ray_count,
+                           cfg.ranger_fov, cfg.ranger_max_range)
+        rng = np.random.default_rng(1)
+        who = rng.integers(len(xy), size=300)
+        angle = rng.uniform(0, 2 * np.pi, 300)
+        dist = rng.uniform(0.45, 2.5, 300)
+        position = np.column_stack([xy[who, 0] + dist * np.cos(angle),
+                                    xy[who, 1] + dist * np.sin(angle),
+                                    rng.uniform(0.3, 2.2, 300)])
+        quat = rng.normal(size=(300, 4))
+        rot = rotation_matrices(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+        theirs = np.array([rays.read(position[i], rot[i]) for i in range(300)])
+        static = StaticRangers(world.scene, af.hull_half_extents, cfg.ray_count,
+                               cfg.ranger_fov, cfg.ranger_max_range)
+        mine = static.read(position, rot, people=np.broadcast_to(xy, (300,) + xy.shape))
+        blind = static.read(position, rot)
+    both = np.isfinite(mine) & np.isfinite(theirs)
+    close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
+    agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
+    assert agree.mean() > 0.99, agree.mean()
+    lost = np.isfinite(theirs) & ~np.isfinite(blind)
+    assert lost.sum() > 100, lost.sum()
+    with pytest.raises(ValueError, match='people: shape'):
+        static.read(position, rot, people=xy)

@@ -167,9 +167,9 @@ class StaticRangers:
     """The rangers' rays cast against a scene's static bodies analytically, for N poses at once.
 
     The same rays as :class:`uav_sim.sensors.RangerArray` (each ranger's cone, its nearest hit
-    or +inf) against the floor planes, boxes, cylinders and spheres of ``scene`` (people are
-    not static and not seen), in numpy instead of PyBullet's ``rayTestBatch`` (which costs
-    ~0.2 ms per vehicle): a planner's readings of states that the world never visits. A ray
+    or +inf) against the floor planes, boxes, cylinders and spheres of ``scene`` (and its
+    people's capsules where :meth:`read` is told where they stand), in numpy instead of
+    PyBullet's ``rayTestBatch`` (which costs ~0.2 ms per vehicle): a planner's readings of states that the world never visits. A ray
     that starts inside a body does not see it (as PyBullet's); rays that graze a surface
     within ~1 mm may differ from PyBullet's, whose thin rods are hit ~1 mm outside
     their radius.
@@ -196,11 +196,14 @@ class StaticRangers:
             self._shapes.append((b.shape, np.asarray(b.position, dtype=np.float64),
                                  np.asarray(quat_to_matrix(rpy_to_quat(b.rpy)),
                                             dtype=np.float64), size, bound + reach))
+        self._people = [(p.radius, p.height) for p in scene.people]
 
-    def read(self, position, rotation):
+    def read(self, position, rotation, people=None):
         """Return the ranges (N, 10) float32 [m] (+inf: nothing within range) of N poses.
 
-        ``position`` (N, 3) [m, world], ``rotation`` (N, 3, 3) body -> world.
+        ``position`` (N, 3) [m, world], ``rotation`` (N, 3, 3) body -> world; ``people``
+        (N, P, 2) [m], where each of the scene's P people stands for each pose (their
+        capsules, feet on z = 0, as the world places them), or None: not seen.
         """
         position = np.asarray(position, dtype=np.float64)
         start = np.einsum('nij,rj->nri', rotation, self._origins) + position[:, None]
@@ -224,6 +227,20 @@ class StaticRangers:
                 else:
                     t = _sphere(s, d, size[0])
                 best[near] = np.minimum(best[near], t)
+            if people is not None:
+                people = np.asarray(people, dtype=np.float64)
+                if people.shape != (len(position), len(self._people), 2):
+                    raise ValueError(f'people: shape {people.shape}, want '
+                                     f'({len(position)}, {len(self._people)}, 2)')
+                for k, (radius, height) in enumerate(self._people):
+                    # a capsule: its cylinder between the caps' centres and the two caps
+                    s = start.copy()
+                    s[..., :2] -= people[:, None, k]
+                    t = _cylinder(s - [0.0, 0.0, height / 2], ray, radius,
+                                  height / 2 - radius)
+                    for z in (radius, height - radius):
+                        t = np.minimum(t, _sphere(s - [0.0, 0.0, z], ray, radius))
+                    best = np.minimum(best, t)
         nearest = best.reshape(len(position), self._count, self.ray_count).min(axis=2)
         return (nearest * self.max_range).astype(np.float32)
 

@@ -353,6 +353,16 @@ class PersonPath:
         (ax, ay), (bx, by) = self._a[i], self._b[i]
         return ax + f * (bx - ax), ay + f * (by - ay), self._heading[i]
 
+    def xy(self, s):
+        """Positions (..., 2) [m] at arc lengths ``s`` (an array, any shape; wraps): :meth:`at`."""
+        s = np.asarray(s, dtype=np.float64) % self.length
+        cum = np.asarray(self._cum)
+        seg = np.asarray(self._seg)
+        i = np.clip(np.searchsorted(cum, s, side='right') - 1, 0, len(seg) - 1)
+        f = np.where(seg[i] > 0, (s - cum[i]) / np.where(seg[i] > 0, seg[i], 1.0), 0.0)
+        a, b = np.asarray(self._a, dtype=np.float64), np.asarray(self._b, dtype=np.float64)
+        return a[i] + f[..., None] * (b[i] - a[i])
+
 
 def build_scene(scene, pb, cid):
     """Create the static bodies and people of ``scene`` in PyBullet client ``cid``.

@@ -272,6 +272,15 @@ class World:
         pb.resetBaseVelocity(self._body, lin_vel.tolist(), (rot @ ang_vel_body).tolist(),
                              physicsClientId=self._cid)
 
+    @property
+    def people_phases(self):
+        """Each person's arc length at step 0 of this episode [m] (drawn at reset), a tuple.
+
+        A person walks ``PersonPath(spec).xy(phase + spec.speed * t)`` at sim time ``t`` [s]
+        since the reset (what :meth:`people_poses` places).
+        """
+        return tuple(self._phases)
+
     def people_poses(self):
         """Where each walking person is now: ``[(PersonSpec, x [m], y [m], heading [rad])]``."""
         t = self._step * self.dt
