@@ -209,8 +209,10 @@ class TorchPeople:
         self.dt = 1.0 / float(control_hz)
 
     def positions(self, phases, step):
-        """Where each person stands (N, P, 2) numpy [m] at control ``step`` (N,) of episodes
-        whose phases are ``phases`` (N, P)."""
+        """Return where each person stands, (N, P, 2) numpy [m].
+
+        At control ``step`` (N,) of the episodes whose phases are ``phases`` (N, P).
+        """
         phases = np.asarray(phases, dtype=np.float64)
         t = np.asarray(step, dtype=np.float64) * self.dt
         return np.stack([path.xy(phases[:, k] + spec.speed * t) for k, (path, spec) in
@@ -218,8 +220,10 @@ class TorchPeople:
                              len(phases), len(self.specs), 2)
 
     def __call__(self, p, xy):
-        """Signed clearance (N,) [m] of positions ``p`` (N, 3) to the people at ``xy``
-        (N, P, 2) less the hull radius (+inf without people)."""
+        """Return the signed clearance (N,) [m] of positions ``p`` (N, 3) to the people.
+
+        The people stand at ``xy`` (N, P, 2); less the hull radius; +inf without people.
+        """
         best = torch.full((p.shape[0],), float('inf'), dtype=p.dtype)
         xy = torch.as_tensor(xy, dtype=p.dtype)
         for k, spec in enumerate(self.specs):

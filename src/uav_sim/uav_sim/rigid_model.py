@@ -169,10 +169,10 @@ class StaticRangers:
     The same rays as :class:`uav_sim.sensors.RangerArray` (each ranger's cone, its nearest hit
     or +inf) against the floor planes, boxes, cylinders and spheres of ``scene`` (and its
     people's capsules where :meth:`read` is told where they stand), in numpy instead of
-    PyBullet's ``rayTestBatch`` (which costs ~0.2 ms per vehicle): a planner's readings of states that the world never visits. A ray
-    that starts inside a body does not see it (as PyBullet's); rays that graze a surface
-    within ~1 mm may differ from PyBullet's, whose thin rods are hit ~1 mm outside
-    their radius.
+    PyBullet's ``rayTestBatch`` (which costs ~0.2 ms per vehicle): a planner's readings of
+    states that the world never visits. A ray that starts inside a body does not see it (as
+    PyBullet's); rays that graze a surface within ~1 mm may differ from PyBullet's, whose thin
+    rods are hit ~1 mm outside their radius.
     """
 
     def __init__(self, scene, hull_half_extents, ray_count, fov, max_range):
