@@ -130,9 +130,10 @@ def main(argv=None):
     hull = float(np.linalg.norm(af.hull_half_extents))
     rangers = StaticRangers(world.scene, af.hull_half_extents, wc.ray_count, wc.ranger_fov,
                             wc.ranger_max_range)
-    obstacles = TorchObstacles(world.scene, hull)
+    obstacles = TorchObstacles(world.scene, hull_half_extents=af.hull_half_extents)
     floor = StaticObstacles(world.scene, hull).floor
-    people = TorchPeople(world.scene, hull, wc.control_hz) if world.scene.people else None
+    people = (TorchPeople(world.scene, wc.control_hz, hull_half_extents=af.hull_half_extents)
+              if world.scene.people else None)
     model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
     try:
         observe = TorchObservation(config.observation)

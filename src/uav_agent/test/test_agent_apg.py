@@ -268,8 +268,8 @@ def test_a_person_walks_into_a_hovering_vehicle_in_the_model_as_in_pybullet():
     from uav_sim.rigid_model import StaticRangers
     with World(WorldConfig(scenario='SC3', rangers=True)) as world:
         world.reset(seed=11)
-        people = TorchPeople(world.scene, float(np.linalg.norm(world.airframe.hull_half_extents)),
-                             world.config.control_hz)
+        hull = world.airframe.hull_half_extents
+        people = TorchPeople(world.scene, world.config.control_hz, hull_half_extents=hull)
         xy = people.positions(np.array([world.people_phases]), [20])[0, 0]
         state = world.reset(seed=11, start=StartState(position=np.array([xy[0], xy[1], 1.0])))
         phases = world.people_phases
@@ -307,5 +307,32 @@ def test_a_person_walks_into_a_hovering_vehicle_in_the_model_as_in_pybullet():
     assert ended.tolist() == [True] and closest.item() < 0
     assert blind.tolist() == [False]
     assert seen == [True] * hit[0]
-    d = people(torch.tensor([[xy[0], xy[1] + 1.0, 1.0]]), np.array([[xy] * len(scene.people)]))
-    assert d.item() == pytest.approx(1.0 - scene.people[0].radius - people.clearance, abs=1e-5)
+    # level, 1 m to the side of every person: the capsule's radius and the hull's half width
+    d = people(torch.tensor([[xy[0], xy[1] + 1.0, 1.0]]), np.array([[xy] * len(scene.people)]),
+               torch.eye(3)[None])
+    assert d.item() == pytest.approx(1.0 - scene.people[0].radius - hull[1], abs=1e-5)
+
+
+def test_the_hull_box_clearance_is_exact_against_a_face_and_follows_the_attitude():
+    """SC2's first level box and upright pipe: the vehicle 0.3 m above the box's top has the
+    hull's half height of it taken off when level and its half width when rolled 90 deg; 0.5 m
+    beside the pipe, the half width; without rotations the hull form refuses."""
+    import dataclasses
+    scene = load_scene('SC2')
+    box = next(b for b in scene.bodies if b.shape == 'box' and not any(b.rpy))
+    pipe = next(b for b in scene.bodies if b.shape == 'cylinder' and not any(b.rpy))
+    with World(WorldConfig(scenario='SC1')) as world:
+        half = world.airframe.hull_half_extents
+    obstacles = TorchObstacles(dataclasses.replace(scene, bodies=(box, pipe)),
+                               hull_half_extents=half)
+    top = box.position[2] + box.size[2]
+    above = torch.tensor([[box.position[0], box.position[1], top + 0.3]] * 2)
+    rolled = torch.tensor([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])      # 90 deg about x
+    got = obstacles(above, torch.stack([torch.eye(3), rolled]))
+    assert got[0].item() == pytest.approx(0.3 - half[2], abs=1e-5)
+    assert got[1].item() == pytest.approx(0.3 - half[1], abs=1e-5)
+    side = torch.tensor([[pipe.position[0] + pipe.size[0] + 0.5, pipe.position[1],
+                          pipe.position[2]]])
+    assert obstacles(side, torch.eye(3)[None]).item() == pytest.approx(0.5 - half[0], abs=1e-5)
+    with pytest.raises(ValueError, match='needs the rotations'):
+        obstacles(above)

@@ -143,17 +143,22 @@ class TorchObservation:
 
 
 class TorchObstacles:
-    """Signed clearance (N,) [m] of positions to a scene's static boxes and cylinders.
+    """Signed clearance (N,) [m] of vehicles to a scene's static boxes, cylinders and spheres.
 
-    Distance from the position to the nearest body's surface minus ``clearance`` (negative:
-    inside a body grown by it with rounded edges; ``uav_sim.rigid_model.StaticObstacles.hits``
-    grows boxes per axis, so it also hits within sqrt(3) x ``clearance`` of a corner);
-    spheres too. +inf without bodies. Differentiable almost everywhere.
+    Each body's signed distance to the position (negative inside), less, with
+    ``hull_half_extents``, the hull box's support along the direction away from the body (its
+    extent that way: exact against a flat face, the box's own attitude counted), less
+    ``clearance``; the smallest over the bodies. Without the hull, a position grown by
+    ``clearance`` alone (``uav_sim.rigid_model.StaticObstacles.hits`` grows boxes per axis, so
+    it also hits within sqrt(3) x ``clearance`` of a corner). +inf without bodies.
+    Differentiable almost everywhere.
     """
 
-    def __init__(self, scene, clearance):
+    def __init__(self, scene, clearance=0.0, hull_half_extents=None):
         from uav_common.convert import quat_to_matrix, rpy_to_quat
         self.clearance = float(clearance)
+        self.hull = None if hull_half_extents is None else torch.as_tensor(
+            np.asarray(hull_half_extents, dtype=np.float64), dtype=torch.float32)
         self._shapes = []
         for body in scene.bodies:
             if body.shape == 'plane':
@@ -162,21 +167,49 @@ class TorchObstacles:
             self._shapes.append((body.shape, torch.as_tensor(body.position, dtype=torch.float32),
                                  rot, torch.as_tensor(body.size, dtype=torch.float32)))
 
-    def __call__(self, p):
-        """Signed clearance (N,) of positions ``p`` (N, 3)."""
+    def __call__(self, p, rot=None):
+        """Return the signed clearance (N,) of positions ``p`` (N, 3).
+
+        ``rot`` (N, 3, 3) body -> world, needed with the hull.
+        """
+        if self.hull is not None and rot is None:
+            raise ValueError('TorchObstacles with a hull box needs the rotations')
         best = torch.full((p.shape[0],), float('inf'), dtype=p.dtype)
-        for shape, centre, rot, size in self._shapes:
-            local = (p - centre.to(p.dtype)) @ rot.to(p.dtype)
-            if shape == 'box':
-                d = _box_sdf(local, size.to(p.dtype))
-            elif shape == 'cylinder':
-                radial = torch.sqrt(local[:, 0] ** 2 + local[:, 1] ** 2 + 1e-12) - size[0]
-                axial = local[:, 2].abs() - size[1] / 2
-                d = _sdf(torch.stack([radial, axial], dim=1))
-            else:
-                d = torch.sqrt((local * local).sum(1) + 1e-12) - size[0]
+        for body in self._shapes:
+            d = _body_sdf(body, p)
+            if self.hull is not None:
+                with torch.enable_grad():
+                    probe = p.detach().requires_grad_(True)
+                    away, = torch.autograd.grad(_body_sdf(body, probe).sum(), probe)
+                d = d - support(rot, away, self.hull.to(p.dtype))
             best = torch.minimum(best, d)
         return best - self.clearance
+
+
+def support(rot, direction, half_extents):
+    """Return the extent (N,) [m] of boxes along ``direction`` (N, 3).
+
+    The boxes: ``half_extents`` (3,), attitudes ``rot`` (N, 3, 3) body -> world; the direction
+    is normalised here (no gradient through it).
+    """
+    n = direction.detach()
+    n = n / n.norm(dim=1, keepdim=True).clamp(min=1e-12)
+    return (torch.einsum('nji,nj->ni', rot.to(n.dtype), n).abs()
+            * half_extents.to(n.dtype)).sum(1)
+
+
+def _body_sdf(body, p):
+    """Signed distance (N,) of positions ``p`` to one body (shape, centre, rotation, size)."""
+    shape, centre, rot, size = body
+    local = (p - centre.to(p.dtype)) @ rot.to(p.dtype)
+    size = size.to(p.dtype)
+    if shape == 'box':
+        return _box_sdf(local, size)
+    if shape == 'cylinder':
+        radial = torch.sqrt(local[:, 0] ** 2 + local[:, 1] ** 2 + 1e-12) - size[0]
+        axial = local[:, 2].abs() - size[1] / 2
+        return _sdf(torch.stack([radial, axial], dim=1))
+    return torch.sqrt((local * local).sum(1) + 1e-12) - size[0]
 
 
 def _box_sdf(local, half):
@@ -200,12 +233,18 @@ class TorchPeople:
     differentiated.
     """
 
-    def __init__(self, scene, clearance, control_hz):
-        """``clearance``: the vehicle's hull radius [m]; ``control_hz``: steps per second."""
+    def __init__(self, scene, control_hz, clearance=0.0, hull_half_extents=None):
+        """Walk the people of ``scene`` at ``control_hz`` steps per second.
+
+        The clearance is less ``clearance`` [m] and, with ``hull_half_extents``, the hull
+        box's support (as :class:`TorchObstacles`).
+        """
         from uav_sim.scene import PersonPath
         self.specs = tuple(scene.people)
         self._paths = [PersonPath(spec) for spec in self.specs]
         self.clearance = float(clearance)
+        self.hull = None if hull_half_extents is None else torch.as_tensor(
+            np.asarray(hull_half_extents, dtype=np.float64), dtype=torch.float32)
         self.dt = 1.0 / float(control_hz)
 
     def positions(self, phases, step):
@@ -219,17 +258,23 @@ class TorchPeople:
                          enumerate(zip(self._paths, self.specs))], axis=1).reshape(
                              len(phases), len(self.specs), 2)
 
-    def __call__(self, p, xy):
+    def __call__(self, p, xy, rot=None):
         """Return the signed clearance (N,) [m] of positions ``p`` (N, 3) to the people.
 
-        The people stand at ``xy`` (N, P, 2); less the hull radius; +inf without people.
+        The people stand at ``xy`` (N, P, 2); ``rot`` (N, 3, 3) body -> world, needed with
+        the hull. +inf without people.
         """
+        if self.hull is not None and rot is None:
+            raise ValueError('TorchPeople with a hull box needs the rotations')
         best = torch.full((p.shape[0],), float('inf'), dtype=p.dtype)
         xy = torch.as_tensor(xy, dtype=p.dtype)
         for k, spec in enumerate(self.specs):
             dz = p[:, 2] - p[:, 2].detach().clamp(spec.radius, spec.height - spec.radius)
-            d2 = ((p[:, :2] - xy[:, k]) ** 2).sum(1) + dz * dz
-            best = torch.minimum(best, torch.sqrt(d2 + 1e-12) - spec.radius)
+            gap = torch.cat([p[:, :2] - xy[:, k], dz[:, None]], dim=1)     # from the axis
+            d = torch.sqrt((gap * gap).sum(1) + 1e-12) - spec.radius
+            if self.hull is not None:
+                d = d - support(rot, gap, self.hull.to(p.dtype))
+            best = torch.minimum(best, d)
         return best - self.clearance
 
 
@@ -270,16 +315,17 @@ def clearance(p, q, bounds, hull_half_extents, obstacles=None, floor=0.0):
     """Return the smallest signed distance (N,) [m] to the flight limit, floor and bodies.
 
     The hull's low corner is measured to ``floor``. Negative where the task ends the episode
-    (outside the limit, the hull below the floor, inside a body grown by the obstacles'
-    clearance): the model's stand-in for the terminal checks of
-    ``uav_agent.evaluation.recovery.model_ends`` (not its ``max_distance`` and non-finite
-    checks: a rollout of 1.5 s does not fly 19.5 m).
+    (outside the limit, the hull below the floor, the hull into a body: ``obstacles``,
+    a :class:`TorchObstacles`, called with the rotations): the model's stand-in for the
+    terminal checks of ``uav_agent.evaluation.recovery.model_ends`` (not its ``max_distance``
+    and non-finite checks: a rollout of 1.5 s does not fly 19.5 m).
     """
     hull = p.new_tensor(hull_half_extents)
-    low = p[:, 2] - rotation_matrices(q)[:, 2, :].abs() @ hull - floor
+    rot = rotation_matrices(q)
+    low = p[:, 2] - rot[:, 2, :].abs() @ hull - floor
     out = torch.minimum(_limit_clearance(p, bounds), low)
     if obstacles is not None:
-        out = torch.minimum(out, obstacles(p))
+        out = torch.minimum(out, obstacles(p, rot))
     return out
 
 
@@ -400,7 +446,7 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         c = clearance(p, q, bounds, hull, obstacles, floor)
         if people is not None:
             xy = people.positions(starts.phases.numpy(), starts.step.numpy() + k + 1)
-            c = torch.minimum(c, people(p, xy))
+            c = torch.minimum(c, people(p, xy, rotation_matrices(q)))
             seen = {'people': xy}
         # as the episode would: the step that ends it is charged (the barrier, at most 4 x
         # the penalty), nothing after it (a model vehicle flies on through the limit)
@@ -421,7 +467,8 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         if people is not None:
             lead = int(round(config.lookahead_s / people.dt))
             ahead = torch.minimum(ahead, people(p + v * config.lookahead_s, people.positions(
-                starts.phases.numpy(), starts.step.numpy() + config.horizon + lead)))
+                starts.phases.numpy(), starts.step.numpy() + config.horizon + lead),
+                rotation_matrices(q)))
         total = total - discount * (~ended).float() * barrier(
             ahead.clamp(min=-config.barrier_margin), config.barrier_margin, penalty)
     loss = -total.mean() / config.horizon
