@@ -13,7 +13,9 @@ batch comes from a focus set: the starts within 1 m of the flight limit (``--foc
 or, ``--focus risk``, those whose model rollout under the current actor comes within
 ``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations).
 ``--flight-starts K`` adds every K-th later state of the anchor flights to the starts (where
-the flight to the target, not the recovery, fails: SC2's and SC3's obstacles). Every
+the flight to the target, not the recovery, fails: SC2's and SC3's obstacles); ``--refresh N``
+replaces them, at every re-mining, with those of N fresh flights of the current actor (its
+own states: DAgger's reason). Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
@@ -72,6 +74,11 @@ def main(argv=None):
                         help='also start from every K-th state of the start actor\'s anchor '
                              'flights (all of them, survived or not; 0 = only the draws\' '
                              'first states)')
+    parser.add_argument('--refresh', type=int, default=0, metavar='N',
+                        help='with --flight-starts: at every re-mining (--mine-every) fly N '
+                             'fresh training draws with the current actor and take their '
+                             'later states instead of the previous ones (on-policy starts; '
+                             'seeds after the anchor flights)')
     parser.add_argument('--boost', type=float, default=0.0, metavar='K',
                         help='fly and store the actor with its PWM map boosted above a = K to '
                              'PWM 100 (pwm_map.boost_from; 0 = the start\'s map)')
@@ -79,11 +86,16 @@ def main(argv=None):
     if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
            args.log_every, args.mine_every) < 1 or args.lr <= 0 or args.anchor < 0 \
             or not 0 <= args.edge_fraction <= 1 or args.reward_weight < 0 \
-            or not 0 <= args.boost < 1 or args.flight_starts < 0:
+            or not 0 <= args.boost < 1 or args.flight_starts < 0 or args.refresh < 0:
         parser.error('counts must be >= 1, --lr > 0, --anchor >= 0, --reward-weight >= 0, '
-                     '--edge-fraction in [0, 1], --boost in [0, 1), --flight-starts >= 0')
-    ranges = {'the start pool and anchor flights (--seed)':
-              (args.seed, args.seed + args.draws + args.anchor_draws),
+                     '--edge-fraction in [0, 1], --boost in [0, 1), --flight-starts >= 0, '
+                     '--refresh >= 0')
+    if args.refresh and not args.flight_starts:
+        parser.error('--refresh takes the later states of its flights: give --flight-starts')
+    refreshes = (args.iterations - 1) // args.mine_every if args.refresh else 0
+    refresh_seed = args.seed + args.draws + args.anchor_draws
+    ranges = {'the start pool, anchor and refresh flights (--seed)':
+              (args.seed, refresh_seed + refreshes * args.refresh),
               'the checks (--val-seed)': (args.val_seed, args.val_seed + args.val),
               "the test's episodes": (7, 107), "the trainer's checks": (1000, 1024)}
     named = list(ranges.items())
@@ -162,19 +174,28 @@ def main(argv=None):
     trajs = flown(recorder, args.seed + args.draws, args.anchor_draws)
     keep = [ep for ep, t in zip(recorder.rows, trajs) if t.end_reason == 'time_limit']
     firsts = Starts.of(states, pwm_map, phases=phases)
-    if args.flight_starts:
-        # later states of the same flights: where the flight to the target fails
-        later = Starts.of(recorder.states, pwm_map, path=recorder.paths,
-                          phases=recorder.phases)
-        pool = Starts(*(torch.cat([getattr(firsts, f), getattr(later, f)])
+
+    def later_states(rec):
+        """The later states a recording kept (None: none)."""
+        if not rec.states:
+            return None
+        return Starts.of(rec.states, pwm_map, path=rec.paths, phases=rec.phases)
+
+    def joined(*parts):
+        parts = [x for x in parts if x is not None]
+        return Starts(*(torch.cat([getattr(x, f) for x in parts])
                         for f in Starts.__dataclass_fields__))
-    else:
-        pool = firsts
+
+    # later states of the same flights: where the flight to the target fails
+    pool = joined(firsts, later_states(recorder))
     n_pool = len(pool.position)
     lo = np.array([bounds.xmin, bounds.ymin])
     hi = np.array([bounds.xmax, bounds.ymax])
-    xy = pool.position.numpy()[:, :2]
-    edge = np.flatnonzero(np.minimum(xy - lo, hi - xy).min(axis=1) <= 1.0)   # x, y faces
+
+    def near_edge(starts):
+        xy_ = starts.position.numpy()[:, :2]
+        return np.flatnonzero(np.minimum(xy_ - lo, hi - xy_).min(axis=1) <= 1.0)   # x, y faces
+    edge = near_edge(pool)
     print(f'start pool: {args.draws} draws (seeds {args.seed}..) and {n_pool - args.draws} '
           f'later states of the anchor flights, {len(edge)} within 1 m of the flight limit; '
           f'{time.monotonic() - began:.0f} s', flush=True)
@@ -224,6 +245,19 @@ def main(argv=None):
     t_train = time.monotonic()
     focus = edge_t
     for it in range(1, args.iterations + 1):
+        if args.refresh and it > 1 and (it - 1) % args.mine_every == 0:
+            r = (it - 1) // args.mine_every - 1
+            fresh = protocol.ActorPolicy(source)
+            fresh.actor = copy.deepcopy(actor).eval()
+            rec = _Recording(fresh, every=args.flight_starts,
+                             phases=lambda: world.people_phases)
+            flown(rec, refresh_seed + r * args.refresh, args.refresh)
+            pool = joined(firsts, later_states(rec))
+            n_pool = len(pool.position)
+            focus = edge_t = torch.as_tensor(near_edge(pool))
+            print(f'it {it}: refresh {r + 1}: {len(rec.states)} later states of {args.refresh} '
+                  f'flights of the current actor (seeds {refresh_seed + r * args.refresh}..)',
+                  flush=True)
         if args.focus == 'risk' and (it - 1) % args.mine_every == 0:
             actor.eval()
             focus = at_risk(actor)

@@ -402,15 +402,25 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     # SC3 with its people walking in the model, from later states of the anchor flights too
     walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc3t', '--scenario', 'SC3', '--out',
-                              str(tmp_path / 'p'), '--iterations', '1', '--batch', '8',
+                              str(tmp_path / 'p'), '--iterations', '2', '--batch', '8',
                               '--horizon', '5', '--draws', '10', '--anchor-draws', '2', '--val',
                               '2', '--focus', 'risk', '--mine-every', '1', '--flight-starts',
-                              '50'], capture_output=True, text=True, timeout=300)
+                              '50', '--refresh', '2', '--check-every', '2'],
+                             capture_output=True, text=True, timeout=300)
     assert walking.returncode == 0, walking.stderr[-3000:]
     later = re.search(r'start pool: 10 draws \(seeds 300000\.\.\) and (\d+) later states',
                       walking.stdout)
     assert later and 2 <= int(later.group(1)) <= 8, walking.stdout    # steps 50..200 of 2
     assert re.search(rf'it 1: \d+ of {10 + int(later.group(1))} starts at risk', walking.stdout)
+    # --refresh: the later states of 2 fresh flights of the current actor replace them
+    fresh = re.search(r'it 2: refresh 1: (\d+) later states of 2 flights of the current actor '
+                      r'\(seeds 300012\.\.\)', walking.stdout)
+    assert fresh and re.search(rf'it 2: \d+ of {10 + int(fresh.group(1))} starts at risk',
+                               walking.stdout), walking.stdout
+    no_states = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
+                                '--out', str(out), '--refresh', '5'], capture_output=True,
+                               text=True, timeout=120)
+    assert no_states.returncode == 2 and 'give --flight-starts' in no_states.stderr
     codes = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--policy',
                             'sc2t', '--scenario', 'SC2', '--out', str(tmp_path / 'c')],
                            capture_output=True, text=True, timeout=120)
