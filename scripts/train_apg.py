@@ -15,7 +15,8 @@ or, ``--focus risk``, those whose model rollout under the current actor comes wi
 ``--flight-starts K`` adds every K-th later state of the anchor flights to the starts (where
 the flight to the target, not the recovery, fails: SC2's and SC3's obstacles); ``--refresh N``
 replaces them, at every re-mining, with those of N fresh flights of the current actor (its
-own states: DAgger's reason). Every
+own states: DAgger's reason). ``--critic`` adds the start's soft-Q critics' value of the state
+each rollout reaches at the horizon (SHAC's form, the critics frozen). Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
@@ -79,6 +80,9 @@ def main(argv=None):
                              'fresh training draws with the current actor and take their '
                              'later states instead of the previous ones (on-policy starts; '
                              'seeds after the anchor flights)')
+    parser.add_argument('--critic', action='store_true',
+                        help='add the start\'s soft-Q critics\' value of the state the horizon '
+                             'reaches (SHAC\'s form; frozen)')
     parser.add_argument('--boost', type=float, default=0.0, metavar='K',
                         help='fly and store the actor with its PWM map boosted above a = K to '
                              'PWM 100 (pwm_map.boost_from; 0 = the start\'s map)')
@@ -107,9 +111,9 @@ def main(argv=None):
 
     import torch
 
-    from uav_agent.apg import (anchor_loss, ApgConfig, rollout_loss, Starts, TorchObservation,
-                               TorchObstacles, TorchPeople, TorchRigidModel)
-    from uav_agent.checkpoint import load_actor, replace_actor
+    from uav_agent.apg import (anchor_loss, ApgConfig, critic_value, rollout_loss, Starts,
+                               TorchObservation, TorchObstacles, TorchPeople, TorchRigidModel)
+    from uav_agent.checkpoint import load_actor, load_start, replace_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.metrics import evaluate_episodes
@@ -208,6 +212,16 @@ def main(argv=None):
         anchor_act = start_actor(anchor_obs)
     print(f'anchor: {len(anchor_obs)} states of {len(keep)} surviving flights of '
           f'{args.anchor_draws}; {time.monotonic() - began:.0f} s', flush=True)
+    value = None
+    if args.critic:
+        try:
+            value = critic_value(config, load_start(source)[1])
+        except AgentConfigError as exc:
+            sys.exit(f'{args.policy}: {exc}')
+        with torch.no_grad():
+            q = value(anchor_obs, anchor_act)
+        print(f'critic value on the anchor states: mean {q.mean().item():.1f}, 10-90 % '
+              f'{q.quantile(0.1).item():.1f}..{q.quantile(0.9).item():.1f}', flush=True)
 
     def check(actor):
         policy = protocol.ActorPolicy(source)
@@ -268,7 +282,8 @@ def main(argv=None):
                          torch.randint(n_pool, (args.batch - n_focus,), generator=gen)])
         loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
                                       pool.take(idx), apg, rangers=rangers.read,
-                                      obstacles=obstacles, floor=floor, people=people)
+                                      obstacles=obstacles, floor=floor, people=people,
+                                      value=value)
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
         total = loss + apg.anchor_weight * anc

@@ -387,14 +387,17 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert meta['apg']['iteration'] == 2
     assert not torch.equal(tuned.mu.weight, start.mu.weight)
     assert {'q', 'q_target'} <= set(checkpoint.load_start(out / 'actor_2.pt')[1])
-    # --focus risk mines the starts at risk; --boost flies and stores the boosted map
+    # --focus risk mines the starts at risk; --boost flies and stores the boosted map;
+    # --critic adds the start's critics' value at the horizon
     boosted = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc1', '--out', str(tmp_path / 'b'), '--iterations',
                               '1', '--batch', '8', '--horizon', '5', '--draws', '20',
                               '--anchor-draws', '2', '--val', '2', '--focus', 'risk',
-                              '--mine-every', '1', '--boost', '0.9'],
+                              '--mine-every', '1', '--boost', '0.9', '--critic'],
                              capture_output=True, text=True, timeout=300)
     assert boosted.returncode == 0, boosted.stderr[-3000:]
+    assert re.search(r'critic value on the anchor states: mean -?[0-9.]+, 10-90 % ',
+                     boosted.stdout), boosted.stdout
     assert re.search(r'it 1: \d+ of 20 starts at risk in the model', boosted.stdout)
     from uav_agent.evaluation import protocol
     assert protocol.ActorPolicy(tmp_path / 'b' / 'actor.pt').pwm_map.pwm_range == (0.0, 100.0)

@@ -336,3 +336,33 @@ def test_the_hull_box_clearance_is_exact_against_a_face_and_follows_the_attitude
     assert obstacles(side, torch.eye(3)[None]).item() == pytest.approx(0.5 - half[0], abs=1e-5)
     with pytest.raises(ValueError, match='needs the rotations'):
         obstacles(above)
+
+
+def test_the_critic_value_is_added_at_the_horizon_for_rollouts_still_alive():
+    """A constant value of 50: the loss of a hovering vehicle drops by gamma^H x 50 / H (x the
+    reward weight), that of the vehicle that flew out does not move; the packaged sc1's
+    critics give a finite value with a gradient on the observation."""
+    from uav_agent import checkpoint
+    from uav_agent.apg import critic_value
+    airframe, bounds, pwm_map, config, actor, out = _flying_out()
+    hover = Starts(torch.tensor([[1.0, 2.0, 1.5]]), torch.tensor([[0., 0, 0, 1]]),
+                   torch.zeros(1, 3), torch.zeros(1, 3), torch.tensor([[1.0, 2.0, 1.5]]),
+                   torch.zeros(1, 4), torch.full((1, 10), float('inf')))
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    cfg = ApgConfig(horizon=8, lookahead_s=0.0, reward_weight=0.5)
+    model, observe = TorchRigidModel(airframe), TorchObservation(config)
+
+    def const(obs, actions):
+        return obs.new_full((obs.shape[0],), 50.0)
+    for starts, drop in ((hover, cfg.gamma ** 8 * 50.0 * 0.5 / 8), (out, 0.0)):
+        plain, _, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, cfg)
+        valued, _, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, cfg,
+                                    value=const)
+        assert plain.item() - valued.item() == pytest.approx(drop, abs=1e-5)
+    value = critic_value(*checkpoint.load_start('sc1')[:2])
+    obs = torch.zeros(2, 54, requires_grad=True)
+    q = value(obs, torch.zeros(2, 4))
+    q.sum().backward()
+    assert q.shape == (2,) and torch.isfinite(q).all() and obs.grad.abs().sum() > 0
+    with pytest.raises(AgentConfigError, match='no critics'):
+        critic_value(checkpoint.load_start('sc1')[0], {'actor': {}})

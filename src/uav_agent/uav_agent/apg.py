@@ -405,7 +405,7 @@ class Starts:
 
 
 def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: ApgConfig,
-                 rangers=None, obstacles=None, floor=0.0, people=None):
+                 rangers=None, obstacles=None, floor=0.0, people=None, value=None):
     """Fly ``actor`` (deterministic, tanh(mu)) from ``starts`` through ``model``.
 
     ``observe``: a :class:`TorchObservation`; ``pwm_map``: the actor's PwmMap; ``task``: its
@@ -413,7 +413,10 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
     start's readings held), called with ``people=`` (N, P, 2) where ``people`` (a
     :class:`TorchPeople`) walks the starts' people (their clearance is then charged as a
-    body's). Returns (loss, ended, closest): loss a scalar, minus the mean
+    body's); ``value``: callable (observations (N, 54), actions (N, 4)) -> (N,), the value of
+    the state the horizon reaches (e.g. the start's soft-Q critics, :func:`critic_value`):
+    added discounted, weighted as the reward, for the rollouts still alive (SHAC's form).
+    Returns (loss, ended, closest): loss a scalar, minus the mean
     discounted return per step with the barrier in place of the terminal penalty; ended (N,)
     bool, which rollouts reached a negative clearance within the horizon (a model-side count
     of failures); closest (N,) [m], each rollout's smallest clearance up to its end (for
@@ -462,6 +465,12 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
                 ranges = torch.as_tensor(rangers(p.detach().numpy(),
                                                  rotation_matrices(q).detach().numpy(),
                                                  **seen), dtype=p.dtype)
+    if value is not None:
+        with torch.no_grad():
+            inside = (_limit_clearance(p, bounds) >= 0).float()
+        obs = observe(p, q, v, w, target, last, ranges, inside, path)
+        total = total + discount * (~ended).float() * config.reward_weight * value(
+            obs, actor(obs))
     if config.lookahead_s > 0:
         ahead = clearance(p + v * config.lookahead_s, q, bounds, hull, obstacles, floor)
         if people is not None:
@@ -473,6 +482,32 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
             ahead.clamp(min=-config.barrier_margin), config.barrier_margin, penalty)
     loss = -total.mean() / config.horizon
     return loss, ended, closest
+
+
+def critic_value(config, weights):
+    """Return the soft-Q value callable (obs, actions) -> (N,) of a checkpoint's critics.
+
+    ``config``: its AgentConfig; ``weights``: ``checkpoint.load_start``'s dict (its target
+    critics where stored, else its critics; the ensemble's minimum, as SAC's target). Frozen.
+    """
+    import functools
+
+    from uav_agent.sac import Critic
+    key = 'q_target' if 'q_target' in weights else 'q'
+    if key not in weights:
+        raise AgentConfigError('uav_agent.apg: the checkpoint stores no critics')
+    c = config.sac
+    state = weights[key]
+    ensemble = next(iter(state.values())).shape[0]
+    critic = functools.partial(Critic, hidden=c.q_hidden, activation=c.q_activation,
+                               layer_norm=c.critic_layer_norm)(ensemble, OBS_DIM + 4)
+    critic.load_state_dict(state)
+    critic.requires_grad_(False)
+    critic.eval()
+
+    def value(obs, actions):
+        return critic(torch.cat([obs, actions], dim=1)).min(0).values
+    return value
 
 
 def anchor_loss(actor, obs, actions):
