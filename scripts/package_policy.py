@@ -257,7 +257,7 @@ def _apg_card(args, run, cfg, meta):
     from uav_agent import checkpoint
     from uav_agent.config import to_dict
     if cfg.scenario == 'SC0':
-        sys.exit('--apg: a stage actor is expected (train_apg.py flies SC1 or SC3)')
+        sys.exit('--apg: a stage actor is expected (train_apg.py flies SC1-SC3)')
     apg = meta.get('apg') or {}
     if 'args' not in apg:
         sys.exit(f'{run}/actor.pt: not written by train_apg.py (no apg metadata)')
@@ -282,17 +282,26 @@ def _apg_card(args, run, cfg, meta):
             f'{boost:g} to PWM 100 (`pwm_map.boost_from`)' if boost else
             'its config, PWM map, critics and temperature are kept; only the actor\'s weights '
             'changed')
+    later = ''
+    if a.get('flight_starts'):
+        later = (f'; with every {a["flight_starts"]}th later state of the anchor flights'
+                 + (f', replaced at every re-mining by those of {a["refresh"]} fresh flights of '
+                    'the current actor' if a.get('refresh') else ''))
+    extras = ''.join(text for on, text in (
+        (cfg.scenario == 'SC3', '; the scene\'s people walk their paths in the model (seen by '
+                                'the rangers, charged as bodies)'),
+        (a.get('critic'), '; plus the start\'s soft-Q critics\' value at the horizon')) if on)
     rows = [
         ('command', f'`{args.command}`'), ('date', date),
         ('started from', f'`{a["policy"]}` ({kept})'),
         ('method', 'analytic policy gradients through the rigid model of the airframe '
                    '(`uav_agent.apg`, `scripts/train_apg.py`): the deterministic actor flown '
                    f'{a["horizon"]} steps from batches of {a["batch"]} training-distribution '
-                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}..; '
+                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}..{later}; '
                    f'{100 * a["edge_fraction"]:g} % of each batch from {focus}), loss minus '
                    f'{a.get("reward_weight", 1.0):g} x the stage reward with a barrier '
-                   f'({a["margin"]} m) for the terminal penalty, anchored (w = {a["anchor"]}) '
-                   'to the start on its own flights that survived; Adam lr '
+                   f'({a["margin"]} m) for the terminal penalty{extras}, anchored (w = '
+                   f'{a["anchor"]}) to the start on its own flights that survived; Adam lr '
                    f'{a["lr"]}'),
         ('selection', f'iteration {apg["iteration"]} of {a["iterations"]}: the most '
                       f'successes on {a["val"]} other draws (seeds {a["val_seed"]}..) flown '

@@ -53,7 +53,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc1apg, sc2, sc2t, sc3, sc3t' in bad.stderr
+    assert 'packaged: sc0, sc1, sc1apg, sc2, sc2t, sc3, sc3apg, sc3t' in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -107,7 +107,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc2', 'sc2t', 'sc3', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc2', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -162,6 +162,25 @@ def test_packaged_sc1apg_flies_the_sc1_protocol_as_its_model_card_says():
     meta = checkpoint.load_actor('sc1apg')[3]
     assert meta['apg']['iteration'] == 150 and meta['apg']['args']['policy'] == 'sc1'
     assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 6}
+
+
+def test_packaged_sc3apg_flies_the_sc3_protocol_as_its_model_card_says():
+    """sc3apg (sc3t fine-tuned by analytic policy gradients with SC3's people walking in the
+    model): the card's row on the 100 seeded SC3 episodes; sc3t's config; its collisions by
+    the body first hit as the README gives them (14 people, 6 obstacles, 2 arena)."""
+    from collections import Counter
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation.strata import episode_strata
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc3apg', 'SC3')
+    assert cfg == checkpoint.load_actor('sc3t')[1]
+    meta = checkpoint.load_actor('sc3apg')[3]
+    assert meta['apg']['iteration'] == 250 and meta['apg']['args']['policy'] == 'sc3t'
+    assert meta['apg']['args']['refresh'] == 150
+    scene = load_scene('SC3')
+    kinds = Counter(episode_strata(t, scene)[2] for t in trajs)
+    assert (kinds['person'], kinds['obstacle'], kinds['arena']) == (14, 6, 2), kinds
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
