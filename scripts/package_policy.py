@@ -270,10 +270,11 @@ def _apg_card(args, run, cfg, meta):
         meta, packaged_as=args.name, command=args.command, date=date))
     a = apg['args']
     summary = json.loads((run / 'summary.json').read_text())
-    scores = stage_scores(out, cfg.scenario, args.episodes)
+    scenario = a.get('scenario', cfg.scenario)      # the world the run flew in
+    scores = stage_scores(out, scenario, args.episodes)
     boost = a.get('boost', 0.0)
     # the start as the run flew it (with --boost: its boosted copy, run/start.pt)
-    start = stage_scores(run / 'start.pt' if boost else a['policy'], cfg.scenario,
+    start = stage_scores(run / 'start.pt' if boost else a['policy'], scenario,
                          args.episodes, with_pid=False)['actor']
     focus = ('the starts within 1 m of the flight limit' if a.get('focus', 'edge') == 'edge'
              else f'the starts whose model rollout came within {a["risk_clearance"]} m of an '
@@ -284,12 +285,13 @@ def _apg_card(args, run, cfg, meta):
             'changed')
     later = ''
     if a.get('flight_starts'):
-        later = (f'; with every {a["flight_starts"]}th later state of the anchor flights'
-                 + (f', replaced at every re-mining by those of {a["refresh"]} fresh flights of '
-                    'the current actor' if a.get('refresh') else ''))
+        later = (f'; with the later states of the anchor flights every {a["flight_starts"]} '
+                 'steps' + (f', replaced every {a["mine_every"]} iterations by those of '
+                            f'{a["refresh"]} fresh flights of the current actor'
+                            if a.get('refresh') else ''))
     extras = ''.join(text for on, text in (
-        (cfg.scenario == 'SC3', '; the scene\'s people walk their paths in the model (seen by '
-                                'the rangers, charged as bodies)'),
+        (scenario == 'SC3', '; the scene\'s people walk their paths in the model (seen by '
+                            'the rangers, charged as bodies)'),
         (a.get('critic'), '; plus the start\'s soft-Q critics\' value at the horizon')) if on)
     rows = [
         ('command', f'`{args.command}`'), ('date', date),
@@ -310,12 +312,12 @@ def _apg_card(args, run, cfg, meta):
                       f'{summary["checks"][0]["successes"]})'),
         ('critics', 'the start\'s (not trained here): the next stage can start from them'),
         ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
-    lines = [f'# Packaged policy `{args.name}`: {cfg.scenario}, `{a["policy"]}` fine-tuned '
+    lines = [f'# Packaged policy `{args.name}`: {scenario}, `{a["policy"]}` fine-tuned '
              'through the rigid model', '', 'Fly it:', '',
-             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {cfg.scenario} '
+             f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {scenario} '
              f'--episodes {args.episodes} --out report', '', '| field | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]
-    lines += ['', f'Scores on {args.episodes} seeded {cfg.scenario} episodes (world draws '
+    lines += ['', f'Scores on {args.episodes} seeded {scenario} episodes (world draws '
                   f'seeded 7..{6 + args.episodes}, never used in training or selection; '
                   'in-process, deterministic; success = survived and final error <= 0.3 m):',
               '', '| policy | success | survival | collisions | SPL | path efficiency | mean '

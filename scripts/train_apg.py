@@ -14,9 +14,10 @@ or, ``--focus risk``, those whose model rollout under the current actor comes wi
 ``--risk-clearance`` of an end (recomputed every ``--mine-every`` iterations).
 ``--flight-starts K`` adds every K-th later state of the anchor flights to the starts (where
 the flight to the target, not the recovery, fails: SC2's and SC3's obstacles); ``--refresh N``
-replaces them, at every re-mining, with those of N fresh flights of the current actor (its
-own states: DAgger's reason). ``--critic`` adds the start's soft-Q critics' value of the state
-each rollout reaches at the horizon (SHAC's form, the critics frozen). Every
+replaces them, every ``--mine-every`` iterations, with those of N fresh flights of the
+current actor (its own states: DAgger's reason). ``--critic`` adds the start's soft-Q
+critics' value of the state each rollout reaches at the horizon (SHAC's form, the critics
+frozen). Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
@@ -76,7 +77,7 @@ def main(argv=None):
                              'flights (all of them, survived or not; 0 = only the draws\' '
                              'first states)')
     parser.add_argument('--refresh', type=int, default=0, metavar='N',
-                        help='with --flight-starts: at every re-mining (--mine-every) fly N '
+                        help='with --flight-starts: every --mine-every iterations fly N '
                              'fresh training draws with the current actor and take their '
                              'later states instead of the previous ones (on-policy starts; '
                              'seeds after the anchor flights)')

@@ -262,9 +262,9 @@ def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
 
 def test_a_person_walks_into_a_hovering_vehicle_in_the_model_as_in_pybullet():
     """SC3: the vehicle level at rest where person 0 stands 1 s after the reset, hovering. In
-    PyBullet the person hits it; the model with the people ends the rollout no later (its hull
-    is a sphere, a conservative test), the model without them does not end it, and the
-    rangers callable is given where the people stand."""
+    PyBullet the person hits it; the model with the people ends the rollout no later (the hull
+    box against the capsule where it stands before and after each step), the model without
+    them does not end it, and the rangers callable is given where the people stand."""
     from uav_sim.rigid_model import StaticRangers
     with World(WorldConfig(scenario='SC3', rangers=True)) as world:
         world.reset(seed=11)

@@ -413,8 +413,9 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     rotations (N, 3, 3), numpy) -> ranges (N, 10) [m] for every later state (None: the
     start's readings held), called with ``people=`` (N, P, 2) where ``people`` (a
     :class:`TorchPeople`) walks the starts' people (their clearance is then charged as a
-    body's); ``value``: callable (observations (N, 54), actions (N, 4)) -> (N,), the value of
-    the state the horizon reaches (e.g. the start's soft-Q critics, :func:`critic_value`):
+    body's, against where they stand at the step's start and at its end); ``value``:
+    callable (observations (N, 54), actions (N, 4)) -> (N,), the value of the state the
+    horizon reaches (e.g. the start's soft-Q critics, :func:`critic_value`):
     added discounted, weighted as the reward, for the rollouts still alive (SHAC's form).
     Returns (loss, ended, closest): loss a scalar, minus the mean
     discounted return per step with the barrier in place of the terminal penalty; ended (N,)
@@ -448,8 +449,12 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         p, last = p_next, a
         c = clearance(p, q, bounds, hull, obstacles, floor)
         if people is not None:
+            # the world checks contacts while the people stand where they were at the step's
+            # start and moves them after it (the rangers see them moved): both charged
+            rot = rotation_matrices(q)
+            before = people.positions(starts.phases.numpy(), starts.step.numpy() + k)
             xy = people.positions(starts.phases.numpy(), starts.step.numpy() + k + 1)
-            c = torch.minimum(c, people(p, xy, rotation_matrices(q)))
+            c = torch.minimum(c, torch.minimum(people(p, before, rot), people(p, xy, rot)))
             seen = {'people': xy}
         # as the episode would: the step that ends it is charged (the barrier, at most 4 x
         # the penalty), nothing after it (a model vehicle flies on through the limit)
