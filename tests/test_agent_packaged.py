@@ -439,6 +439,18 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
                       r'\(seeds 300012\.\.\)', walking.stdout)
     assert fresh and re.search(rf'it 2: \d+ of {10 + int(fresh.group(1))} starts at risk',
                                walking.stdout), walking.stdout
+    # package_policy.py --apg writes the card of such a run (scored in the run's scenario)
+    card = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
+                           str(tmp_path / 'p'), '--apg', '--name', 'walked', '--command',
+                           'train_apg ...', '--out-dir', str(tmp_path / 'card'), '--episodes',
+                           '2'], capture_output=True, text=True, timeout=300)
+    assert card.returncode == 0, card.stderr[-3000:]
+    text = (tmp_path / 'card' / 'walked.md').read_text()
+    assert text.startswith('# Packaged policy `walked`: SC3, `sc3t` fine-tuned'), text[:300]
+    assert 'later states of the anchor flights every 50 steps, replaced every 1 iterations ' \
+           'by those of 2 fresh flights of the current actor' in text
+    assert "the scene's people walk their paths in the model" in text
+    assert re.search(r'^\| `walked` \| \d+ % \|', text, re.M) and 'Scores on 2 seeded SC3' in text
     no_states = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                                 '--out', str(out), '--refresh', '5'], capture_output=True,
                                text=True, timeout=120)
