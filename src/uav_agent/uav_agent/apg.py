@@ -233,16 +233,15 @@ class TorchPeople:
     differentiated.
     """
 
-    def __init__(self, scene, control_hz, clearance=0.0, hull_half_extents=None):
+    def __init__(self, scene, control_hz, hull_half_extents=None):
         """Walk the people of ``scene`` at ``control_hz`` steps per second.
 
-        The clearance is less ``clearance`` [m] and, with ``hull_half_extents``, the hull
-        box's support (as :class:`TorchObstacles`).
+        With ``hull_half_extents`` the clearance is less the hull box's support (as
+        :class:`TorchObstacles`), else it is the position's.
         """
         from uav_sim.scene import PersonPath
         self.specs = tuple(scene.people)
         self._paths = [PersonPath(spec) for spec in self.specs]
-        self.clearance = float(clearance)
         self.hull = None if hull_half_extents is None else torch.as_tensor(
             np.asarray(hull_half_extents, dtype=np.float64), dtype=torch.float32)
         self.dt = 1.0 / float(control_hz)
@@ -275,7 +274,7 @@ class TorchPeople:
             if self.hull is not None:
                 d = d - support(rot, gap, self.hull.to(p.dtype))
             best = torch.minimum(best, d)
-        return best - self.clearance
+        return best
 
 
 @dataclass(frozen=True)
@@ -495,8 +494,6 @@ def critic_value(config, weights):
     ``config``: its AgentConfig; ``weights``: ``checkpoint.load_start``'s dict (its target
     critics where stored, else its critics; the ensemble's minimum, as SAC's target). Frozen.
     """
-    import functools
-
     from uav_agent.sac import Critic
     key = 'q_target' if 'q_target' in weights else 'q'
     if key not in weights:
@@ -504,8 +501,8 @@ def critic_value(config, weights):
     c = config.sac
     state = weights[key]
     ensemble = next(iter(state.values())).shape[0]
-    critic = functools.partial(Critic, hidden=c.q_hidden, activation=c.q_activation,
-                               layer_norm=c.critic_layer_norm)(ensemble, OBS_DIM + 4)
+    critic = Critic(ensemble, OBS_DIM + 4, hidden=c.q_hidden, activation=c.q_activation,
+                    layer_norm=c.critic_layer_norm)
     critic.load_state_dict(state)
     critic.requires_grad_(False)
     critic.eval()
