@@ -501,6 +501,65 @@ def test_run_node_counts_a_publish_after_shutdown_as_a_clean_stop():
 
 
 @pytest.mark.ros
+def test_run_node_counts_a_failed_take_after_shutdown_as_a_clean_stop():
+    """SIGINT can shut the context down while rclpy's executor is taking a message (a native
+    failure inside its ``_take_subscription``, seen once in CI on a real-time node): after the
+    shutdown that exits 0; the same failed take while the context is up, and a callback's own
+    error after the shutdown, still fail."""
+    import subprocess
+    code = '''if True:
+        import time, rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+        from uav_common.node_main import run_node
+
+        def make():
+            node = rclpy.create_node('taker')
+            node.sub = node.create_subscription(String, 'x', lambda m: None, 10)
+            node.pub = node.create_publisher(String, 'x', 10)
+            t0 = time.time()
+            while node.sub.get_publisher_count() == 0 and time.time() - t0 < 10:
+                time.sleep(0.05)
+            return node
+
+        def failed_take(node, shutdown=False):
+            """rclpy's real take of a waiting message fails (no usable type support)."""
+            executor = SingleThreadedExecutor(context=node.context)
+            node.pub.publish(String(data='a'))
+            time.sleep(0.3)
+            if shutdown:
+                rclpy.shutdown()              # what the SIGINT handler does, on its thread
+            real = type(String)
+            meta = type('Meta', (type,), {k: getattr(real, k) for k in (
+                '_CREATE_ROS_MESSAGE', '_DESTROY_ROS_MESSAGE', '_TYPE_SUPPORT')}
+                | {'_CONVERT_TO_PY': None})
+
+            class Broken:
+                handle, msg_type, raw = node.sub.handle, meta('T', (), {}), False
+                _callback_type = node.sub._callback_type
+            executor._take_subscription(Broken)
+
+        def after_shutdown(node):
+            failed_take(node, shutdown=True)
+
+        def callback_error(node):
+            rclpy.shutdown()
+            raise RuntimeError('a callback failed')
+        print(run_node(make, [], spin=after_shutdown))
+        for spin in (failed_take, callback_error):
+            try:
+                run_node(make, [], spin=spin)
+            except Exception as exc:
+                print('raised', type(exc).__name__)
+        '''
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ['0', 'raised', 'TypeError', 'raised', 'RuntimeError'], (
+        out.stdout + out.stderr[-2000:])
+
+
+@pytest.mark.ros
 def test_make_demo_runs_the_demo_launch_file_and_stops_cleanly():
     """The README's ``make demo``: the standard-form demo.yaml for 8 s, then SIGINT, exit 0."""
     import subprocess

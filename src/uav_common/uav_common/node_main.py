@@ -68,13 +68,40 @@ def _is_rcl_error(exc):
     return type(exc).__name__ == 'RCLError'
 
 
+def _is_shutdown_take(exc):
+    """Tell a failure inside rclpy's executor taking a message from a callback's error.
+
+    The innermost frame is a ``_take_*`` of ``rclpy/executors.py``, not a callback. rclpy's
+    signal handler shuts the context down on its own thread; a take already under way can
+    then fail in native code with a bare RuntimeError (pybind11's "Unable to convert call
+    argument"), not an RCLError (seen once in CI on SIGINT to a real-time node).
+    """
+    import os
+    tb, last = exc.__traceback__, None
+    while tb is not None:
+        last, tb = tb.tb_frame.f_code, tb.tb_next
+    return (last is not None and last.co_name.startswith('_take_')
+            and last.co_filename.endswith(os.path.join('rclpy', 'executors.py')))
+
+
+def is_shutdown_error(exc, context_ok):
+    """Tell whether ``exc``, raised while spinning, is the stop itself, not a failure.
+
+    Only once the context is shut down (``context_ok`` false): an rcl error (e.g. a publish
+    just after SIGINT: "publisher's context is invalid") or a failure inside rclpy's own take
+    (:func:`_is_shutdown_take`). A callback's own error always counts as a failure.
+    """
+    return not context_ok and (_is_rcl_error(exc) or _is_shutdown_take(exc))
+
+
 def run_node(make_node, args=None, spin=None, input_errors=()):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
     ``spin(node)`` replaces ``rclpy.spin(node)`` when given (for nodes that drive their own loop).
     rclpy's own signal handlers (SIGINT and SIGTERM in Jazzy) shut the context down, which wakes
     a blocked ``spin`` (a Python-level handler would not run until the wait returned).
-    An rcl error raised after the context was shut down counts as a shutdown too. Bad input (a
+    An rcl error, or a failure of rclpy's own take, raised after the context was shut down
+    counts as a shutdown too (:func:`is_shutdown_error`). Bad input (a
     malformed parameter file, a wrong parameter type, a config or checkpoint that cannot be
     used: ValueError and its kind) is one line on stderr and exit code 2 (:data:`EXIT_BAD_INPUT`;
     ``UAV_DEBUG=1`` or ``--log-level debug`` adds the traceback; ``input_errors``: more such
@@ -110,13 +137,16 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError as exc:
+    except Exception as exc:
         # a node driving its own loop can publish just after SIGINT/SIGTERM shut the context
-        # down ("publisher's context is invalid", an RCLError): a clean stop, not a failure
-        if rclpy.ok() or not _is_rcl_error(exc):
+        # down ("publisher's context is invalid", an RCLError), or a take under way fails
+        # natively: a clean stop, not a failure
+        if is_shutdown_error(exc, rclpy.ok()):
+            pass
+        elif isinstance(exc, _input_errors(input_errors)):
+            return report_bad_input(node.get_name() if node is not None else prog, exc, argv)
+        else:
             raise
-    except _input_errors(input_errors) as exc:
-        return report_bad_input(node.get_name() if node is not None else prog, exc, argv)
     finally:
         if node is not None:
             node.destroy_node()
