@@ -292,7 +292,10 @@ def _apg_card(args, run, cfg, meta):
     extras = ''.join(text for on, text in (
         (scenario == 'SC3', '; the scene\'s people walk their paths in the model (seen by '
                             'the rangers, charged as bodies)'),
-        (a.get('critic'), '; plus the start\'s soft-Q critics\' value at the horizon')) if on)
+        (a.get('critic'), '; plus the start\'s soft-Q critics\' value at the horizon'),
+        (a.get('detour_weight'), f'; {a.get("detour_weight", 0):g} x each step\'s '
+                                 'detour (its length less the distance it gains on the '
+                                 'target) charged')) if on)
     rows = [
         ('command', f'`{args.command}`'), ('date', date),
         ('started from', f'`{a["policy"]}` ({kept})'),

@@ -421,13 +421,15 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     from uav_agent.evaluation import protocol
     assert protocol.ActorPolicy(tmp_path / 'b' / 'actor.pt').pwm_map.pwm_range == (0.0, 100.0)
     assert protocol.ActorPolicy('sc1').pwm_map.pwm_range == (0.0, 60.0)
-    # SC3 with its people walking in the model, from later states of the anchor flights too
+    # SC3 with its people walking in the model, from later states of the anchor flights too,
+    # each step's detour charged
     walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc3t', '--scenario', 'SC3', '--out',
                               str(tmp_path / 'p'), '--iterations', '2', '--batch', '8',
                               '--horizon', '5', '--draws', '10', '--anchor-draws', '2', '--val',
                               '2', '--focus', 'risk', '--mine-every', '1', '--flight-starts',
-                              '50', '--refresh', '2', '--check-every', '2'],
+                              '50', '--refresh', '2', '--check-every', '2', '--detour-weight',
+                              '2'],
                              capture_output=True, text=True, timeout=300)
     assert walking.returncode == 0, walking.stderr[-3000:]
     later = re.search(r'start pool: 10 draws \(seeds 300000\.\.\) and (\d+) later states',
@@ -450,6 +452,8 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert 'later states of the anchor flights every 50 steps, replaced every 1 iterations ' \
            'by those of 2 fresh flights of the current actor' in text
     assert "the scene's people walk their paths in the model" in text
+    assert "2 x each step's detour (its length less the distance it gains on the target) " \
+           'charged' in text
     assert re.search(r'^\| `walked` \| \d+ % \|', text, re.M) and 'Scores on 2 seeded SC3' in text
     no_states = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                                 '--out', str(out), '--refresh', '5'], capture_output=True,
@@ -463,8 +467,35 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
                           str(out), '--lr', '0'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--lr > 0' in bad.stderr, bad.stderr
+    detour = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
+                             str(out), '--detour-weight', '-1'], capture_output=True, text=True,
+                            timeout=120)
+    assert detour.returncode == 2 and '--detour-weight >= 0' in detour.stderr, detour.stderr
     on_test = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
                               str(out), '--val-seed', '50'], capture_output=True, text=True,
                              timeout=120)
     assert on_test.returncode == 2 and "overlap those of the test's episodes [7, 107)" in \
         on_test.stderr, on_test.stderr
+
+
+def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path):
+    """scripts/savable_starts.py (README, SC3): sc3apg on test seeds 11..13, 8 steps: PyBullet
+    flies seed 11 out of the arena at step 8, the model ends it under the actor too, and two
+    iterations of the open loop do not avoid it; one CSV row per episode; bad counts refused."""
+    import csv
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
+                          '--policy', 'sc3apg', '--scenario', 'SC3', '--out', str(tmp_path),
+                          '--episodes', '3', '--seed', '11', '--horizon', '8', '--iterations',
+                          '2'], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert re.search(r'^11 +outside_arena +8 +True +False$', res.stdout, re.M), res.stdout
+    assert 'sc3apg SC3: PyBullet ends 1 of 3 within 8 steps; the model ends 1 of them under ' \
+           'the actor, 1 the open loop did not avoid (outside_arena 1)' in res.stdout
+    with open(tmp_path / 'starts.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert [r['seed'] for r in rows] == ['11', '12', '13']
+    assert [r['early'] for r in rows] == ['True', 'False', 'False']
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
+                          '--policy', 'sc3apg', '--out', str(tmp_path), '--horizon', '0'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and '--horizon, --iterations must be >= 1' in bad.stderr

@@ -366,3 +366,46 @@ def test_the_critic_value_is_added_at_the_horizon_for_rollouts_still_alive():
     assert q.shape == (2,) and torch.isfinite(q).all() and obs.grad.abs().sum() > 0
     with pytest.raises(AgentConfigError, match='no critics'):
         critic_value(checkpoint.load_start('sc1')[0], {'actor': {}})
+
+
+def test_the_detour_term_charges_a_step_its_length_less_the_distance_it_gains():
+    """A hovering actor coasting at 1 m/s along +x: the loss grows by W x sum gamma^k (length -
+    distance gained) / H, computed here from the model's own positions; nothing for a target
+    straight ahead, twice the path for one straight behind; a negative weight is refused."""
+    airframe, bounds, pwm_map, config, actor, _ = _flying_out()
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    plain_cfg = ApgConfig(horizon=8, lookahead_s=0.0)
+    cfg = ApgConfig(horizon=8, lookahead_s=0.0, detour_weight=3.0)
+    model, observe = TorchRigidModel(airframe), TorchObservation(config)
+    start = torch.tensor([[0.0, 0.0, 1.5]])
+    p, q, v, w = start, torch.tensor([[0., 0, 0, 1]]), torch.tensor([[1.0, 0, 0]]), \
+        torch.zeros(1, 3)
+    path = [p]
+    for _ in range(cfg.horizon):
+        p, q, v, w = model.step(p, q, v, w, pwm_map.to_pwm_torch(torch.zeros(1, 4)))
+        path.append(p)
+    path = torch.cat(path)
+    got = {}
+    for name, target in (('ahead', [6.0, 0.0, 1.5]), ('behind', [-6.0, 0.0, 1.5]),
+                         ('aside', [0.5, 3.0, 2.0])):
+        target = torch.tensor([target])
+        starts = Starts(start, torch.tensor([[0., 0, 0, 1]]), torch.tensor([[1.0, 0.0, 0.0]]),
+                        torch.zeros(1, 3), target, torch.zeros(1, 4),
+                        torch.full((1, 10), float('inf')))
+        plain, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts,
+                                       plain_cfg)
+        charged, _, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, cfg)
+        assert not ended.any()
+        length = (path[1:] - path[:-1]).norm(dim=1)
+        dist = (target - path).norm(dim=1)
+        discount = cfg.gamma ** torch.arange(cfg.horizon, dtype=torch.float32)
+        want = 3.0 * (discount * (length - (dist[:-1] - dist[1:]))).sum() / cfg.horizon
+        got[name] = charged.item() - plain.item()
+        assert got[name] == pytest.approx(want.item(), abs=1e-5), name
+        travelled = 3.0 * (discount * length).sum().item() / cfg.horizon
+    assert travelled > 0.1
+    assert abs(got['ahead']) < 0.01 * travelled
+    assert got['behind'] == pytest.approx(2 * travelled, rel=0.01)
+    assert 0.05 * travelled < got['aside'] < 2 * travelled
+    with pytest.raises(AgentConfigError, match='bad ApgConfig'):
+        ApgConfig(detour_weight=-1.0)

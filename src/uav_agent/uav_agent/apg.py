@@ -295,11 +295,16 @@ class ApgConfig:
     """Discount of the rollout's rewards."""
     reward_weight: float = 1.0
     """Weight of the stage reward in the loss (0: the barrier alone, i.e. only survival)."""
+    detour_weight: float = 0.0
+    """Per metre of detour, charged each step: the step's length less the distance to the
+    target it gains (0 on a straight line at the target, whatever the speed), so a flight's
+    sum is its path less its progress, what path efficiency and SPL count (0: off)."""
 
     def __post_init__(self):
         """Check values."""
         if self.horizon < 1 or self.barrier_margin <= 0 or self.lookahead_s < 0 \
-                or self.anchor_weight < 0 or not 0 < self.gamma <= 1 or self.reward_weight < 0:
+                or self.anchor_weight < 0 or not 0 < self.gamma <= 1 or self.reward_weight < 0 \
+                or self.detour_weight < 0:
             raise AgentConfigError(f'uav_agent.apg: bad ApgConfig {self}')
 
 
@@ -444,7 +449,13 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         obs = observe(p, q, v, w, target, last, ranges, inside, path)
         a = actor(obs)
         p_next, q, v, w = model.step(p, q, v, w, pwm_map.to_pwm_torch(a))
-        path = path + torch.sqrt(((p_next - p) ** 2).sum(1) + 1e-12)
+        length = torch.sqrt(((p_next - p) ** 2).sum(1) + 1e-12)
+        path = path + length
+        if config.detour_weight:
+            gained = (torch.sqrt(((target - p) ** 2).sum(1) + 1e-12)
+                      - torch.sqrt(((target - p_next) ** 2).sum(1) + 1e-12))
+            total = total - discount * (~ended).float() * config.detour_weight * (
+                length - gained)
         p, last = p_next, a
         c = clearance(p, q, bounds, hull, obstacles, floor)
         if people is not None:
