@@ -53,7 +53,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc1apg, sc2, sc2t, sc3, sc3apg, sc3t' in bad.stderr
+    assert 'packaged: sc0, sc1, sc1apg, sc1apgd, sc2, sc2t, sc3, sc3apg, sc3t' in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -107,7 +107,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc2', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgd', 'sc2', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -162,6 +162,19 @@ def test_packaged_sc1apg_flies_the_sc1_protocol_as_its_model_card_says():
     meta = checkpoint.load_actor('sc1apg')[3]
     assert meta['apg']['iteration'] == 150 and meta['apg']['args']['policy'] == 'sc1'
     assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 6}
+
+
+def test_packaged_sc1apgd_flies_the_sc1_protocol_as_its_model_card_says():
+    """sc1apgd (sc1apg fine-tuned twice more with each step's detour charged): the card's row
+    on the 100 seeded SC1 episodes (SPL 0.750 against sc1apg's 0.707); sc1apg's config and
+    boosted map; its 7 failures all within the first second."""
+    from uav_agent import checkpoint
+    from uav_agent.evaluation.strata import early_ends
+    cfg, trajs = _flies_its_card_row('sc1apgd', 'SC1')
+    assert cfg == checkpoint.load_actor('sc1apg')[1]
+    meta = checkpoint.load_actor('sc1apgd')[3]
+    assert meta['apg']['iteration'] == 150 and meta['apg']['args']['detour_weight'] == 50.0
+    assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 5}
 
 
 def test_packaged_sc3apg_flies_the_sc3_protocol_as_its_model_card_says():
