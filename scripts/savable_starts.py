@@ -12,7 +12,7 @@ Prints one row per episode that PyBullet ends within the horizon (seed, end, ste
 model under the actor, avoided by the open loop) and the counts; writes ``OUT/starts.csv``.
 
 Usage: ``source env.sh && python scripts/savable_starts.py --policy sc3apg --scenario SC3
---out runs/savable/sc3apg`` (100 episodes, 30 steps, 200 iterations: about 40 min here).
+--out runs/savable/sc3apg`` (100 episodes, 30 steps, 200 iterations: about 20 min on 2 cores).
 """
 import argparse
 import csv

@@ -422,7 +422,8 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     horizon reaches (e.g. the start's soft-Q critics, :func:`critic_value`):
     added discounted, weighted as the reward, for the rollouts still alive (SHAC's form).
     Returns (loss, ended, closest): loss a scalar, minus the mean
-    discounted return per step with the barrier in place of the terminal penalty; ended (N,)
+    discounted return per step with the barrier in place of the terminal penalty (and each
+    step's detour charged, ``config.detour_weight``); ended (N,)
     bool, which rollouts reached a negative clearance within the horizon (a model-side count
     of failures); closest (N,) [m], each rollout's smallest clearance up to its end (for
     picking the starts at risk).
