@@ -12,7 +12,8 @@ Prints one row per episode that PyBullet ends within the horizon (seed, end, ste
 model under the actor, avoided by the open loop) and the counts; writes ``OUT/starts.csv``.
 
 Usage: ``source env.sh && python scripts/savable_starts.py --policy sc3apg --scenario SC3
---out runs/savable/sc3apg`` (100 episodes, 30 steps, 200 iterations: about 20 min on 2 cores).
+--out runs/savable/sc3apg`` (100 episodes, 30 steps, 200 iterations: 20 min here, beside a
+training run).
 """
 import argparse
 import csv
@@ -20,8 +21,6 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 
 def main(argv=None):
@@ -40,13 +39,12 @@ def main(argv=None):
 
     import torch
 
-    from uav_agent.apg import (ApgConfig, rollout_loss, Starts, TorchObservation,
-                               TorchObstacles, TorchPeople, TorchRigidModel)
+    from uav_agent.apg import (ApgConfig, model_of_world, rollout_loss, Starts,
+                               TorchObservation)
     from uav_agent.checkpoint import load_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
     from uav_agent.loop import start_state
-    from uav_sim.rigid_model import StaticObstacles, StaticRangers
     from uav_sim.world import World, WorldConfig
 
     torch.manual_seed(0)
@@ -57,16 +55,7 @@ def main(argv=None):
     pwm_map = policy.pwm_map
     task = dataclasses.replace(config.task, terminate_outside_arena=True)
     world = World(WorldConfig(scenario=args.scenario, airframe=config.airframe, rangers=True))
-    af, wc = world.airframe, world.config
-    hull = float(np.linalg.norm(af.hull_half_extents))
-    rangers = StaticRangers(world.scene, af.hull_half_extents, wc.ray_count, wc.ranger_fov,
-                            wc.ranger_max_range)
-    scene = dict(obstacles=TorchObstacles(world.scene, hull_half_extents=af.hull_half_extents),
-                 floor=StaticObstacles(world.scene, hull).floor,
-                 people=(TorchPeople(world.scene, wc.control_hz,
-                                     hull_half_extents=af.hull_half_extents)
-                         if world.scene.people else None))
-    model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
+    model, rangers, scene = model_of_world(world)
     try:
         observe = TorchObservation(config.observation)
     except AgentConfigError as exc:
@@ -111,7 +100,7 @@ def main(argv=None):
     recorded = Recorded(policy.actor)
     with torch.no_grad():
         _, by_actor, _ = rollout_loss(recorded, model, observe, pwm_map, task, world.arena,
-                                      starts, apg, rangers=rangers.read, **scene)
+                                      starts, apg, rangers=rangers, **scene)
     plan = OpenLoop(recorded.actions)
     opt = torch.optim.Adam(plan.parameters(), lr=args.lr)
     avoided = torch.zeros_like(by_actor)

@@ -117,14 +117,13 @@ def main(argv=None):
 
     import torch
 
-    from uav_agent.apg import (anchor_loss, ApgConfig, critic_value, rollout_loss, Starts,
-                               TorchObservation, TorchObstacles, TorchPeople, TorchRigidModel)
+    from uav_agent.apg import (anchor_loss, ApgConfig, critic_value, model_of_world,
+                               rollout_loss, Starts, TorchObservation)
     from uav_agent.checkpoint import load_actor, load_start, replace_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.metrics import evaluate_episodes
     from uav_agent.loop import start_state
-    from uav_sim.rigid_model import StaticObstacles, StaticRangers
     from uav_sim.world import World, WorldConfig
 
     torch.manual_seed(0)
@@ -147,16 +146,8 @@ def main(argv=None):
     pwm_map = start_policy.pwm_map
     task = dataclasses.replace(config.task, terminate_outside_arena=True)
     world = World(WorldConfig(scenario=args.scenario, airframe=config.airframe, rangers=True))
-    af, wc = world.airframe, world.config
     bounds = world.arena
-    hull = float(np.linalg.norm(af.hull_half_extents))
-    rangers = StaticRangers(world.scene, af.hull_half_extents, wc.ray_count, wc.ranger_fov,
-                            wc.ranger_max_range)
-    obstacles = TorchObstacles(world.scene, hull_half_extents=af.hull_half_extents)
-    floor = StaticObstacles(world.scene, hull).floor
-    people = (TorchPeople(world.scene, wc.control_hz, hull_half_extents=af.hull_half_extents)
-              if world.scene.people else None)
-    model = TorchRigidModel(af, wc.physics_hz, wc.control_hz)
+    model, rangers, scene = model_of_world(world)
     try:
         observe = TorchObservation(config.observation)
     except AgentConfigError as exc:
@@ -257,8 +248,8 @@ def main(argv=None):
             for lo_ in range(0, n_pool, 500):
                 idx_ = torch.arange(lo_, min(lo_ + 500, n_pool))
                 _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
-                                             bounds, pool.take(idx_), apg, rangers=rangers.read,
-                                             obstacles=obstacles, floor=floor, people=people)
+                                             bounds, pool.take(idx_), apg, rangers=rangers,
+                                             **scene)
                 near.append(idx_[closest < args.risk_clearance])
         return torch.cat(near)
 
@@ -287,8 +278,7 @@ def main(argv=None):
         idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
                          torch.randint(n_pool, (args.batch - n_focus,), generator=gen)])
         loss, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
-                                      pool.take(idx), apg, rangers=rangers.read,
-                                      obstacles=obstacles, floor=floor, people=people,
+                                      pool.take(idx), apg, rangers=rangers, **scene,
                                       value=value)
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])

@@ -500,6 +500,25 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     return loss, ended, closest
 
 
+def model_of_world(world):
+    """Return (model, rangers, scene) for rolling a world out in the rigid model.
+
+    ``model`` a :class:`TorchRigidModel` of its airframe at its rates; ``rangers`` the
+    :class:`uav_sim.rigid_model.StaticRangers` ``read`` of its scene; ``scene`` the keyword
+    arguments of :func:`rollout_loss` for its bodies, floor and (SC3) walking people, each
+    charged with the hull box's clearance.
+    """
+    from uav_sim.rigid_model import StaticObstacles, StaticRangers
+    af, wc = world.airframe, world.config
+    half = af.hull_half_extents
+    rangers = StaticRangers(world.scene, half, wc.ray_count, wc.ranger_fov, wc.ranger_max_range)
+    scene = dict(obstacles=TorchObstacles(world.scene, hull_half_extents=half),
+                 floor=StaticObstacles(world.scene, float(np.linalg.norm(half))).floor,
+                 people=(TorchPeople(world.scene, wc.control_hz, hull_half_extents=half)
+                         if world.scene.people else None))
+    return TorchRigidModel(af, wc.physics_hz, wc.control_hz), rangers.read, scene
+
+
 def critic_value(config, weights):
     """Return the soft-Q value callable (obs, actions) -> (N,) of a checkpoint's critics.
 
