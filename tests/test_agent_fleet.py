@@ -29,6 +29,24 @@ def _counts(bag_dir):
     return counts
 
 
+def _missing(bag_dir, topic):
+    """Describe which of ``topic``'s messages a bag lacks, by the writer's sequence numbers.
+
+    The recorder stores each message's publication sequence number (1, 2, ... per writer): a
+    short bag then says whether it lost the first messages (a reader matched late), the last
+    (a recorder stopped early) or some in between.
+    """
+    from mcap.reader import make_reader
+    seqs = []
+    for path in sorted(Path(bag_dir).glob('*.mcap')):
+        with open(path, 'rb') as f:
+            seqs += [m.sequence for _, c, m in make_reader(f).iter_messages(topics=[topic])]
+    if not seqs:
+        return f'{topic}: no messages'
+    gaps = sorted(set(range(1, max(seqs) + 1)) - set(seqs))
+    return f'{topic}: {len(seqs)} messages, sequence {min(seqs)}..{max(seqs)}, missing {gaps}'
+
+
 def _fleet_run(spawn, tmp_path, name, params, **trainer):
     """Run the trainer with ``vehicles:=2`` and a bag per vehicle; return its output."""
     cfg = _trainer_config(tmp_path, final_continuous_starts=0, **trainer)
@@ -107,8 +125,10 @@ def test_a_fleets_checks_through_the_graph_fly_vehicle_0_only(spawn, tmp_path):
              for ns in ('uav0', 'uav1')]
     # every training step is one command; the final test's episodes add uav0's only (each at
     # least one command)
-    assert flown[1] == steps[1], (flown, steps)
-    assert flown[0] >= steps[0] + 3, (flown, steps)
+    bags = tmp_path / 'bags' / 'fleval'
+    why = [_missing(bags / ns, f'/{ns}/motors/command') for ns in ('uav0', 'uav1')]
+    assert flown[1] == steps[1], (flown, steps, why)
+    assert flown[0] >= steps[0] + 3, (flown, steps, why)
 
 
 @pytest.mark.ros

@@ -105,6 +105,41 @@ def test_missing_observation_names_topic_then_episode_resets(spawn, ros_node):
     ex.remove_node(node)
 
 
+@pytest.mark.ros
+def test_the_recorder_wait_ends_when_the_command_writer_matched_the_recorder(ros_node):
+    """The graph listing the recorder's readers is not enough: the agent's own command writer
+    must have matched them in DDS, or what it publishes first is lost to the bag. A recorder
+    reader the writer cannot match (it asks for a durability the writer does not offer) keeps
+    the wait open to its timeout; a matching reader ends it."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy
+    from uav_agent.ros.graph import GraphStepper
+    from uav_common import qos, topics
+    from uav_common.lockstep import required_topics
+    node = ros_node('agent_recorder_wait')
+    ex = SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    stepper = GraphStepper(node, ex, required_topics(pose=False), timeout_s=1.0)
+    recorder = ros_node('recorder')       # a participant of its own, as the recorder process
+    for name in (*required_topics(pose=False), topics.POSE):
+        recorder.create_subscription(topics.message_class(name), name, lambda m: None,
+                                     qos.sensor_qos(qos.LOCKSTEP))
+    recorder.create_subscription(topics.message_class(topics.CLOCK), topics.CLOCK,
+                                 lambda m: None, qos.clock_qos())
+    command = topics.message_class(topics.MOTOR_COMMAND)
+    unmatched = qos.command_qos()
+    unmatched.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    sub = recorder.create_subscription(command, topics.MOTOR_COMMAND, lambda m: None, unmatched)
+    assert stepper.wait_for_recorder(3.0) is False      # listed in the graph, never matched
+    assert node.count_subscribers(topics.MOTOR_COMMAND) == 1
+    recorder.destroy_subscription(sub)
+    recorder.create_subscription(command, topics.MOTOR_COMMAND, lambda m: None,
+                                 qos.command_qos())
+    assert stepper.wait_for_recorder(10.0) is True
+    assert stepper._pub.get_subscription_count() == 1
+    ex.remove_node(node)
+
+
 def test_session_goes_on_after_an_observation_timeout(tmp_path):
     """In-process stand-in for a lost observation: the episode is cut and training goes on."""
     from uav_agent.config import agent_config_from_dict

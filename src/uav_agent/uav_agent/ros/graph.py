@@ -195,18 +195,28 @@ class GraphStepper:
         The recorder discovers topics by polling, so the first messages of a run could be
         published before it subscribed. True once the node ``recorder_name`` subscribes to every
         step topic, ``pose``, ``/clock``, ``motors/command`` and ``report_topic`` (the
-        ``agent/episode`` publisher, optional); False on timeout.
+        ``agent/episode`` publisher, optional), and this node's own writers (the commands, the
+        reports) have matched every reader the graph shows; False on timeout.
         """
         from uav_common.topics import CLOCK, MOTOR_COMMAND, POSE
         names = [self.node.resolve_topic_name(self.topic(n)) for n in
                  (*self.collector.required, POSE, CLOCK, MOTOR_COMMAND)]
+        own = [self._pub]
         if report_topic is not None:
             names.append(report_topic.topic_name)
+            own.append(report_topic)
 
         def recorded(name):
             return any(_is_recorder(info.node_name, recorder_name)
                        for info in self.node.get_subscriptions_info_by_topic(name))
-        if not self._spin_until(lambda: all(recorded(n) for n in names), timeout_s):
+
+        def matched(pub):
+            # the graph lists a reader once its node announced it, which can be a while
+            # (seconds on a loaded machine) before this writer matched it in DDS; what the
+            # writer publishes before the match is lost to that reader
+            return pub.get_subscription_count() >= self.node.count_subscribers(pub.topic_name)
+        if not self._spin_until(lambda: (all(recorded(n) for n in names)
+                                         and all(matched(p) for p in own)), timeout_s):
             return False
         # the graph shows the recorder's readers before every writer (the sim's among them) has
         # matched them; a volatile reliable writer drops what it publishes before the match
