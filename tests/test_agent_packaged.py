@@ -512,3 +512,23 @@ def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path
                           '--policy', 'sc3apg', '--out', str(tmp_path), '--horizon', '0'],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and '--horizon, --iterations must be >= 1' in bad.stderr
+
+
+def test_savable_starts_tells_an_avoidable_sc1_exit_from_a_lost_one(tmp_path):
+    """scripts/savable_starts.py (README, SC1): sc1apgd's test seed 48 leaves the arena at step 8
+    and the open loop finds commands that keep it in; seed 16 hits a corner fixture at step 8
+    and no commands it finds avoid it (12 steps, 20 iterations each; the README's 30 steps and
+    200 iterations neither)."""
+    rows = {}
+    for seed in ('48', '16'):
+        res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
+                              '--policy', 'sc1apgd', '--scenario', 'SC1',
+                              '--out', str(tmp_path / seed), '--episodes', '1', '--seed', seed,
+                              '--horizon', '12', '--iterations', '20'],
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr[-3000:]
+        rows[seed] = res.stdout
+    assert re.search(r'^48 +outside_arena +8 +True +True$', rows['48'], re.M), rows['48']
+    assert '0 the open loop did not avoid (none)' in rows['48']
+    assert re.search(r'^16 +collision +8 +True +False$', rows['16'], re.M), rows['16']
+    assert '1 the open loop did not avoid (collision 1)' in rows['16']
