@@ -95,7 +95,7 @@ def test_static_rangers_read_what_the_world_reads(scenario):
         theirs = np.array([rays.read(position[i], rot[i]) for i in range(400)])
     assert mine.shape == (400, 10) and np.isfinite(theirs).mean() > 0.2
     both = np.isfinite(mine) & np.isfinite(theirs)
-    close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
+    close = np.abs(np.where(both, mine, 0.0) - np.where(both, theirs, 0.0)) <= 5e-3
     agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
     assert agree.mean() > 0.99, agree.mean()
     np.testing.assert_array_equal(np.isfinite(mine[:2]), np.isfinite(theirs[:2]))
@@ -136,7 +136,7 @@ def test_static_rangers_see_the_people_where_the_world_has_them():
         mine = static.read(position, rot, people=np.broadcast_to(xy, (300,) + xy.shape))
         blind = static.read(position, rot)
     both = np.isfinite(mine) & np.isfinite(theirs)
-    close = np.abs(np.where(both, mine - theirs, 0.0)) <= 5e-3
+    close = np.abs(np.where(both, mine, 0.0) - np.where(both, theirs, 0.0)) <= 5e-3
     agree = (np.isfinite(mine) == np.isfinite(theirs)) & close
     assert agree.mean() > 0.99, agree.mean()
     lost = np.isfinite(theirs) & ~np.isfinite(blind)
