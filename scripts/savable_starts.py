@@ -5,9 +5,11 @@ Flies ``--policy`` on ``--episodes`` seeded draws of ``--scenario`` (the test's 
 default) in PyBullet and, from the same first states, ``--horizon`` steps through the rigid
 model (``uav_agent.apg``: the scene's bodies, floor, flight limit and, SC3, its walking people
 as in ``scripts/train_apg.py``). Then it optimises an open-loop command sequence per start
-(``--iterations`` Adam steps on the barrier alone, from the actor's own commands) and counts
-the starts whose model rollout still ends within the horizon in every iteration: an end the
-optimiser could not avoid (a local search: "not found", not a proof that none exists).
+(``--iterations`` Adam steps on the barrier alone, from the actor's own commands, and with
+``--restarts K`` as often again from each of K random constant command sequences, drawn
+uniformly over the command range, seeded) and counts the starts whose model rollout still
+ends within the horizon in every iteration of every search: an end the optimiser could not
+avoid (a local search: "not found", not a proof that none exists).
 Prints one row per episode that PyBullet ends within the horizon (seed, end, step, ends in the
 model under the actor, avoided by the open loop) and the counts; writes ``OUT/starts.csv``.
 
@@ -33,9 +35,13 @@ def main(argv=None):
     parser.add_argument('--horizon', type=int, default=30, help='control steps (20 Hz)')
     parser.add_argument('--iterations', type=int, default=200)
     parser.add_argument('--lr', type=float, default=0.05)
+    parser.add_argument('--restarts', type=int, default=0,
+                        help='searches from random constant commands besides the actor\'s')
     args = parser.parse_args(argv)
     if min(args.episodes, args.horizon, args.iterations) < 1 or args.lr <= 0:
         parser.error('--episodes, --horizon, --iterations must be >= 1 and --lr > 0')
+    if args.restarts < 0:
+        parser.error(f'--restarts {args.restarts} must be >= 0')
 
     import torch
 
@@ -101,22 +107,28 @@ def main(argv=None):
     with torch.no_grad():
         _, by_actor, _ = rollout_loss(recorded, model, observe, pwm_map, task, world.arena,
                                       starts, apg, rangers=rangers, **scene)
-    plan = OpenLoop(recorded.actions)
-    opt = torch.optim.Adam(plan.parameters(), lr=args.lr)
+    draw = torch.Generator().manual_seed(args.seed)
+    guesses = [('the actor\'s commands', recorded.actions)]
+    for j in range(args.restarts):
+        constant = torch.rand(len(specs), recorded.actions[0].shape[-1], generator=draw) * 2 - 1
+        guesses.append((f'random constant commands {j + 1}', [constant] * args.horizon))
     avoided = torch.zeros_like(by_actor)
-    for it in range(args.iterations):
-        plan.k = 0
-        # the open loop reads nothing: the rangers are not cast
-        loss, ended, _ = rollout_loss(plan, model, observe, pwm_map, task, world.arena, starts,
-                                      apg, **scene)
-        avoided |= ~ended
-        opt.zero_grad()
-        (loss * len(specs)).backward()       # a sum: each start's sequence on its own
-        opt.step()
-        if (it + 1) % max(1, args.iterations // 4) == 0:
-            print(f'it {it + 1}/{args.iterations}: {int((~avoided).sum())} of '
-                  f'{int(by_actor.sum())} model ends not avoided; '
-                  f'{time.monotonic() - began:.0f} s', flush=True)
+    for name, actions in guesses:
+        plan = OpenLoop(actions)
+        opt = torch.optim.Adam(plan.parameters(), lr=args.lr)
+        for it in range(args.iterations):
+            plan.k = 0
+            # the open loop reads nothing: the rangers are not cast
+            loss, ended, _ = rollout_loss(plan, model, observe, pwm_map, task, world.arena,
+                                          starts, apg, **scene)
+            avoided |= ~ended
+            opt.zero_grad()
+            (loss * len(specs)).backward()       # a sum: each start's sequence on its own
+            opt.step()
+            if (it + 1) % max(1, args.iterations // 4) == 0:
+                print(f'from {name}, it {it + 1}/{args.iterations}: {int((~avoided).sum())} '
+                      f'of {int(by_actor.sum())} model ends not avoided; '
+                      f'{time.monotonic() - began:.0f} s', flush=True)
     rows = []
     for i, (spec, traj) in enumerate(zip(specs, trajs)):
         steps = len(traj.position) - 1
@@ -139,7 +151,8 @@ def main(argv=None):
     print(f'{args.policy} {args.scenario}: PyBullet ends {len(early)} of {args.episodes} '
           f'within {args.horizon} steps; the model ends {sum(r["model_end"] for r in early)} of '
           f'them under the actor, {len(stuck)} the open loop did not avoid '
-          f'({", ".join(f"{k} {v}" for k, v in sorted(kinds.items())) or "none"}) -> '
+          f'({", ".join(f"{k} {v}" for k, v in sorted(kinds.items())) or "none"}) in '
+          f'{1 + args.restarts} search{"es" if args.restarts else ""} -> '
           f'{out / "starts.csv"}', flush=True)
     world.close()
     return 0

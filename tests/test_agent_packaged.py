@@ -503,7 +503,7 @@ def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path
     assert res.returncode == 0, res.stderr[-3000:]
     assert re.search(r'^11 +outside_arena +8 +True +False$', res.stdout, re.M), res.stdout
     assert 'sc3apg SC3: PyBullet ends 1 of 3 within 8 steps; the model ends 1 of them under ' \
-           'the actor, 1 the open loop did not avoid (outside_arena 1)' in res.stdout
+           'the actor, 1 the open loop did not avoid (outside_arena 1) in 1 search' in res.stdout
     with open(tmp_path / 'starts.csv') as f:
         rows = list(csv.DictReader(f))
     assert [r['seed'] for r in rows] == ['11', '12', '13']
@@ -517,18 +517,24 @@ def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path
 def test_savable_starts_tells_an_avoidable_sc1_exit_from_a_lost_one(tmp_path):
     """scripts/savable_starts.py (README, SC1): sc1apgd's test seed 48 leaves the arena at step 8
     and the open loop finds commands that keep it in; seed 16 hits a corner fixture at step 8
-    and no commands it finds avoid it (12 steps, 20 iterations each; the README's 30 steps and
-    200 iterations neither)."""
+    and no commands it finds avoid it, from the actor's commands or from a random constant
+    command (``--restarts 1``; 12 steps, 20 iterations each; the README's 30 steps, 200
+    iterations and 3 restarts neither)."""
     rows = {}
     for seed in ('48', '16'):
         res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
                               '--policy', 'sc1apgd', '--scenario', 'SC1',
                               '--out', str(tmp_path / seed), '--episodes', '1', '--seed', seed,
-                              '--horizon', '12', '--iterations', '20'],
+                              '--horizon', '12', '--iterations', '20', '--restarts', '1'],
                              capture_output=True, text=True, timeout=300)
         assert res.returncode == 0, res.stderr[-3000:]
         rows[seed] = res.stdout
     assert re.search(r'^48 +outside_arena +8 +True +True$', rows['48'], re.M), rows['48']
-    assert '0 the open loop did not avoid (none)' in rows['48']
+    assert '0 the open loop did not avoid (none) in 2 searches' in rows['48']
     assert re.search(r'^16 +collision +8 +True +False$', rows['16'], re.M), rows['16']
-    assert '1 the open loop did not avoid (collision 1)' in rows['16']
+    assert 'from random constant commands 1, it 20/20: 1 of 1 model ends' in rows['16']
+    assert '1 the open loop did not avoid (collision 1) in 2 searches' in rows['16']
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
+                          '--policy', 'sc1apgd', '--out', str(tmp_path), '--restarts', '-1'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and '--restarts -1 must be >= 0' in bad.stderr
