@@ -40,7 +40,7 @@ def _missing(bag_dir, topic):
     seqs = []
     for path in sorted(Path(bag_dir).glob('*.mcap')):
         with open(path, 'rb') as f:
-            seqs += [m.sequence for _, c, m in make_reader(f).iter_messages(topics=[topic])]
+            seqs += [m.sequence for _, _, m in make_reader(f).iter_messages(topics=[topic])]
     if not seqs:
         return f'{topic}: no messages'
     gaps = sorted(set(range(1, max(seqs) + 1)) - set(seqs))
