@@ -273,14 +273,20 @@ def _apg_card(args, run, cfg, meta):
     scenario = a.get('scenario', cfg.scenario)      # the world the run flew in
     scores = stage_scores(out, scenario, args.episodes)
     boost = a.get('boost', 0.0)
-    # the start as the run flew it (with --boost: its boosted copy, run/start.pt)
-    start = stage_scores(run / 'start.pt' if boost else a['policy'], scenario,
-                         args.episodes, with_pid=False)['actor']
+    clip = a.get('position_clip')
+    # the start as the run flew it (with --boost or --position-clip: its copy, run/start.pt)
+    start = stage_scores(run / 'start.pt' if boost or clip is not None else a['policy'],
+                         scenario, args.episodes, with_pid=False)['actor']
     focus = ('the starts within 1 m of the flight limit' if a.get('focus', 'edge') == 'edge'
              else f'the starts whose model rollout came within {a["risk_clearance"]} m of an '
                   f'end under the current actor (every {a["mine_every"]} iterations)')
-    kept = ('its config, critics and temperature are kept; its PWM map boosted above a = '
-            f'{boost:g} to PWM 100 (`pwm_map.boost_from`)' if boost else
+    changed = ([f'its PWM map boosted above a = {boost:g} to PWM 100 (`pwm_map.boost_from`)']
+               if boost else [])
+    if clip is not None:
+        changed.append(f'the position error it reads saturated at {clip:g} m '
+                       '(`observation.position_clip`)')
+    kept = ('its config, critics and temperature are kept; ' + ' and '.join(changed)
+            if changed else
             'its config, PWM map, critics and temperature are kept; only the actor\'s weights '
             'changed')
     later = ''
@@ -327,7 +333,8 @@ def _apg_card(args, run, cfg, meta):
               'distance | ends |', '|---|---|---|---|---|---|---|---|']
     lines += [_score_row(label, r) for label, r in (
         (f'`{args.name}`', scores['actor']),
-        (f'its start `{a["policy"]}`' + (' (boosted map)' if boost else ''), start),
+        (f'its start `{a["policy"]}`' + (' (boosted map)' if boost else '')
+         + (f' (read at {clip:g} m)' if clip is not None else ''), start),
         ('PID baseline', scores['pid']))]
     if args.episodes >= 10:
         lines += ['', f"First 10 of these episodes (seeds 7..16): "

@@ -91,7 +91,13 @@ def main(argv=None):
     parser.add_argument('--boost', type=float, default=0.0, metavar='K',
                         help='fly and store the actor with its PWM map boosted above a = K to '
                              'PWM 100 (pwm_map.boost_from; 0 = the start\'s map)')
+    parser.add_argument('--position-clip', type=float, default=None, metavar='C',
+                        help='fly, tune and store the actor reading the position error '
+                             'saturated at C m (observation.position_clip; default: the '
+                             "start's)")
     args = parser.parse_args(argv)
+    if args.position_clip is not None and not args.position_clip > 0:
+        parser.error(f'--position-clip must be > 0 [m], got {args.position_clip}')
     if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
            args.log_every, args.mine_every) < 1 or args.lr <= 0 or args.anchor < 0 \
             or not 0 <= args.edge_fraction <= 1 or args.reward_weight < 0 \
@@ -136,10 +142,15 @@ def main(argv=None):
         sys.exit(f'{args.policy}: flies with the set-point integrator or the reactive '
                  'avoidance (policy.integral_gain / avoid_gain > 0), which the model rollout '
                  'does not; tune a raw actor')
-    if args.boost:
-        # the start with the boosted map: what every check, the anchor and the result fly
-        config = dataclasses.replace(config, pwm_map=dataclasses.replace(
-            config.pwm_map, boost_from=args.boost, boost_pwm=100.0))
+    if args.boost or args.position_clip is not None:
+        # the start with the boosted map or the clip: what every check, the anchor and the
+        # result fly
+        if args.boost:
+            config = dataclasses.replace(config, pwm_map=dataclasses.replace(
+                config.pwm_map, boost_from=args.boost, boost_pwm=100.0))
+        if args.position_clip is not None:
+            config = dataclasses.replace(config, observation=dataclasses.replace(
+                config.observation, position_clip=args.position_clip))
         source = replace_actor(source, out / 'start.pt', start_policy.actor, meta=meta,
                                config=config)
         start_policy = protocol.ActorPolicy(source)

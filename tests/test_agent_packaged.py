@@ -419,13 +419,15 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert meta['apg']['iteration'] == 2
     assert not torch.equal(tuned.mu.weight, start.mu.weight)
     assert {'q', 'q_target'} <= set(checkpoint.load_start(out / 'actor_2.pt')[1])
-    # --focus risk mines the starts at risk; --boost flies and stores the boosted map;
-    # --critic adds the start's critics' value at the horizon
+    # --focus risk mines the starts at risk; --boost flies and stores the boosted map,
+    # --position-clip the clip of the position error; --critic adds the start's critics'
+    # value at the horizon
     boosted = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc1', '--out', str(tmp_path / 'b'), '--iterations',
                               '1', '--batch', '8', '--horizon', '5', '--draws', '20',
                               '--anchor-draws', '2', '--val', '2', '--focus', 'risk',
-                              '--mine-every', '1', '--boost', '0.9', '--critic'],
+                              '--mine-every', '1', '--boost', '0.9', '--critic',
+                              '--position-clip', '1.5'],
                              capture_output=True, text=True, timeout=300)
     assert boosted.returncode == 0, boosted.stderr[-3000:]
     assert re.search(r'critic value on the anchor states: mean -?[0-9.]+, 10-90 % ',
@@ -434,6 +436,12 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     from uav_agent.evaluation import protocol
     assert protocol.ActorPolicy(tmp_path / 'b' / 'actor.pt').pwm_map.pwm_range == (0.0, 100.0)
     assert protocol.ActorPolicy('sc1').pwm_map.pwm_range == (0.0, 60.0)
+    assert checkpoint.load_actor(tmp_path / 'b' / 'actor.pt')[1].observation.position_clip \
+        == 1.5 != checkpoint.load_actor('sc1')[1].observation.position_clip
+    clip0 = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--policy',
+                            'sc1', '--out', str(tmp_path / 'z'), '--position-clip', '0'],
+                           capture_output=True, text=True, timeout=120)
+    assert clip0.returncode == 2 and '--position-clip must be > 0 [m], got 0.0' in clip0.stderr
     # SC3 with its people walking in the model, from later states of the anchor flights too,
     # each step's detour charged
     walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
@@ -468,6 +476,16 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert "2 x each step's detour (its length less the distance it gains on the target) " \
            'charged' in text
     assert re.search(r'^\| `walked` \| \d+ % \|', text, re.M) and 'Scores on 2 seeded SC3' in text
+    # and of a run with --boost and --position-clip: its start is scored as the run flew it
+    card = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
+                           str(tmp_path / 'b'), '--apg', '--name', 'clipped', '--command',
+                           'train_apg ...', '--out-dir', str(tmp_path / 'card'), '--episodes',
+                           '2'], capture_output=True, text=True, timeout=300)
+    assert card.returncode == 0, card.stderr[-3000:]
+    text = (tmp_path / 'card' / 'clipped.md').read_text()
+    assert 'its PWM map boosted above a = 0.9 to PWM 100 (`pwm_map.boost_from`) and the ' \
+           'position error it reads saturated at 1.5 m (`observation.position_clip`)' in text
+    assert re.search(r'^\| its start `sc1` \(boosted map\) \(read at 1\.5 m\) \|', text, re.M)
     no_states = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                                 '--out', str(out), '--refresh', '5'], capture_output=True,
                                text=True, timeout=120)

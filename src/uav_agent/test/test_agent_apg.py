@@ -219,15 +219,20 @@ def test_replace_actor_keeps_everything_but_the_weights(tmp_path):
     _, source, _ = load_start('sc1')
     for key in ('q', 'q_target'):
         assert all(torch.equal(weights[key][k], source[key][k]) for k in source[key])
-    # another config may be stored (a boosted map), not another observation layout
+    # another config may be stored (a boosted map, another clip of the position error), not
+    # another observation layout
     import dataclasses
     boosted = dataclasses.replace(config, pwm_map=dataclasses.replace(
         config.pwm_map, boost_from=0.9, boost_pwm=100.0))
     replace_actor('sc1', tmp_path / 'boosted.pt', actor, config=boosted)
     assert load_actor(tmp_path / 'boosted.pt')[1].pwm_map.boost_from == 0.9
+    clipped = dataclasses.replace(config, observation=dataclasses.replace(
+        config.observation, position_clip=1.5))
+    replace_actor('sc1', tmp_path / 'clipped.pt', actor, config=clipped)
+    assert load_actor(tmp_path / 'clipped.pt')[1].observation.position_clip == 1.5
     from uav_agent.errors import CheckpointError
     other = dataclasses.replace(config, observation=dataclasses.replace(
-        config.observation, position_clip=1.0))
+        config.observation, position_scale=2.0))
     with pytest.raises(CheckpointError, match='observation layout'):
         replace_actor('sc1', tmp_path / 'other.pt', actor, config=other)
 

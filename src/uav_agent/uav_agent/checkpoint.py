@@ -10,6 +10,7 @@ observation layout id, and raises :class:`CheckpointError` naming the file and t
 import copy
 import json
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -130,16 +131,19 @@ def replace_actor(source, path, actor: Actor, meta=None, config: AgentConfig = N
 
     Config, PWM map, layout, critics and temperature stay the source's: a fine-tuned actor
     (``scripts/train_apg.py``) that a later stage can start from as it would from the source.
-    ``config``: store this AgentConfig instead (e.g. a boosted ``pwm_map``); its observation
-    layout must be the source's.
+    ``config``: store this AgentConfig instead (e.g. a boosted ``pwm_map``, another
+    ``observation.position_clip``); its observation layout must be the source's but for the
+    clip (which saturates the position error the actor reads, the same values within it).
     """
     data, old = _load(source, ACTOR_FORMAT)
     data = dict(data, actor=copy.deepcopy(actor.state_dict()), meta=json.dumps(meta or {}))
     if config is not None:
-        if layout_id(config.observation) != layout_id(old.observation):
+        if layout_id(replace(config.observation, position_clip=0.0)) != \
+                layout_id(replace(old.observation, position_clip=0.0)):
             raise CheckpointError(f'{source}: a replaced config must keep the observation '
-                                  'layout')
+                                  'layout (all but observation.position_clip)')
         data['config'] = to_json(config)
+        data['layout_id'] = layout_id(config.observation)
     return _atomic_save(data, path)
 
 
