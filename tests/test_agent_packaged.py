@@ -463,12 +463,15 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert fresh and re.search(rf'it 2: \d+ of {10 + int(fresh.group(1))} starts at risk',
                                walking.stdout), walking.stdout
     # package_policy.py --apg writes the card of such a run (scored in the run's scenario)
-    card = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
-                           str(tmp_path / 'p'), '--apg', '--name', 'walked', '--command',
-                           'train_apg ...', '--out-dir', str(tmp_path / 'card'), '--episodes',
-                           '2'], capture_output=True, text=True, timeout=300)
-    assert card.returncode == 0, card.stderr[-3000:]
-    text = (tmp_path / 'card' / 'walked.md').read_text()
+
+    def card_of(run, name):
+        done = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
+                               str(run), '--apg', '--name', name, '--command', 'train_apg ...',
+                               '--out-dir', str(tmp_path / 'card'), '--episodes', '2'],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return (tmp_path / 'card' / f'{name}.md').read_text()
+    text = card_of(tmp_path / 'p', 'walked')
     assert text.startswith('# Packaged policy `walked`: SC3, `sc3t` fine-tuned'), text[:300]
     assert 'later states of the anchor flights every 50 steps, replaced every 1 iterations ' \
            'by those of 2 fresh flights of the current actor' in text
@@ -477,12 +480,7 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
            'charged' in text
     assert re.search(r'^\| `walked` \| \d+ % \|', text, re.M) and 'Scores on 2 seeded SC3' in text
     # and of a run with --boost and --position-clip: its start is scored as the run flew it
-    card = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'package_policy.py'),
-                           str(tmp_path / 'b'), '--apg', '--name', 'clipped', '--command',
-                           'train_apg ...', '--out-dir', str(tmp_path / 'card'), '--episodes',
-                           '2'], capture_output=True, text=True, timeout=300)
-    assert card.returncode == 0, card.stderr[-3000:]
-    text = (tmp_path / 'card' / 'clipped.md').read_text()
+    text = card_of(tmp_path / 'b', 'clipped')
     assert 'its PWM map boosted above a = 0.9 to PWM 100 (`pwm_map.boost_from`) and the ' \
            'position error it reads saturated at 1.5 m (`observation.position_clip`)' in text
     assert re.search(r'^\| its start `sc1` \(boosted map\) \(read at 1\.5 m\) \|', text, re.M)
