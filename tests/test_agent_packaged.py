@@ -53,7 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc1apg, sc1apgd, sc2, sc2t, sc3, sc3apg, sc3t' in bad.stderr
+    assert 'packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc2, sc2t, sc3, sc3apg, sc3t' \
+        in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -107,7 +108,8 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgd', 'sc2', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc2', 'sc2t', 'sc3', 'sc3apg',
+                'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -175,6 +177,28 @@ def test_packaged_sc1apgd_flies_the_sc1_protocol_as_its_model_card_says():
     meta = checkpoint.load_actor('sc1apgd')[3]
     assert meta['apg']['iteration'] == 150 and meta['apg']['args']['detour_weight'] == 50.0
     assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 5}
+
+
+def test_packaged_sc1apgc_flies_the_sc1_protocol_as_its_model_card_says():
+    """sc1apgc (sc1apgd reading the position error saturated at 1 m, tuned so with the detour
+    charged 100 .. 1600): the card's row on the 100 seeded SC1 episodes (SPL 0.841, path
+    efficiency 89.9 %); sc1apgd's config but the clip; its 6 failures all within the first
+    second."""
+    import dataclasses
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends
+    cfg, trajs = _flies_its_card_row('sc1apgc', 'SC1')
+    start = checkpoint.load_actor('sc1apgd')[1]
+    assert cfg.observation.position_clip == 1.0 != start.observation.position_clip
+    assert cfg == dataclasses.replace(start, observation=cfg.observation)
+    assert cfg.observation == dataclasses.replace(start.observation, position_clip=1.0)
+    meta = checkpoint.load_actor('sc1apgc')[3]
+    assert meta['apg']['iteration'] == 50 and meta['apg']['args']['detour_weight'] == 1600.0
+    assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 5}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.mean['path_efficiency'] == pytest.approx(0.8994, abs=5e-4)
 
 
 def test_packaged_sc3apg_flies_the_sc3_protocol_as_its_model_card_says():
