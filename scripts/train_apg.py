@@ -18,7 +18,9 @@ the flight to the target, not the recovery, fails: SC2's and SC3's obstacles); `
 replaces them, every ``--mine-every`` iterations, with those of N fresh flights of the
 current actor (its own states: DAgger's reason). ``--critic`` adds the start's soft-Q
 critics' value of the state each rollout reaches at the horizon (SHAC's form, the critics
-frozen). Every
+frozen). ``--boost K`` and ``--position-clip C`` change the start's PWM map (boosted above
+a = K) or the saturation of the position error it reads (at C m): the start so changed is
+what the anchor, every check and the result fly. Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.

@@ -47,3 +47,11 @@ def test_a_run_without_its_checks_is_named(tmp_path):
     assert done.returncode == 1
     assert f'{unfinished}: not a finished train_apg.py run (FileNotFoundError' in done.stderr
     assert not (tmp_path / 'x.png').exists()
+
+
+def test_a_run_whose_curve_holds_no_check_is_named(tmp_path):
+    empty = _run(tmp_path / 'empty', [], best=0)
+    done = subprocess.run([sys.executable, str(SCRIPT), str(empty), '--out',
+                           str(tmp_path / 'x.png')], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 1 and f'{empty}: curve.csv holds no check' in done.stderr
