@@ -10,14 +10,13 @@ observation layout id, and raises :class:`CheckpointError` naming the file and t
 import copy
 import json
 import os
-from dataclasses import replace
 from pathlib import Path
 
 import torch
 
 from uav_agent.config import AgentConfig, from_json, to_json
 from uav_agent.errors import CheckpointError
-from uav_agent.observation import layout_id, OBS_DIM
+from uav_agent.observation import layout_id, OBS_DIM, scaling_id
 from uav_agent.sac import Actor
 
 ACTOR_FORMAT = 'uav_agent.actor'
@@ -138,8 +137,7 @@ def replace_actor(source, path, actor: Actor, meta=None, config: AgentConfig = N
     data, old = _load(source, ACTOR_FORMAT)
     data = dict(data, actor=copy.deepcopy(actor.state_dict()), meta=json.dumps(meta or {}))
     if config is not None:
-        if layout_id(replace(config.observation, position_clip=0.0)) != \
-                layout_id(replace(old.observation, position_clip=0.0)):
+        if scaling_id(config.observation) != scaling_id(old.observation):
             raise CheckpointError(f'{source}: a replaced config must keep the observation '
                                   'layout (all but observation.position_clip)')
         data['config'] = to_json(config)

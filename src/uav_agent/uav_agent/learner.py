@@ -12,7 +12,7 @@ import torch
 from uav_agent.action import ACT_DIM, PwmMap, PwmMapConfig
 from uav_agent.config import AgentConfig
 from uav_agent.errors import CheckpointError
-from uav_agent.observation import layout_id, ObservationBuilder, OBS_DIM, stage_mask
+from uav_agent.observation import ObservationBuilder, OBS_DIM, scaling_id, stage_mask
 from uav_agent.replay import ReplayBuffer
 from uav_agent.sac import lr_at, SAC, target_entropy_at
 from uav_agent.task import Task
@@ -129,8 +129,7 @@ class Learner:
                                ('pwm_map', replace(src.pwm_map, **unboosted),
                                 replace(c.pwm_map, **unboosted)),
                                ('observation scaling',
-                                layout_id(replace(src.observation, position_clip=0.0)),
-                                layout_id(replace(c.observation, position_clip=0.0)))):
+                                scaling_id(src.observation), scaling_id(c.observation))):
             if old != new:
                 problems.append(f'{what} {old!r} != {new!r}')
         for key in ('policy_hidden', 'policy_activation', 'q_hidden', 'q_activation',

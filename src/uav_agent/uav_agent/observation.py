@@ -33,7 +33,7 @@ Departures: item 3 uses body rates (what an IMU measures) instead of Euler-angle
 be taken in the body frame (``velocity_frame='body'``), the original used world-frame velocity.
 Pure numpy, no rclpy.
 """
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 import hashlib
 import json
 
@@ -213,6 +213,16 @@ def layout_id(config: ObservationConfig):
             del desc[key]
     text = json.dumps(desc, sort_keys=True)
     return f'table4.1-v{LAYOUT_VERSION}-' + hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def scaling_id(config: ObservationConfig):
+    """Return :func:`layout_id` with ``position_clip`` left out.
+
+    Two configs with the same scaling id read the same values within the clip: an actor may
+    move from one to the other (a next stage adding a clip, ``checkpoint.replace_actor``
+    storing another one).
+    """
+    return layout_id(replace(config, position_clip=0.0))
 
 
 def rotation_matrix(quat_xyzw):
