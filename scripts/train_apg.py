@@ -20,7 +20,12 @@ current actor (its own states: DAgger's reason). ``--critic`` adds the start's s
 critics' value of the state each rollout reaches at the horizon (SHAC's form, the critics
 frozen). ``--boost K`` and ``--position-clip C`` change the start's PWM map (boosted above
 a = K) or the saturation of the position error it reads (at C m): the start so changed is
-what the anchor, every check and the result fly. Every
+what the anchor, every check and the result fly. ``--rescue W`` adds a teacher where the
+gradient stalls: every ``--mine-every`` iterations, for up to ``--rescue-max`` of the pool's
+starts that the current actor fails in the model, ``uav_agent.apg.rescue`` searches
+open-loop action sequences from the actor's own that survive there, and W x the squared
+distance of the actor's actions to the found ones on their first ``--rescue-steps`` states
+joins the loss (guided policy search's form, the teacher the model's). Every
 ``--check-every`` iterations the actor flies ``--val`` further draws (seeds ``--val-seed``..)
 in PyBullet, whole episodes, and is saved as ``OUT/actor_<iteration>.pt``; the best by
 successes (then SPL) is copied to ``OUT/actor.pt``, its critics those of the start's file.
@@ -97,7 +102,23 @@ def main(argv=None):
                         help='fly, tune and store the actor reading the position error '
                              'saturated at C m (observation.position_clip; default: the '
                              "start's)")
+    parser.add_argument('--rescue', type=float, default=0.0, metavar='W',
+                        help='every --mine-every iterations, search open-loop rescues in the '
+                             'model for the starts the current actor fails there '
+                             '(uav_agent.apg.rescue, from its own actions) and add W x the '
+                             'squared distance of its actions to theirs on their first '
+                             '--rescue-steps states (0 = off)')
+    parser.add_argument('--rescue-max', type=int, default=128,
+                        help='at most this many failed starts searched per mining (a draw)')
+    parser.add_argument('--rescue-restarts', type=int, default=16)
+    parser.add_argument('--rescue-iterations', type=int, default=100)
+    parser.add_argument('--rescue-steps', type=int, default=10)
     args = parser.parse_args(argv)
+    if args.rescue < 0 or min(args.rescue_max, args.rescue_restarts, args.rescue_iterations,
+                              args.rescue_steps) < 1 \
+            or (args.rescue and args.rescue_steps > args.horizon):
+        parser.error('--rescue must be >= 0, the --rescue-* counts >= 1 and --rescue-steps '
+                     '<= --horizon')
     if args.position_clip is not None and not args.position_clip > 0:
         parser.error(f'--position-clip must be > 0 [m], got {args.position_clip}')
     if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
@@ -126,7 +147,7 @@ def main(argv=None):
     import torch
 
     from uav_agent.apg import (anchor_loss, ApgConfig, critic_value, model_of_world,
-                               rollout_loss, Starts, TorchObservation)
+                               rescue, rollout_loss, Starts, TorchObservation)
     from uav_agent.checkpoint import load_actor, load_start, replace_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
@@ -254,8 +275,8 @@ def main(argv=None):
     gen = torch.Generator().manual_seed(1)
     edge_t = torch.as_tensor(edge)
 
-    def at_risk(policy_actor):
-        """Return the starts whose model rollout comes within --risk-clearance of an end."""
+    def closest_of(policy_actor):
+        """Return each pool start's smallest model clearance (N,) [m] under the actor."""
         near = []
         with torch.no_grad():
             for lo_ in range(0, n_pool, 500):
@@ -263,8 +284,10 @@ def main(argv=None):
                 _, _, closest = rollout_loss(policy_actor, model, observe, pwm_map, task,
                                              bounds, pool.take(idx_), apg, rangers=rangers,
                                              **scene)
-                near.append(idx_[closest < args.risk_clearance])
+                near.append(closest)
         return torch.cat(near)
+
+    rescued = None
 
     t_train = time.monotonic()
     focus = edge_t
@@ -282,11 +305,27 @@ def main(argv=None):
             print(f'it {it}: refresh {r + 1}: {len(rec.states)} later states of {args.refresh} '
                   f'flights of the current actor (seeds {refresh_seed + r * args.refresh}..)',
                   flush=True)
-        if args.focus == 'risk' and (it - 1) % args.mine_every == 0:
+        if (args.focus == 'risk' or args.rescue) and (it - 1) % args.mine_every == 0:
             actor.eval()
-            focus = at_risk(actor)
+            closest = closest_of(actor)
+            if args.focus == 'risk':
+                focus = torch.nonzero(closest < args.risk_clearance).flatten()
+                print(f'it {it}: {len(focus)} of {n_pool} starts at risk in the model',
+                      flush=True)
+            if args.rescue:
+                t_r = time.monotonic()
+                failed = torch.nonzero(closest < 0).flatten()
+                failed = failed[torch.randperm(len(failed), generator=gen)[:args.rescue_max]]
+                saved, r_obs, r_act = (rescue(
+                    model, observe, pwm_map, task, bounds, pool.take(failed), apg,
+                    restarts=args.rescue_restarts, iterations=args.rescue_iterations,
+                    steps=args.rescue_steps, generator=gen, actor=actor, noise=1.0, **scene)
+                    if len(failed) else (failed, None, None))
+                rescued = (r_obs, r_act) if len(saved) else None
+                print(f'it {it}: rescues found in the model for {len(saved)} of the '
+                      f'{len(failed)} failed starts searched ({int((closest < 0).sum())} of '
+                      f'{n_pool} fail); {time.monotonic() - t_r:.0f} s', flush=True)
             actor.train()
-            print(f'it {it}: {len(focus)} of {n_pool} starts at risk in the model', flush=True)
         n_focus = int(round(args.batch * args.edge_fraction)) if len(focus) else 0
         idx = torch.cat([focus[torch.randint(len(focus), (n_focus,), generator=gen)],
                          torch.randint(n_pool, (args.batch - n_focus,), generator=gen)])
@@ -296,6 +335,9 @@ def main(argv=None):
         j = torch.randint(len(anchor_obs), (256,), generator=gen)
         anc = anchor_loss(actor, anchor_obs[j], anchor_act[j])
         total = loss + apg.anchor_weight * anc
+        if rescued is not None:
+            k = torch.randint(len(rescued[0]), (256,), generator=gen)
+            total = total + args.rescue * anchor_loss(actor, rescued[0][k], rescued[1][k])
         opt.zero_grad()
         total.backward()
         torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)

@@ -467,16 +467,27 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
                            capture_output=True, text=True, timeout=120)
     assert clip0.returncode == 2 and '--position-clip must be > 0 [m], got 0.0' in clip0.stderr
     # SC3 with its people walking in the model, from later states of the anchor flights too,
-    # each step's detour charged
+    # each step's detour charged, the open-loop rescues of its failed starts as a teacher
     walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc3t', '--scenario', 'SC3', '--out',
                               str(tmp_path / 'p'), '--iterations', '2', '--batch', '8',
-                              '--horizon', '5', '--draws', '10', '--anchor-draws', '2', '--val',
-                              '2', '--focus', 'risk', '--mine-every', '1', '--flight-starts',
-                              '50', '--refresh', '2', '--check-every', '2', '--detour-weight',
-                              '2'],
+                              '--horizon', '30', '--draws', '10', '--anchor-draws', '2',
+                              '--val', '2', '--focus', 'risk', '--mine-every', '1',
+                              '--flight-starts', '50', '--refresh', '2', '--check-every', '2',
+                              '--detour-weight', '2', '--rescue', '1', '--rescue-max', '2',
+                              '--rescue-restarts', '8', '--rescue-iterations', '8',
+                              '--rescue-steps', '3'],
                              capture_output=True, text=True, timeout=300)
     assert walking.returncode == 0, walking.stderr[-3000:]
+    for it in (1, 2):
+        found = re.search(rf'it {it}: rescues found in the model for (\d) of the (\d) failed '
+                          r'starts searched \((\d+) of \d+ fail\)', walking.stdout)
+        assert found and 1 <= int(found.group(1)) <= int(found.group(2)) <= 2, walking.stdout
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--policy',
+                          'sc1', '--out', str(tmp_path / 'r'), '--rescue', '1',
+                          '--rescue-steps', '31'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and '--rescue-steps <= --horizon' in bad.stderr
     later = re.search(r'start pool: 10 draws \(seeds 300000\.\.\) and (\d+) later states',
                       walking.stdout)
     assert later and 2 <= int(later.group(1)) <= 8, walking.stdout    # steps 50..200 of 2

@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from uav_agent.action import PwmMap, PwmMapConfig
-from uav_agent.apg import (ApgConfig, clearance, rollout_loss, Starts, TorchObservation,
-                           TorchObstacles, TorchPeople, TorchRigidModel)
+from uav_agent.apg import (ApgConfig, clearance, rescue, rollout_loss, Starts,
+                           TorchObservation, TorchObstacles, TorchPeople, TorchRigidModel)
 from uav_agent.errors import AgentConfigError
 from uav_agent.observation import ObservationBuilder, ObservationConfig
 from uav_agent.sac import Actor
@@ -414,3 +414,36 @@ def test_the_detour_term_charges_a_step_its_length_less_the_distance_it_gains():
     assert 0.05 * travelled < got['aside'] < 2 * travelled
     with pytest.raises(AgentConfigError, match='bad ApgConfig'):
         ApgConfig(detour_weight=-1.0)
+
+
+def test_rescue_finds_a_sequence_that_survives_where_the_actor_flies_out():
+    """Two vehicles flying out at the +x face under the hover actor: one 0.6 m inside at
+    1 m/s (the actor leaves within the horizon; a rescue exists), one 0.02 m inside at 3 m/s
+    (none). The rescue's sequence, flown again open loop, survives; its first observation is
+    the start's; the lost start is not returned."""
+    airframe, bounds, pwm_map, config, actor, starts = _flying_out()
+    two = starts.take(torch.tensor([0, 0]))
+    two.position[0, 0] = bounds.xmax - 0.6
+    two.position[1, 0] = bounds.xmax - 0.02
+    two.velocity[1, 0] = 3.0
+    model, observe = TorchRigidModel(airframe), TorchObservation(config)
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    cfg = ApgConfig(horizon=14, lookahead_s=0.0)
+    _, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, two, cfg)
+    assert ended.tolist() == [True, True]
+    saved, obs, actions = rescue(model, observe, pwm_map, task, bounds, two, cfg, restarts=4,
+                                 iterations=20, lr=0.2, steps=14,
+                                 generator=torch.Generator().manual_seed(0), actor=actor)
+    assert saved.tolist() == [0]
+    assert obs.shape == (14, 54) and actions.shape == (14, 4)
+    assert actions.abs().max() <= 1.0
+    first = observe(two.position[:1], two.quaternion[:1], two.velocity[:1], two.rates[:1],
+                    two.target[:1], two.last_action[:1], two.ranges[:1],
+                    torch.ones(1), torch.zeros(1))
+    assert torch.allclose(obs[:1], first)
+    replay = iter(actions)
+    _, ended, closest = rollout_loss(lambda o: next(replay)[None], model, observe, pwm_map,
+                                     task, bounds, two.take(torch.tensor([0])), cfg)
+    assert ended.tolist() == [False] and closest.item() > 0
+    with pytest.raises(AgentConfigError, match='steps <= horizon'):
+        rescue(model, observe, pwm_map, task, bounds, two, cfg, steps=15)

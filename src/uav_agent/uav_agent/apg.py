@@ -10,7 +10,10 @@ SHAC, Xu et al. 2022, without its learnt critic): the loss of :func:`rollout_los
 stage reward (thesis eq. 4.3 with the stage's options) minus a smooth stand-in for the
 terminal penalty (a quadratic barrier that reaches the penalty at the flight limit, the floor
 or a static body, and is 0 beyond ``barrier_margin`` inside), and :func:`anchor_loss` holds
-the actor to its start's actions on states of the start's own flights elsewhere.
+the actor to its start's actions on states of the start's own flights elsewhere. Where
+that gradient stalls (a start the actor fails whatever its small changes), :func:`rescue`
+searches open-loop action sequences that survive it in the same model: a teacher whose
+actions the actor can be pulled toward (:func:`anchor_loss` on the rescue's states).
 
 What the model does not have is given from outside, without gradient: the ranger readings
 (a callable that casts the rays of each state, e.g. in a PyBullet world of the scene). Stages
@@ -546,3 +549,96 @@ def critic_value(config, weights):
 def anchor_loss(actor, obs, actions):
     """Mean squared distance (scalar) of ``actor``'s actions on ``obs`` to ``actions``."""
     return ((actor(obs) - actions) ** 2).sum(1).mean()
+
+
+class _OpenLoop(torch.nn.Module):
+    """Free action sequences (N, H, 4) flown in place of an actor: step k gives tanh(u[:, k]).
+
+    Records the observations it is called with (``seen``) when that is a list.
+    """
+
+    def __init__(self, u):
+        super().__init__()
+        self.u = torch.nn.Parameter(u)
+        self.k = 0
+        self.seen = None
+
+    def forward(self, obs):
+        if self.seen is not None:
+            self.seen.append(obs.detach())
+        a = torch.tanh(self.u[:, self.k])
+        self.k += 1
+        return a
+
+
+def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, restarts=16,
+           iterations=150, lr=0.05, steps=10, generator=None, actor=None, noise=1.5, **scene):
+    """Search open-loop action sequences that survive ``starts`` in the model: a teacher.
+
+    For each start, ``restarts`` sequences of ``config.horizon`` actions (tanh of free
+    parameters drawn N(0, ``noise``^2) from ``generator``; with ``actor``, around what it does
+    there: its own rollout's actions, the first sequence exactly, the others with that noise
+    added before the tanh, so that the rescue found is near the actor's flight) are climbed
+    together by Adam (``lr``,
+    ``iterations`` steps) on :func:`rollout_loss` with the barrier alone (no reward, no
+    detour, gamma 1: survival is what the actor misses there), the scene's static bodies and
+    people charged as in training (``**scene``; the start's ranger readings are held: open
+    loop, the sequence does not read them). Of each start's sequences that the model does
+    not end, the one nearest the actor's own actions over the first ``steps`` is taken (the
+    least change of its flight; without ``actor``, the one keeping the largest clearance).
+
+    Returns (saved, obs, actions): ``saved`` (M,) long, the indices of the starts with a
+    surviving sequence; ``obs`` (M * steps, D) the observations of the first ``steps``
+    states of those sequences' rollouts (what an actor reads there) and ``actions``
+    (M * steps, 4) the sequences' actions at them (the targets of :func:`anchor_loss`).
+    """
+    if steps < 1 or steps > config.horizon or restarts < 1 or iterations < 0:
+        raise AgentConfigError(f'uav_agent.apg: rescue needs 1 <= steps <= horizon '
+                               f'({config.horizon}), restarts >= 1 and iterations >= 0; got '
+                               f'steps {steps}, restarts {restarts}, iterations {iterations}')
+    n = starts.position.shape[0]
+    search = ApgConfig(horizon=config.horizon, barrier_margin=config.barrier_margin,
+                       lookahead_s=config.lookahead_s, anchor_weight=0.0, gamma=1.0,
+                       reward_weight=0.0, detour_weight=0.0)
+    many = starts.take(torch.arange(n).repeat_interleave(restarts))
+    u = noise * torch.randn((n * restarts, config.horizon, 4), generator=generator)
+    if actor is not None:
+        taken = []
+
+        def flying(obs):
+            a = actor(obs)
+            taken.append(a)
+            return a
+        with torch.no_grad():
+            rollout_loss(flying, model, observe, pwm_map, task, bounds, starts, search, **scene)
+            own = torch.atanh(torch.stack(taken, dim=1).clamp(-0.999, 0.999))
+        u = u + own.repeat_interleave(restarts, dim=0)
+        u[::restarts] = own
+    plan = _OpenLoop(u)
+    opt = torch.optim.Adam(plan.parameters(), lr=lr)
+    for _ in range(iterations):
+        plan.k = 0
+        loss, _, _ = rollout_loss(plan, model, observe, pwm_map, task, bounds, many, search,
+                                  **scene)
+        opt.zero_grad()
+        (loss * len(plan.u)).backward()       # each sequence's own loss, undivided
+        opt.step()
+    plan.k, plan.seen = 0, []
+    with torch.no_grad():
+        _, ended, closest = rollout_loss(plan, model, observe, pwm_map, task, bounds, many,
+                                         search, **scene)
+    score = closest
+    if actor is not None:
+        with torch.no_grad():
+            change = torch.tanh(plan.u[:, :steps]) - torch.tanh(own).repeat_interleave(
+                restarts, dim=0)[:, :steps]
+        score = -(change ** 2).sum((1, 2))
+    score = torch.where(ended, torch.full_like(score, -float('inf')), score)
+    score = score.view(n, restarts)
+    best = score.argmax(1)
+    saved = torch.nonzero(torch.isfinite(score.max(1).values)).flatten()
+    rows = saved * restarts + best[saved]
+    obs = torch.stack(plan.seen[:steps], dim=1)[rows]                   # (M, steps, D)
+    with torch.no_grad():
+        actions = torch.tanh(plan.u[rows, :steps])                      # (M, steps, 4)
+    return saved, obs.reshape(-1, obs.shape[-1]), actions.reshape(-1, 4)
