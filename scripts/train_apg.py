@@ -319,7 +319,8 @@ def main(argv=None):
                 saved, r_obs, r_act = (rescue(
                     model, observe, pwm_map, task, bounds, pool.take(failed), apg,
                     restarts=args.rescue_restarts, iterations=args.rescue_iterations,
-                    steps=args.rescue_steps, generator=gen, actor=actor, noise=1.0, **scene)
+                    steps=args.rescue_steps, generator=gen, actor=actor, noise=1.0,
+                    rangers=rangers, **scene)
                     if len(failed) else (failed, None, None))
                 rescued = (r_obs, r_act) if len(saved) else None
                 print(f'it {it}: rescues found in the model for {len(saved)} of the '

@@ -7,7 +7,7 @@ from uav_agent.action import PwmMap, PwmMapConfig
 from uav_agent.apg import (ApgConfig, clearance, rescue, rollout_loss, Starts,
                            TorchObservation, TorchObstacles, TorchPeople, TorchRigidModel)
 from uav_agent.errors import AgentConfigError
-from uav_agent.observation import ObservationBuilder, ObservationConfig
+from uav_agent.observation import ObservationBuilder, ObservationConfig, SLICES
 from uav_agent.sac import Actor
 from uav_agent.task import TaskConfig
 from uav_sim.rigid_model import BatchState, RigidModel, StaticObstacles
@@ -431,11 +431,21 @@ def test_rescue_finds_a_sequence_that_survives_where_the_actor_flies_out():
     cfg = ApgConfig(horizon=14, lookahead_s=0.0)
     _, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds, two, cfg)
     assert ended.tolist() == [True, True]
+    calls = []
+
+    def rangers(p, rot):                    # something 2 m away from every ranger
+        calls.append(len(p))
+        return np.full((len(p), 10), 2.0, dtype=np.float32)
     saved, obs, actions = rescue(model, observe, pwm_map, task, bounds, two, cfg, restarts=4,
                                  iterations=20, lr=0.2, steps=14,
-                                 generator=torch.Generator().manual_seed(0), actor=actor)
+                                 generator=torch.Generator().manual_seed(0), actor=actor,
+                                 rangers=rangers)
     assert saved.tolist() == [0]
     assert obs.shape == (14, 54) and actions.shape == (14, 4)
+    # cast for the actor's rollout (2 starts) and the observations returned (2 x 4), each step
+    assert calls == [2] * 14 + [8] * 14
+    rng = SLICES['UAV_Ultrasonic_Sensors']
+    assert not torch.equal(obs[0, rng], obs[1, rng]) and torch.equal(obs[1, rng], obs[2, rng])
     assert actions.abs().max() <= 1.0
     first = observe(two.position[:1], two.quaternion[:1], two.velocity[:1], two.rates[:1],
                     two.target[:1], two.last_action[:1], two.ranges[:1],

@@ -572,7 +572,8 @@ class _OpenLoop(torch.nn.Module):
 
 
 def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, restarts=16,
-           iterations=150, lr=0.05, steps=10, generator=None, actor=None, noise=1.5, **scene):
+           iterations=150, lr=0.05, steps=10, generator=None, actor=None, noise=1.5,
+           rangers=None, **scene):
     """Search open-loop action sequences that survive ``starts`` in the model: a teacher.
 
     For each start, ``restarts`` sequences of ``config.horizon`` actions (tanh of free
@@ -582,8 +583,10 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
     together by Adam (``lr``,
     ``iterations`` steps) on :func:`rollout_loss` with the barrier alone (no reward, no
     detour, gamma 1: survival is what the actor misses there), the scene's static bodies and
-    people charged as in training (``**scene``; the start's ranger readings are held: open
-    loop, the sequence does not read them). Of each start's sequences that the model does
+    people charged as in training (``**scene``). ``rangers`` (as :func:`rollout_loss`'s) casts
+    the readings of the actor's rollout and of the observations returned; the search itself
+    holds the start's (open loop, a sequence does not read them). Of each start's sequences
+    that the model does
     not end, the one nearest the actor's own actions over the first ``steps`` is taken (the
     least change of its flight; without ``actor``, the one keeping the largest clearance).
 
@@ -610,7 +613,8 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
             taken.append(a)
             return a
         with torch.no_grad():
-            rollout_loss(flying, model, observe, pwm_map, task, bounds, starts, search, **scene)
+            rollout_loss(flying, model, observe, pwm_map, task, bounds, starts, search,
+                         rangers=rangers, **scene)
             own = torch.atanh(torch.stack(taken, dim=1).clamp(-0.999, 0.999))
         u = u + own.repeat_interleave(restarts, dim=0)
         u[::restarts] = own
@@ -621,12 +625,12 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
         loss, _, _ = rollout_loss(plan, model, observe, pwm_map, task, bounds, many, search,
                                   **scene)
         opt.zero_grad()
-        (loss * len(plan.u)).backward()       # each sequence's own loss, undivided
+        (loss * len(plan.u)).backward()       # each sequence's own loss, the mean undone
         opt.step()
     plan.k, plan.seen = 0, []
     with torch.no_grad():
         _, ended, closest = rollout_loss(plan, model, observe, pwm_map, task, bounds, many,
-                                         search, **scene)
+                                         search, rangers=rangers, **scene)
     score = closest
     if actor is not None:
         with torch.no_grad():
