@@ -45,8 +45,8 @@ def main(argv=None):
 
     import torch
 
-    from uav_agent.apg import (ApgConfig, model_of_world, rollout_loss, Starts,
-                               TorchObservation)
+    from uav_agent.apg import (ApgConfig, model_of_world, OpenLoop, Recorded, rollout_loss,
+                               Starts, TorchObservation)
     from uav_agent.checkpoint import load_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
@@ -79,42 +79,19 @@ def main(argv=None):
           f'{args.policy}; {time.monotonic() - began:.0f} s', flush=True)
     apg = ApgConfig(horizon=args.horizon, reward_weight=0.0, lookahead_s=0.0)
 
-    class Recorded(torch.nn.Module):
-        """The actor, its commands kept (the open loop's first guess)."""
-
-        def __init__(self, actor):
-            super().__init__()
-            self.actor, self.actions = actor, []
-
-        def forward(self, obs):
-            a = self.actor(obs)
-            self.actions.append(a.detach())
-            return a
-
-    class OpenLoop(torch.nn.Module):
-        """A command sequence per start, whatever it observes: tanh(u[k]) at step k."""
-
-        def __init__(self, actions):
-            super().__init__()
-            self.u = torch.nn.Parameter(torch.atanh(torch.stack(actions).clamp(-0.999, 0.999)))
-            self.k = 0
-
-        def forward(self, obs):
-            self.k += 1
-            return torch.tanh(self.u[self.k - 1])
-
     recorded = Recorded(policy.actor)
     with torch.no_grad():
         _, by_actor, _ = rollout_loss(recorded, model, observe, pwm_map, task, world.arena,
                                       starts, apg, rangers=rangers, **scene)
     draw = torch.Generator().manual_seed(args.seed)
-    guesses = [('the actor\'s commands', recorded.actions)]
+    guesses = [('the actor\'s commands', recorded.sequences())]
     for j in range(args.restarts):
         constant = torch.rand(len(specs), recorded.actions[0].shape[-1], generator=draw) * 2 - 1
-        guesses.append((f'random constant commands {j + 1}', [constant] * args.horizon))
+        guesses.append((f'random constant commands {j + 1}', torch.atanh(
+            constant.clamp(-0.999, 0.999))[:, None].repeat(1, args.horizon, 1)))
     avoided = torch.zeros_like(by_actor)
-    for name, actions in guesses:
-        plan = OpenLoop(actions)
+    for name, u in guesses:
+        plan = OpenLoop(u)
         opt = torch.optim.Adam(plan.parameters(), lr=args.lr)
         for it in range(args.iterations):
             plan.k = 0

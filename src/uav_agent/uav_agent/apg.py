@@ -551,10 +551,31 @@ def anchor_loss(actor, obs, actions):
     return ((actor(obs) - actions) ** 2).sum(1).mean()
 
 
-class _OpenLoop(torch.nn.Module):
-    """Free action sequences (N, H, 4) flown in place of an actor: step k gives tanh(u[:, k]).
+class Recorded(torch.nn.Module):
+    """An actor flown by :func:`rollout_loss` with its actions kept.
 
-    Records the observations it is called with (``seen``) when that is a list.
+    ``actions``: one (N, 4) per step, detached (the first guess of an open-loop search).
+    """
+
+    def __init__(self, actor):
+        super().__init__()
+        self.actor, self.actions = actor, []
+
+    def forward(self, obs):
+        a = self.actor(obs)
+        self.actions.append(a.detach())
+        return a
+
+    def sequences(self):
+        """Return the kept actions as :class:`OpenLoop` parameters (N, steps, 4): atanh."""
+        return torch.atanh(torch.stack(self.actions, dim=1).clamp(-0.999, 0.999))
+
+
+class OpenLoop(torch.nn.Module):
+    """Free action sequences (N, H, 4) flown in place of an actor, whatever it observes.
+
+    Step k gives tanh(u[:, k]); reset ``k`` to 0 before each rollout. Records the
+    observations it is called with (``seen``) when that is a list.
     """
 
     def __init__(self, u):
@@ -580,8 +601,8 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
     parameters drawn N(0, ``noise``^2) from ``generator``; with ``actor``, around what it does
     there: its own rollout's actions, the first sequence exactly, the others with that noise
     added before the tanh, so that the rescue found is near the actor's flight) are climbed
-    together by Adam (``lr``,
-    ``iterations`` steps) on :func:`rollout_loss` with the barrier alone (no reward, no
+    together by Adam (``lr``, ``iterations`` steps) on :func:`rollout_loss` with the barrier
+    alone (no reward, no
     detour, gamma 1: survival is what the actor misses there), the scene's static bodies and
     people charged as in training (``**scene``). ``rangers`` (as :func:`rollout_loss`'s) casts
     the readings of the actor's rollout and of the observations returned; the search itself
@@ -606,19 +627,14 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
     many = starts.take(torch.arange(n).repeat_interleave(restarts))
     u = noise * torch.randn((n * restarts, config.horizon, 4), generator=generator)
     if actor is not None:
-        taken = []
-
-        def flying(obs):
-            a = actor(obs)
-            taken.append(a)
-            return a
+        flying = Recorded(actor)
         with torch.no_grad():
             rollout_loss(flying, model, observe, pwm_map, task, bounds, starts, search,
                          rangers=rangers, **scene)
-            own = torch.atanh(torch.stack(taken, dim=1).clamp(-0.999, 0.999))
+        own = flying.sequences()
         u = u + own.repeat_interleave(restarts, dim=0)
         u[::restarts] = own
-    plan = _OpenLoop(u)
+    plan = OpenLoop(u)
     opt = torch.optim.Adam(plan.parameters(), lr=lr)
     for _ in range(iterations):
         plan.k = 0
