@@ -6,7 +6,7 @@
 Panels (against environment steps): the critics' mean Q of the policy's actions (``q/mean``),
 the critic loss (``loss/q``), the periodic check's mean distance (``evals.csv``) and the
 temperature (``train/alpha``). Prints, per run, the largest Q and the largest critic loss of the
-second half of training: the numbers behind the README's diagnosis of the swings.
+second half of training: the numbers behind the diagnosis of the swings (docs/learner_sweep.md).
 """
 import argparse
 from pathlib import Path

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Score training runs for the README's learner sweep: one Markdown row per run.
+"""Score training runs for the learner sweep (docs/learner_sweep.md): one Markdown row per run.
 
     python scripts/sweep_table.py runs/exp/r1-ln runs/exp/r2-ln-s2 ... [--json out.json]
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Train in-process (World + SAC, no ROS graph) from the main config with overrides.
 
-The experiments of the README's learning section (e1-e12) ran as, e.g.::
+The experiments of the learner sweep (docs/learner_sweep.md; e1-e12) ran as, e.g.::
 
     python scripts/train_in_process.py e11-mirror \\
         '{"sac": {"augment_mirror": true, "lr_decay_steps": 118000},

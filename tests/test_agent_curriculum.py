@@ -151,8 +151,8 @@ def test_reward_cross_track_term_is_the_speed_across_the_line_to_the_target():
 
 
 def test_trainer_sc1_straight_starts_from_sc1_and_its_task_charges_the_cross_track_speed():
-    """config/trainer_sc1_straight.yaml (README, SC1): sc1's networks started as they are
-    (same stage: step-0 actions equal), and the training task's reward is sc1's minus 1 x the
+    """config/trainer_sc1_straight.yaml (docs/curriculum.md, SC1): sc1's networks started as they
+    are (same stage: step-0 actions equal), and the training task's reward is sc1's minus 1 x the
     speed across the line to the target, on the states sc1 flies."""
     from uav_agent.checkpoint import load_actor
     from uav_agent.config import load_agent_config
@@ -723,8 +723,8 @@ def test_trainer_sc2_stage_runs_the_encoder_in_lockstep_and_in_its_checks(spawn,
 @pytest.mark.parametrize('stage', ['sc2', 'sc3'])
 def test_trainer_teacher_configs_run_their_stage_with_the_avoidance_teacher(
         spawn, tmp_path, stage):
-    """``config/trainer_sc2_teacher.yaml`` and ``trainer_sc3_teacher.yaml`` (README, "SC2 and
-    SC3"): through the stage's graph from its packaged actor, the anchor's teacher built
+    """``config/trainer_sc2_teacher.yaml`` and ``trainer_sc3_teacher.yaml`` (docs/curriculum.md,
+    "SC2 and SC3"): through the stage's graph from its packaged actor, the anchor's teacher built
     (sac.anchor_avoid_gain 0.5, w = 100); with the critics' warm-up cut to 0 the actor updates
     run and move the actor off its start. (That the teacher's anchor pulls the actor towards
     the avoidance's actions: test_anchor_avoid_gain_teaches_the_actor_... above.)"""
@@ -752,7 +752,7 @@ def test_trainer_teacher_configs_run_their_stage_with_the_avoidance_teacher(
 
 @pytest.mark.ros
 def test_trainer_sc1_recovery_config_runs_from_sc1_with_the_tilt_release(spawn, tmp_path):
-    """``config/trainer_sc1_recovery.yaml`` (README, SC1): through SC1's graph from the
+    """``config/trainer_sc1_recovery.yaml`` (docs/curriculum.md, SC1): through SC1's graph from the
     packaged sc1 and its critics, the anchor gated by the tilt (30 deg) and failed starts
     retried; with the critics' warm-up cut to 0 the actor updates run."""
     from uav_agent import checkpoint

@@ -144,7 +144,7 @@ def _flies_its_card_row(name, scenario):
 def test_packaged_sc1_flies_the_sc1_protocol_as_its_model_card_says():
     """sc1 (the SC1 stage's last actor): the card's row on the 100 seeded SC1 episodes (seeds
     7..106, never used in training or selection), and its start from sc0; every failure ends
-    within the first second (README, "Where they fail: the first second")."""
+    within the first second (docs/curriculum.md, "Where they fail: the first second")."""
     from uav_agent.evaluation.strata import early_ends
     cfg, trajs = _flies_its_card_row('sc1', 'SC1')
     assert cfg.trainer.init_from == 'sc0'
@@ -262,7 +262,8 @@ def test_packaged_sc3_flies_the_sc3_protocol_as_its_model_card_says():
 def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
     """sc3t (sc3 taught by the reactive avoidance, config/trainer_sc3_teacher.yaml): the card's
     row on the 100 seeded SC3 episodes, and its start from sc3; 24 of its 44 failures end within
-    the first second, 9 of them with people (README, "Where they fail: the first second")."""
+    the first second, 9 of them with people (docs/curriculum.md, "Where they fail: the first
+    second")."""
     from uav_agent.evaluation import metrics
     from uav_agent.evaluation.strata import early_ends, stratify
     from uav_sim.scene import load_scene
@@ -278,8 +279,8 @@ def test_packaged_sc3t_flies_the_sc3_protocol_as_its_model_card_says():
 
 def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_level(tmp_path,
                                                                                    capsys):
-    """``evaluate --level-starts`` (README, SC1): the seeded draws' start positions, yaws,
-    targets and seeds, with roll and pitch 0; refused with --graph and --bag."""
+    """``evaluate --level-starts`` (docs/curriculum.md, SC1): the seeded draws' start positions,
+    yaws, targets and seeds, with roll and pitch 0; refused with --graph and --bag."""
     import csv
     from uav_agent.evaluation import protocol
     from uav_agent.evaluation.cli import main
@@ -319,7 +320,7 @@ def test_evaluate_level_starts_flies_each_draw_from_its_position_at_rest_and_lev
 
 
 def test_evaluate_position_clip_saturates_the_error_the_actor_reads(tmp_path):
-    """``evaluate --position-clip C`` (README, SC1): the actor reads the position error
+    """``evaluate --position-clip C`` (docs/curriculum.md, SC1): the actor reads the position error
     saturated at C m (direction kept) instead of its checkpoint's 2.5 m, so it flies another
     path; refused for the PID and for C <= 0."""
     import csv
@@ -352,9 +353,9 @@ def test_evaluate_position_clip_saturates_the_error_the_actor_reads(tmp_path):
 
 @pytest.mark.parametrize('policy, steps', [('sc1', (7, 12)), ('pid', (6, 12))])
 def test_hold_at_start_flies_the_test_starts_with_the_target_on_them(policy, steps):
-    """scripts/hold_at_start.py (README, SC1): the first 12 SC1 test starts with the target at
-    the start; sc1 and the PID both lose grid-edge starts 9 and 10 there, as in the README's
-    list."""
+    """scripts/hold_at_start.py (docs/curriculum.md, SC1): the first 12 SC1 test starts with the
+    target at the start; sc1 and the PID both lose grid-edge starts 9 and 10 there, as in
+    docs/curriculum.md's list."""
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
                           '--policy', policy, '--episodes', '12'],
                          capture_output=True, text=True, timeout=300)
@@ -367,8 +368,8 @@ def test_hold_at_start_flies_the_test_starts_with_the_target_on_them(policy, ste
 
 
 def test_hold_at_start_search_finds_a_recovery_the_pid_then_flies_out():
-    """hold_at_start.py --search (README, SC1): of sc1's two failed starts among the first 11,
-    the seeded search finds a command sequence after which sampled 10 survives its whole
+    """hold_at_start.py --search (docs/curriculum.md, SC1): of sc1's two failed starts among the
+    first 11, the seeded search finds a command sequence after which sampled 10 survives its whole
     episode inside the flight limit; sampled 9's best still ends before it."""
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
                           '--policy', 'sc1', '--episodes', '11', '--search', '30'],
@@ -392,9 +393,9 @@ def test_hold_at_start_search_finds_a_recovery_the_pid_then_flies_out():
 
 
 def test_hold_at_start_model_search_plans_in_the_rigid_model_and_flies_in_pybullet():
-    """hold_at_start.py --search --model (README, SC1): both failed starts among the first 11
-    searched as one batch in the rigid model; sampled 10's plan, flown in PyBullet, survives
-    its whole episode, sampled 9 finds none; the model's cost is printed beside each."""
+    """hold_at_start.py --search --model (docs/curriculum.md, SC1): both failed starts among the
+    first 11 searched as one batch in the rigid model; sampled 10's plan, flown in PyBullet,
+    survives its whole episode, sampled 9 finds none; the model's cost is printed beside each."""
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'hold_at_start.py'),
                           '--policy', 'sc1', '--episodes', '11', '--search', '30', '--model'],
                          capture_output=True, text=True, timeout=300)
@@ -413,8 +414,8 @@ def test_hold_at_start_model_search_plans_in_the_rigid_model_and_flies_in_pybull
 
 
 def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path):
-    """scripts/train_apg.py (README, SC1): two iterations on a small pool; it prints the
-    start's check and each check, writes each checked actor (critics kept from the start's
+    """scripts/train_apg.py (docs/curriculum.md, SC1): two iterations on a small pool; it prints
+    the start's check and each check, writes each checked actor (critics kept from the start's
     file), the best as actor.pt, curve.csv/png and summary.json; the weights moved."""
     import json
 
@@ -543,9 +544,10 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
 
 
 def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path):
-    """scripts/savable_starts.py (README, SC3): sc3apg on test seeds 11..13, 8 steps: PyBullet
-    flies seed 11 out of the arena at step 8, the model ends it under the actor too, and two
-    iterations of the open loop do not avoid it; one CSV row per episode; bad counts refused."""
+    """scripts/savable_starts.py (docs/curriculum.md, SC3): sc3apg on test seeds 11..13, 8 steps:
+    PyBullet flies seed 11 out of the arena at step 8, the model ends it under the actor too, and
+    two iterations of the open loop do not avoid it; one CSV row per episode; bad counts
+    refused."""
     import csv
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'savable_starts.py'),
                           '--policy', 'sc3apg', '--scenario', 'SC3', '--out', str(tmp_path),
@@ -566,9 +568,9 @@ def test_savable_starts_counts_the_early_ends_an_open_loop_cannot_avoid(tmp_path
 
 
 def test_savable_starts_tells_an_avoidable_sc1_exit_from_a_lost_one(tmp_path):
-    """scripts/savable_starts.py (README, SC1): sc1apgd's test seed 48 leaves the arena at step 8
-    and the open loop finds commands that keep it in; seed 16 hits a corner fixture at step 8
-    and no commands it finds avoid it, from the actor's commands or from a random constant
+    """scripts/savable_starts.py (docs/curriculum.md, SC1): sc1apgd's test seed 48 leaves the arena
+    at step 8 and the open loop finds commands that keep it in; seed 16 hits a corner fixture at
+    step 8 and no commands it finds avoid it, from the actor's commands or from a random constant
     command (``--restarts 1``; 12 steps, 20 iterations each; the README's 30 steps, 200
     iterations and 3 restarts neither)."""
     rows = {}

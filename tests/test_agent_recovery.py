@@ -198,8 +198,8 @@ def test_recovery_demos_records_a_searched_recovery_as_the_trainer_would(tmp_pat
 
 @pytest.mark.ros
 def test_trainer_sc1_demos_config_trains_on_the_packaged_demonstrations(spawn, tmp_path):
-    """``config/trainer_sc1_demos.yaml`` (README, SC1): through SC1's graph from sc1, the
-    packaged sc1_recoveries read (the log line), updates run with them, and a resumed
+    """``config/trainer_sc1_demos.yaml`` (docs/curriculum.md, SC1): through SC1's graph from sc1,
+    the packaged sc1_recoveries read (the log line), updates run with them, and a resumed
     learner reads them again. The node's parameters come from a ROS parameter file
     (``--params-file``, README "Known limits": the trainer's node parameters take one)."""
     from uav_agent import checkpoint, demos
@@ -388,7 +388,7 @@ def test_package_policy_writes_a_stage_card_whose_rows_evaluate_reproduces(tmp_p
 
 @pytest.mark.timeout(300)
 def test_train_in_process_without_base_trains_the_main_jobs_sc0_config():
-    """``scripts/train_in_process.py NAME JSON`` without ``--base`` (README, learner sweep):
+    """``scripts/train_in_process.py NAME JSON`` without ``--base`` (docs/learner_sweep.md):
     the main job's config/trainer_sc0.yaml with the overrides, under runs/exp/NAME."""
     import shutil
     import uuid

@@ -326,8 +326,8 @@ def test_alpha_min_is_a_floor_of_the_automatic_temperature():
 
 
 def test_sweep_table_from_final_reads_the_runs_own_final_test(tmp_path):
-    """``scripts/sweep_table.py --from-final`` (the README's sweep table): last-actor scores
-    from final_eval.json, the worst check of the second half from evals.csv."""
+    """``scripts/sweep_table.py --from-final`` (the table of docs/learner_sweep.md): last-actor
+    scores from final_eval.json, the worst check of the second half from evals.csv."""
     import json
     import subprocess
     import sys
@@ -375,7 +375,7 @@ def test_hover_fixed_point_script_deterministic_is_a_fixed_point_stochastic_is_n
 
 
 def test_plot_learner_diagnostics_reads_tensorboard_and_checks(tmp_path):
-    """``python scripts/plot_learner_diagnostics.py OUT.png RUN..`` (README, learner sweep): one
+    """``python scripts/plot_learner_diagnostics.py OUT.png RUN..`` (docs/learner_sweep.md): one
     PNG, and per run the last half's largest Q and critic loss and worst check, as logged."""
     import subprocess
     import sys
@@ -404,9 +404,9 @@ def test_plot_learner_diagnostics_reads_tensorboard_and_checks(tmp_path):
 
 @pytest.mark.timeout(400)
 def test_sweep_table_integral_gain_0_flies_the_raw_actor_as_its_card_says(tmp_path):
-    """``python scripts/sweep_table.py --integral-gain 0 RUN`` (README: the raw rows): the run's
-    last actor (here the packaged ``sc0``) flown without its set-point integrator on the 216
-    corners and the 100 fresh starts gives the raw rows of the sc0 model card; with
+    """``python scripts/sweep_table.py --integral-gain 0 RUN`` (docs/learner_sweep.md: the raw
+    rows): the run's last actor (here the packaged ``sc0``) flown without its set-point integrator
+    on the 216 corners and the 100 fresh starts gives the raw rows of the sc0 model card; with
     ``--from-final`` the option is refused (that test flew the actor with its own gain)."""
     import re
     import shutil

@@ -12,7 +12,7 @@ sac:                          # overrides of the `fast` preset (uav_agent/sac.py
   lr_end: 1.0e-4              # learning rate 1e-3 -> 1e-4 linearly over the run: the policy's
   lr_decay_steps: 148000      # hover point wanders less from one evaluation to the next
   critic_layer_norm: true     # LayerNorm in the critics: steadier late checks (seed 1: worst
-                              # 0.30 m against 0.82 m without; README, learner sweep)
+                              # 0.30 m against 0.82 m without; docs/learner_sweep.md)
   actor_ema: 0.0005           # the deployed actor is a Polyak average of the online one
                               # (~2,000 updates; seed 3: worst late check 0.31 against 0.59 m)
   augment_mirror: true        # each sampled transition -> one of its 4 mirror images

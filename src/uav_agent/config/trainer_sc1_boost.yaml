@@ -1,5 +1,5 @@
-# SC1 from the packaged sc1 with the PWM map boosted to the full range (README, "Curriculum:
-# SC1"): trainer_sc1_recovery.yaml (the anchor let go of tilted states, failed starts
+# SC1 from the packaged sc1 with the PWM map boosted to the full range (docs/curriculum.md,
+# SC1): trainer_sc1_recovery.yaml (the anchor let go of tilted states, failed starts
 # retried), and above a = 0.9 the map rises to PWM 100 (pwm_map.boost_from / boost_pwm;
 # below the knee sc1's own map, so sc1 acts as before): the search recovers 29 of 42 draws
 # sc1 fails with the full range, 24 within PWM 60 (scripts/recovery_demos.py).

@@ -1,5 +1,5 @@
-# SC1 from the packaged sc1 with demonstrations of the start recovery (README, "Curriculum:
-# SC1"): what trainer_sc1_recovery.yaml does (the anchor let go of tilted states, failed
+# SC1 from the packaged sc1 with demonstrations of the start recovery (docs/curriculum.md,
+# SC1): what trainer_sc1_recovery.yaml does (the anchor let go of tilted states, failed
 # starts retried), and a quarter of every batch drawn from the packaged sc1_recoveries
 # (sac.demos: searched recoveries of the steep starts sc1 fails, made by
 # scripts/recovery_demos.py), so the critic sees recoveries the actor does not fly yet.

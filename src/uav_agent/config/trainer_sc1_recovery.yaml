@@ -1,4 +1,4 @@
-# SC1 from the packaged sc1, to learn the start recovery (README, "Curriculum: SC1"): the
+# SC1 from the packaged sc1, to learn the start recovery (docs/curriculum.md, SC1): the
 # anchor lets go of tilted states (sac.anchor_release_tilt: full weight up to 15 deg, none
 # from 30 deg on), so the critic alone shapes the recovery from SC1's tilted starts while the
 # near-level flight stays held, and a failed start is flown again with probability 0.75

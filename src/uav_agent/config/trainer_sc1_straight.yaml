@@ -1,4 +1,4 @@
-# SC1 from the packaged sc1 with a reward for straight flight (README, "Curriculum: SC1"):
+# SC1 from the packaged sc1 with a reward for straight flight (docs/curriculum.md, SC1):
 # trainer_sc1.yaml (the stage sc1 was trained with) plus task.k_cross_track, minus the speed
 # across the straight line to the target (uav_agent/task.py): beyond distance_clip (2.5 m)
 # the distance term is flat, and sc1 flies arcs (path efficiency 80.7 % from level starts).

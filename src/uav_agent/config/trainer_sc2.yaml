@@ -17,7 +17,7 @@ sac:                          # as the SC0 stage (the networks must match init_f
   anchor_weight: 10.0         # + w ||a - a_sc0||^2 in the actor loss. Without both the policy
                               # fell from 23/24 to 4/24 successes in 8,000 updates; with the
                               # delay alone to 0/24 after 4,000 actor updates; with the
-                              # anchor it held 23/24 (README, curriculum)
+                              # anchor it held 23/24 (docs/curriculum.md)
   augment_mirror: false       # the arena, its bases and UAV_Position_Env are not symmetric
 observation:
   stage: SC2                  # Table 5.1: every group (+ travelled path, the four image

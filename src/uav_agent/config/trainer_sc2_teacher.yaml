@@ -1,4 +1,4 @@
-# SC2 with the avoidance as teacher (an option, measured in the README, "SC2 and SC3"):
+# SC2 with the avoidance as teacher (an option, measured in docs/curriculum.md, "SC2 and SC3"):
 # `ros2 run uav_agent trainer --ros-args -p config:=config/trainer_sc2_teacher.yaml` starts
 # from the packaged SC2 actor and its critics (trainer.init_from: sc2) on SC2's graph
 # (config/graph_sc2.yaml) and anchors the actor to sc2 flown with the reactive avoidance
@@ -15,7 +15,7 @@ sac:                          # sc2's networks (init_from must match)
   lr: 1.0e-4
   actor_delay_updates: 10000  # the critics fit the fresh replay first
   anchor_weight: 100.0        # the teacher dominates the actor loss (SC3's weight)
-  anchor_avoid_gain: 0.5      # [m] the avoidance's gain, chosen on the check draws (README)
+  anchor_avoid_gain: 0.5      # [m] the avoidance's gain, chosen on the check draws (docs/curriculum.md)
   augment_mirror: false
 observation:
   stage: SC2

@@ -1,5 +1,5 @@
-# SC3 with the avoidance as teacher (an option after the curriculum, measured in the README,
-# "SC2 and SC3"): `ros2 run uav_agent trainer --ros-args -p
+# SC3 with the avoidance as teacher (an option after the curriculum, measured in
+# docs/curriculum.md, "SC2 and SC3"): `ros2 run uav_agent trainer --ros-args -p
 # config:=config/trainer_sc3_teacher.yaml` starts from the packaged SC3 actor and its critics
 # (trainer.init_from: sc3) on SC3's graph (config/graph_sc3.yaml) and anchors the actor to sc3
 # flown with the reactive avoidance (sac.anchor_avoid_gain: a_0(shift(s)),

@@ -96,7 +96,7 @@ def test_zeroed_groups_reach_the_actor_as_zero_and_unknown_ones_are_refused(tmp_
 
 
 def test_evaluate_seed_picks_the_sampled_episodes_and_zero_takes_several_groups(tmp_path):
-    """``evaluate --seed S``: sampled episode i is world draw S + i (the README's 200 other
+    """``evaluate --seed S``: sampled episode i is world draw S + i (docs/curriculum.md's 200 other
     episodes are ``--seed 300 --episodes 200``); ``--zero rangers,codes`` on the command line
     reaches a camera stage's actor (the report names both groups); ``sc0`` flies SC1."""
     import csv
@@ -121,7 +121,8 @@ def test_evaluate_seed_picks_the_sampled_episodes_and_zero_takes_several_groups(
     assert paths[0] != paths[1]                 # the actor flew other inputs
     assert main(['--policy', 'sc2', '--scenario', 'SC2', '--episodes', '1', '--avoid-side',
                  'afresh', '--out', str(tmp_path / 'side')]) == 2     # no avoidance to rule
-    # an earlier stage's actor on a later scenario (the README's sc0 on SC1: its observation)
+    # an earlier stage's actor on a later scenario (docs/curriculum.md's sc0 on SC1: its
+    # observation)
     assert main(['--policy', 'sc0', '--scenario', 'SC1', '--episodes', '1', '--out',
                  str(tmp_path / 'sc0')]) == 0
     assert 'SAC actor sc0' in (tmp_path / 'sc0' / 'report.md').read_text()

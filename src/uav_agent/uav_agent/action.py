@@ -39,7 +39,7 @@ a = k the map is the hover map; from k to 1 it rises linearly from there to ``bo
 An actor trained with the plain map and switched to the boosted one acts as before wherever
 it commands a <= k (``sc1`` exceeds 0.9 in 37 of 21,392 steps from the steep starts), and
 gains thrust beyond: the recovery from a 45 deg start needs more than PWM 60 for about half of
-the starts that fail (README, SC1).
+the starts that fail (docs/curriculum.md, SC1).
 
 Output is always clipped to [0, 100]. :meth:`PwmMap.to_action` inverts the map (used to put the
 last command back into action units for the observation).

@@ -1,9 +1,9 @@
 """Analytic policy gradients through the rigid model of the airframe (torch, no rclpy).
 
 Every stage actor fails from steep starts near the flight limit within the first second
-(README, "Where they fail"); SAC fine-tuning, retried starts, searched demonstrations and a
-DAgger round labelled by a search have not taught the recovery. ``uav_sim.rigid_model`` is the
-world's free flight to rounding; :class:`TorchRigidModel` is the same integration in torch, so
+(docs/curriculum.md, "Where they fail"); SAC fine-tuning, retried starts, searched demonstrations
+and a DAgger round labelled by a search have not taught the recovery. ``uav_sim.rigid_model`` is
+the world's free flight to rounding; :class:`TorchRigidModel` is the same integration in torch, so
 the return of an actor's first ``horizon`` steps from a batch of starts is a differentiable
 function of its weights and can be climbed directly (the short-horizon analytic gradient of
 SHAC, Xu et al. 2022, without its learnt critic): the loss of :func:`rollout_loss` is the

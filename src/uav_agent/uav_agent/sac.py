@@ -101,7 +101,7 @@ class SACConfig:
     margin of uav_agent.obstacles): a stage that switches
     the rangers on keeps the previous stage's flight in free space and lets the critic move
     the actor near obstacles. Needs the rangers (as proximity) and ``UAV_Position_Env``.
-    Measured: it does not keep the previous stage (README, SC2)."""
+    Measured: it does not keep the previous stage (docs/curriculum.md, SC2)."""
     anchor_free_space: bool = False
     """Compare the actor with its start on the state with the obstacles removed: the anchor
     term is w * ||tanh(mu(s~)) - a_0(s~)||^2, s~ = s with every ranger that reads nearer than
@@ -142,7 +142,7 @@ class SACConfig:
     critic_layer_norm: bool = False
     """Layer normalisation after every hidden layer of the critics (and their targets), before
     the activation (Ball et al. 2023, RLPD; Nauman et al. 2024): bounded critic features. On
-    SC0 it steadied the late periodic checks (README, learner sweep); it costs ~25 % of the
+    SC0 it steadied the late periodic checks (docs/learner_sweep.md); it costs ~25 % of the
     update rate."""
     caps_temporal: float = 0.0
     """CAPS temporal smoothness weight (Mysore et al. 2021): adds

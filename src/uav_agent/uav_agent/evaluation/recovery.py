@@ -2,8 +2,8 @@
 
 The SC1-SC3 starts are tilted up to 45 deg in roll and in pitch, some 0.5 m from the flight
 limit; every stage's actor and the PID leave the arena from some of them within the first
-second (README, "Where they fail"). :func:`search_recovery` asks whether a recovery exists
-there: a seeded cross-entropy search over the first ``horizon`` PWM commands of one episode
+second (docs/curriculum.md, "Where they fail"). :func:`search_recovery` asks whether a recovery
+exists there: a seeded cross-entropy search over the first ``horizon`` PWM commands of one episode
 (the start and target known), a controller flying on after them, run in the real simulator.
 :func:`record_demo` flies a found sequence once more and returns its transitions as the
 trainer stores them (observation, action, reward, next observation, terminated, truncated), so
