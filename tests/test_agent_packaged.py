@@ -53,8 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert 'packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc2, sc2t, sc3, sc3apg, sc3t' \
-        in bad.stderr
+    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2t, sc3, sc3apg, '
+            'sc3t') in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -108,8 +108,8 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc2', 'sc2t', 'sc3', 'sc3apg',
-                'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2t', 'sc3',
+                'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -199,6 +199,26 @@ def test_packaged_sc1apgc_flies_the_sc1_protocol_as_its_model_card_says():
     assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 5}
     _, summary = metrics.evaluate_episodes(trajs)
     assert summary.mean['path_efficiency'] == pytest.approx(0.8994, abs=5e-4)
+
+
+def test_packaged_sc1apgh_meets_the_sc1_targets_as_its_model_card_says():
+    """sc1apgh (sc1apgc tuned with the detour charged 3,200 x, then over 50 steps): the card's
+    row on the 100 seeded SC1 episodes, which meets the three SC1 targets (success >= 95 %,
+    SPL >= 0.75, path efficiency >= 0.90); sc1apgc's config; its 5 failures all exits within
+    the first second."""
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends
+    cfg, trajs = _flies_its_card_row('sc1apgh', 'SC1')
+    assert cfg == checkpoint.load_actor('sc1apgc')[1]
+    meta = checkpoint.load_actor('sc1apgh')[3]
+    assert meta['apg']['iteration'] == 100
+    assert meta['apg']['args']['detour_weight'] == 3200.0 and meta['apg']['args']['horizon'] == 50
+    assert early_ends(trajs) == {'collision': 0, 'too_far': 0, 'outside_arena': 5}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.rates['success_rate'] >= 0.95 and summary.mean['spl'] >= 0.75
+    assert summary.mean['path_efficiency'] == pytest.approx(0.904, abs=5e-4)
+    assert summary.mean['path_efficiency'] >= 0.90
 
 
 def test_packaged_sc3apg_flies_the_sc3_protocol_as_its_model_card_says():
