@@ -45,8 +45,8 @@ def main(argv=None):
 
     import torch
 
-    from uav_agent.apg import (ApgConfig, model_of_world, OpenLoop, Recorded, rollout_loss,
-                               Starts, TorchObservation)
+    from uav_agent.apg import (ApgConfig, model_of_world, open_loop_parameters, OpenLoop,
+                               Recorded, rollout_loss, Starts, TorchObservation)
     from uav_agent.checkpoint import load_actor
     from uav_agent.errors import AgentConfigError
     from uav_agent.evaluation import protocol
@@ -87,8 +87,8 @@ def main(argv=None):
     guesses = [('the actor\'s commands', recorded.sequences())]
     for j in range(args.restarts):
         constant = torch.rand(len(specs), recorded.actions[0].shape[-1], generator=draw) * 2 - 1
-        guesses.append((f'random constant commands {j + 1}', torch.atanh(
-            constant.clamp(-0.999, 0.999))[:, None].repeat(1, args.horizon, 1)))
+        guesses.append((f'random constant commands {j + 1}', open_loop_parameters(
+            constant[:, None].repeat(1, args.horizon, 1))))
     avoided = torch.zeros_like(by_actor)
     for name, u in guesses:
         plan = OpenLoop(u)

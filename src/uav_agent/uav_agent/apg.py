@@ -567,8 +567,13 @@ class Recorded(torch.nn.Module):
         return a
 
     def sequences(self):
-        """Return the kept actions as :class:`OpenLoop` parameters (N, steps, 4): atanh."""
-        return torch.atanh(torch.stack(self.actions, dim=1).clamp(-0.999, 0.999))
+        """Return the kept actions as :class:`OpenLoop` parameters (N, steps, 4)."""
+        return open_loop_parameters(torch.stack(self.actions, dim=1))
+
+
+def open_loop_parameters(actions):
+    """Return the :class:`OpenLoop` parameters u that fly ``actions`` (in [-1, 1]): atanh."""
+    return torch.atanh(actions.clamp(-0.999, 0.999))
 
 
 class OpenLoop(torch.nn.Module):
@@ -602,14 +607,13 @@ def rescue(model, observe, pwm_map, task, bounds, starts, config: ApgConfig, res
     there: its own rollout's actions, the first sequence exactly, the others with that noise
     added before the tanh, so that the rescue found is near the actor's flight) are climbed
     together by Adam (``lr``, ``iterations`` steps) on :func:`rollout_loss` with the barrier
-    alone (no reward, no
-    detour, gamma 1: survival is what the actor misses there), the scene's static bodies and
-    people charged as in training (``**scene``). ``rangers`` (as :func:`rollout_loss`'s) casts
-    the readings of the actor's rollout and of the observations returned; the search itself
-    holds the start's (open loop, a sequence does not read them). Of each start's sequences
-    that the model does
-    not end, the one nearest the actor's own actions over the first ``steps`` is taken (the
-    least change of its flight; without ``actor``, the one keeping the largest clearance).
+    alone (no reward, no detour, gamma 1: survival is what the actor misses there), the scene's
+    static bodies and people charged as in training (``**scene``). ``rangers`` (as
+    :func:`rollout_loss`'s) casts the readings of the actor's rollout and of the observations
+    returned; the search itself holds the start's (open loop, a sequence does not read them).
+    Of each start's sequences that the model does not end, the one nearest the actor's own
+    actions over the first ``steps`` is taken (the least change of its flight; without
+    ``actor``, the one keeping the largest clearance).
 
     Returns (saved, obs, actions): ``saved`` (M,) long, the indices of the starts with a
     surviving sequence; ``obs`` (M * steps, D) the observations of the first ``steps``
