@@ -312,6 +312,9 @@ def main():
     parser.add_argument('--stages', nargs='+', choices=('SC0', 'SC1', 'SC2', 'SC3'),
                         help="each stage's training run through its own graph (steps/s)")
     args = parser.parse_args()
+    if not args.checkpoint_only:
+        from uav_common.dds_profile import require_profile
+        require_profile('bench_agent')
     torch.set_num_threads(1)
     if args.stages:
         print(f'# bench_agent --stages on {os.cpu_count()} CPUs, torch {torch.__version__}, '

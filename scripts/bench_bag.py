@@ -304,8 +304,8 @@ def main():
     parser.add_argument('--verbose', action='store_true', help='per-topic counts of the bags')
     parser.add_argument('--no-sim', action='store_true', help='skip the lock-step part')
     args = parser.parse_args()
-    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
-        sys.exit('source env.sh first (loopback DDS profile not set)')
+    from uav_common.dds_profile import require_profile
+    require_profile('bench_bag')
     if os.geteuid() == 0 and not os.environ.get('UAV_IN_NETNS') and shutil.which('unshare'):
         # as scripts/run_tests.sh: a private network namespace (only lo), so no other graph on
         # this machine (other benchmarks, a running training) is recorded or competes on DDS

@@ -155,6 +155,9 @@ def main():
     p.add_argument('--node-pairs', type=int, default=0,
                    help='pairs through the encoder_node process in lock-step (0: skip)')
     a = p.parse_args()
+    if a.node_pairs > 0:
+        from uav_common.dds_profile import require_profile
+        require_profile('bench_encoder --node-pairs')
     torch.set_num_threads(1)
     model, meta = load_checkpoint(a.checkpoint)
     if a.data:

@@ -197,8 +197,9 @@ def main():
     args = parser.parse_args()
     # a private ROS domain so that the benchmark neither sees nor disturbs other graphs
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(150, 230))
-    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE',
-                          str(ROOT / 'config' / 'fastdds_loopback.xml'))
+    if not args.no_node:
+        from uav_common.dds_profile import require_profile
+        require_profile('bench_sim')
     print(f'uav_sim benchmark: {os.cpu_count()} CPUs, physics 240 Hz, control 20 Hz, '
           f'ray_count 16, images 64x64 (ER_TINY_RENDERER)')
     load = os.getloadavg()[0]

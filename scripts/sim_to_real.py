@@ -193,6 +193,8 @@ def main():
         data = json.loads(Path(args.out + '.json').read_text())
         plot(data['results'], data['policy'], data['starts'], args.out + '.png')
         return 0
+    from uav_common.dds_profile import require_profile
+    require_profile('sim_to_real')
     from uav_agent.loop import continuous_starts
     starts = continuous_starts(args.starts)
     results = {'lock-step, in-process (trained so)': _summary(_lockstep_reference(

@@ -66,6 +66,8 @@ def main(argv=None):
     parser.add_argument('--json', default='', help='also write the figures here')
     parser.add_argument('--workdir', default='', help="run and bag folder ('' = temporary)")
     args = parser.parse_args(argv)
+    from uav_common.dds_profile import require_profile
+    require_profile('soak')
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from uav_agent.ros.graph import GraphStepper, launch_graph, stop_graph

@@ -30,6 +30,8 @@ def main():
     ap.add_argument('--checkpoint', default='sc0')
     ap.add_argument('--domain', type=int, default=71, help='ROS_DOMAIN_ID of this flight')
     args = ap.parse_args()
+    from uav_common.dds_profile import require_profile
+    require_profile('standin_flight')
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
     out = Path(tempfile.mkdtemp(prefix='standin_')) / 'driver.json'
     driver = subprocess.Popen([sys.executable, str(ROOT / 'tests' / 'standin_driver.py'),

@@ -147,3 +147,37 @@ def test_a_detached_process_a_test_starts_is_found_by_the_leak_sweep():
         proc.kill()
         proc.wait()
     assert proc.pid not in conftest._marked_processes()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('script', [
+    'train.sh', 'curriculum.sh', 'run_tests.sh', 'standin_flight.py', 'sim_to_real.py',
+    'soak.py', 'bench_sim.py', 'bench_bag.py', 'bench_agent.py', 'bench_encoder.py'])
+def test_every_script_that_starts_dds_refuses_to_run_without_a_profile(script):
+    """Each repo script that starts DDS participants, run without a profile in its
+    environment (README, "DDS stays on loopback"), stops at once with code != 0 and names
+    env.sh, before any node could bind 0.0.0.0."""
+    import subprocess
+    import sys
+    from conftest import _NODE_SCRIPTS
+    assert script in _NODE_SCRIPTS or script == 'run_tests.sh'
+    args = {'bench_encoder.py': ['--node-pairs', '10'], 'run_tests.sh': ['--co', '-q']}
+    env = {k: v for k, v in os.environ.items() if k not in (
+        'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE', 'UAV_IN_NETNS')}
+    path = ROOT / 'scripts' / script
+    cmd = (['bash', str(path)] if script.endswith('.sh') else [sys.executable, str(path)])
+    res = subprocess.run(cmd + args.get(script, []), env=env, capture_output=True, text=True,
+                         timeout=120, cwd=ROOT)
+    assert res.returncode != 0, res.stdout + res.stderr
+    assert 'source env.sh first' in res.stderr, res.stdout + res.stderr
+
+
+def test_the_node_scripts_list_names_every_script_that_calls_require_profile():
+    """The test guard's list of node-starting scripts and the scripts that check for a DDS
+    profile are the same set (a new script that starts nodes is checked and guarded)."""
+    from conftest import _NODE_SCRIPTS
+    checking = {p.name for p in (ROOT / 'scripts').glob('*.py')
+                if 'require_profile(' in p.read_text()}
+    checking |= {p.name for p in (ROOT / 'scripts').glob('*.sh')
+                 if 'FASTRTPS_DEFAULT_PROFILES_FILE:?' in p.read_text()}
+    assert checking - {'run_tests.sh'} == set(_NODE_SCRIPTS) - {'standin_driver.py'}

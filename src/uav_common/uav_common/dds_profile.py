@@ -19,6 +19,7 @@ across hosts does (README, "Two hosts").
 """
 import argparse
 import ipaddress
+import os
 from pathlib import Path
 import sys
 
@@ -63,6 +64,24 @@ _TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
   </profiles>
 </dds>
 """
+
+
+PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+"""What Fast DDS reads its profile from; ``env.sh`` sets it (the loopback profile, or the LAN
+profile named by ``UAV_DDS_PROFILE``)."""
+
+
+def require_profile(prog):
+    """Exit (code 2) naming ``prog`` when no Fast DDS profile is set in the environment.
+
+    Every script of the project that starts a DDS participant calls it first: without a
+    profile Fast DDS binds every interface (0.0.0.0) and its discovery leaves the machine.
+    """
+    if not os.environ.get(PROFILE_VARIABLE):
+        sys.stderr.write(f'{prog}: source env.sh first (no DDS profile: {PROFILE_VARIABLE} '
+                         'is not set, and without it the traffic would not stay on '
+                         'loopback)\n')
+        sys.exit(2)
 
 
 def _ipv4(text, what):
