@@ -1058,6 +1058,66 @@ def test_make_curriculum_chains_sc1_sc2_sc3_from_sc0_and_resumes_by_skipping_don
 
 
 @pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_curriculum_stopped_by_ctrl_c_names_the_resume_and_the_same_command_resumes_it():
+    """README, "Curriculum": Ctrl-C (SIGINT to the command's process group) during SC1 stops
+    the curriculum with code 1 and the command that resumes it, with no final test written (so
+    the stage is not taken for done); the same command then resumes SC1 from its checkpoint
+    (the trainer's "resumed from ...: N steps", N > 0) instead of starting it afresh."""
+    import re
+    import shutil
+    import signal
+    import subprocess
+    import time
+    import uuid
+    run = f'pytest-curstop-{uuid.uuid4().hex[:8]}'
+    stage = ROOT / 'runs' / f'{run}-sc1'
+    argv = ['bash', str(ROOT / 'scripts' / 'curriculum.sh'), '-p', 'total_steps:=100000', '-p',
+            'time_budget_s:=0', '-p', 'eval_every_steps:=0', '-p', 'final_eval_starts:=2',
+            '-p', 'eval_starts:=2', '-p', 'log_every_s:=1']
+    env = dict(os.environ, RUN=run, REPORT_EPISODES='2')
+    progress = re.compile(r'steps [1-9]\d* \| \d+ steps/s')
+
+    def training():
+        return bool(progress.search((stage.parent / f'{run}.log').read_text()))
+
+    def start_and_interrupt(until):
+        log = open(stage.parent / f'{run}.log', 'w')
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
+                                start_new_session=True)
+        try:
+            deadline = time.monotonic() + 300
+            while not until() and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert proc.poll() is None, (stage.parent / f'{run}.log').read_text()[-3000:]
+            os.killpg(proc.pid, signal.SIGINT)          # what Ctrl-C in a terminal sends
+            proc.wait(timeout=240)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            log.close()
+        return proc.returncode, (stage.parent / f'{run}.log').read_text()
+
+    try:
+        rc, out = start_and_interrupt(training)       # the trainer saves as it stops
+        assert rc == 1, out[-3000:]
+        assert (stage / 'trainer.pt').is_file() and not (stage / 'final_eval.json').exists()
+        assert '[curriculum] stage SC1 stopped before its budget ended (trainer code ' in out
+        assert f'the same command resumes it (make curriculum RUN={run})' in out
+        assert 'stage SC2' not in out
+        rc, out = start_and_interrupt(training)
+        m = re.search(r'resumed from (\S+): (\d+) steps', out)
+        assert m and m.group(1).endswith(f'{run}-sc1/trainer.pt') and int(m.group(2)) > 0, \
+            out[-3000:]
+        assert rc == 1 and 'stage SC1 stopped before its budget ended' in out, out[-3000:]
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+        shutil.rmtree(ROOT / 'bags' / stage.name, ignore_errors=True)
+        (stage.parent / f'{run}.log').unlink(missing_ok=True)
+
+
+@pytest.mark.ros
 def test_make_curriculum_names_a_refused_stage_and_how_to_run_it_again():
     """``make curriculum TEACHER=1`` (the Makefile passes RUN, TEACHER and ARGS on): a stage
     whose trainer refuses its input (here a parameter out of range) stops the curriculum with

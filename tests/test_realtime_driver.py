@@ -28,8 +28,12 @@ def _fly(spawn, tmp_path, executable, extra=(), driver_args=()):
     agent = spawn(AGENT[executable] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
                                        '-p', 'use_sim_time:=false', *extra])
     assert driver.wait(timeout=120) == 0, driver.output[-2000:] + agent.output[-3000:]
+    before = len(agent.output)
     agent.signal()
     assert agent.wait(timeout=30) == 0, agent.output[-3000:]
+    # README, "Real time": the latency is logged every 10 s (the flight lasts 20 s) and at exit
+    assert 'real-time:' in agent.output[:before], agent.output[-3000:]
+    assert 'real-time:' in agent.output[before:], agent.output[-3000:]
     return json.loads(out.read_text()), agent.output
 
 

@@ -181,3 +181,27 @@ def test_the_node_scripts_list_names_every_script_that_calls_require_profile():
     checking |= {p.name for p in (ROOT / 'scripts').glob('*.sh')
                  if 'FASTRTPS_DEFAULT_PROFILES_FILE:?' in p.read_text()}
     assert checking - {'run_tests.sh'} == set(_NODE_SCRIPTS) - {'standin_driver.py'}
+
+
+@pytest.mark.ros
+def test_run_tests_sh_says_whether_it_has_a_private_network_namespace():
+    """README, "Tests": ``scripts/run_tests.sh`` says which isolation the run has: as root
+    with ``unshare -n``, a private network namespace holding only lo (and the tests inside see
+    only lo); otherwise the loopback profile and the run's own domain only."""
+    import shutil
+    import subprocess
+    env = {k: v for k, v in os.environ.items() if k != 'UAV_IN_NETNS'}
+    res = subprocess.run(['bash', str(ROOT / 'scripts' / 'run_tests.sh'),
+                          str(ROOT / 'tests' / 'test_ws_dds.py'), '-q', '-p', 'no:cacheprovider',
+                          '-k', 'network_namespace_holding_only_lo'],
+                         env=env, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    out = res.stdout + res.stderr
+    can = os.geteuid() == 0 and shutil.which('unshare') and subprocess.run(
+        ['unshare', '-n', 'true'], capture_output=True).returncode == 0
+    if can:
+        assert out.startswith('[tests] running inside a private network namespace (only lo)'), out
+    else:
+        assert out.startswith('[tests] no private network namespace (needs root and '
+                              'unshare -n)'), out
+    # inside the namespace the namespace test runs (and passes), outside it is skipped
+    assert res.returncode == 0 and ('1 passed' if can else '1 skipped') in out, out[-2000:]

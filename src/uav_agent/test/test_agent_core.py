@@ -308,3 +308,19 @@ def test_a_config_file_with_a_duplicate_key_is_refused(tmp_path):
         load_agent_config(path)
     for name in ('trainer_sc0.yaml', 'trainer_sc0_thesis.yaml'):  # the shipped ones load
         load_agent_config(Path(__file__).resolve().parents[1] / 'config' / name)
+
+
+def test_the_thesis_sc0_config_is_what_the_readme_table_says():
+    """README, "Configuration": `trainer_sc0_thesis.yaml` is SC0 with Table 4.2's SAC (V and
+    target V, fixed temperature, batch 4000, buffer 5e6, lr 1e-4), the `original` PWM map, no
+    tilted starts, no time budget and checks every 25 k steps."""
+    from uav_agent.config import load_agent_config
+    c = load_agent_config(Path(__file__).resolve().parents[1] / 'config' /
+                          'trainer_sc0_thesis.yaml')
+    assert c.scenario == 'SC0' and c.observation.stage == 'SC0'
+    s = c.sac
+    assert (s.variant, s.auto_alpha, s.batch_size, s.buffer_size, s.lr, s.lr_decay_steps) == (
+        'thesis', False, 4000, 5_000_000, 1e-4, 0)
+    assert c.pwm_map.mode == 'original'
+    t = c.trainer
+    assert (t.tilted_starts, t.time_budget_s, t.eval_every_steps) == (0.0, 0.0, 25000)

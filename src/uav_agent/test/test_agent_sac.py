@@ -359,3 +359,26 @@ def test_tilted_selection_starts_have_corner_attitudes_off_the_corner_positions(
     assert len({tuple(p) for p, _ in starts}) > 100            # spread over the grid
     with pytest.raises(AgentConfigError, match='eval_set'):
         agent_config_from_dict({'trainer': {'eval_set': 'hard'}})
+
+
+def _grad_norm(params):
+    return float(torch.linalg.vector_norm(torch.stack([
+        torch.linalg.vector_norm(p.grad) for p in params if p.grad is not None])))
+
+
+def test_grad_clip_bounds_every_networks_gradient_norm_and_adam_is_fused():
+    """``sac.grad_clip``: after an update each network's last gradient has a global norm of
+    at most the clip (unclipped, the same batch gives larger norms); every optimiser is
+    the fused Adam (README, "The method")."""
+    buf = _filled_buffer()
+    batch = buf.sample(64)
+    norms = {}
+    for clip in (0.0, 0.05):
+        c = preset('fast', batch_size=64, buffer_size=1000, q_hidden=(32, 32), grad_clip=clip)
+        sac = SAC(c, 54, 4, torch.Generator().manual_seed(0))
+        sac.update(tuple(t.clone() for t in batch))
+        norms[clip] = (_grad_norm(sac.actor.parameters()), _grad_norm(sac.q.parameters()))
+        for opt in (sac.actor_opt, sac.q_opt, sac.alpha_opt):
+            assert opt.defaults['fused'] is True
+    assert min(norms[0.0]) > 0.05, norms           # the clip has something to cut ...
+    assert max(norms[0.05]) <= 0.05 * (1 + 1e-5), norms   # ... and cuts it

@@ -136,3 +136,30 @@ def test_synthetic_set_is_seeded():
     assert np.array_equal(a.front, b.front) and np.array_equal(a.floor, b.floor)
     assert not np.array_equal(a.front, c.front)
     assert a.front.shape == (5, 64, 64, 3) and a.front.dtype == np.uint8
+
+
+def _conv_shapes(model):
+    return [(m.__class__.__name__, m.in_channels, m.out_channels, m.kernel_size, m.stride)
+            for m in list(model.encoder) + list(model.decoder)
+            if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
+
+
+def test_default_and_shipped_autoencoder_are_the_documented_design():
+    """README, "Departures": stride-2 4x4 kernels, 16/32/32/32 channels down to one 2x2 code
+    channel and the mirror back, a sigmoid output, the code layer's bias started at +0.5 (all
+    four code units alive on fresh images); the shipped checkpoint has the same layers."""
+    from uav_encoder.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+    torch.manual_seed(0)
+    fresh = ConvAutoencoder(AutoencoderConfig())
+    widths = [1, 16, 32, 32, 32, 1]
+    enc = [('Conv2d', widths[i], widths[i + 1], (4, 4), (2, 2)) for i in range(5)]
+    dec = [('ConvTranspose2d', widths[i], widths[i - 1], (4, 4), (2, 2)) for i in range(5, 0, -1)]
+    assert _conv_shapes(fresh) == enc + dec
+    assert isinstance(fresh.decoder[-1], torch.nn.Sigmoid)
+    code_layer = [m for m in fresh.encoder if isinstance(m, torch.nn.Conv2d)][-1]
+    assert torch.equal(code_layer.bias.detach(), torch.full((1,), 0.5))
+    with torch.no_grad():
+        codes = fresh.encode(torch.rand(32, 1, 64, 64)).reshape(32, 4)
+    assert (codes > 0).any(dim=0).all()        # no dead code unit at the start
+    shipped = load_checkpoint(DEFAULT_CHECKPOINT)[0]
+    assert _conv_shapes(shipped) == enc + dec
