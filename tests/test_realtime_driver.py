@@ -157,6 +157,80 @@ def test_the_policy_starts_a_new_episode_when_a_dropped_imu_comes_back(spawn, tm
     assert final <= 0.15, f'{final:.3f} m from the target 5 s after the imu came back'
 
 
+def _last_report(output):
+    """Return (commands, commands after the sync wait) of the agent's last report."""
+    found = re.findall(r'real-time: (\d+) commands \((\d+) after the sync wait\)', output)
+    assert found, output[-3000:]
+    return tuple(int(v) for v in found[-1])
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('sync_wait', ['0.02', '0.0'])
+def test_sync_wait_s_is_how_long_an_odom_waits_for_an_imu_stamped_behind_it(spawn, tmp_path,
+                                                                            sync_wait):
+    """``-p sync_wait_s:=...`` on the pid is how long an odometry waits for same-time data.
+
+    A driver whose imu is stamped 10 ms before its odometry never brings same-time data, so
+    every command is sent after the sync wait: 20 ms after the odometry came (never sooner),
+    or with 0 at once, as the odometry comes.
+    """
+    result, out = _fly(spawn, tmp_path, 'pid', extra=['-p', f'sync_wait_s:={sync_wait}'],
+                       driver_args=['--duration', '3', '--imu-stamp-offset', '-0.01',
+                                    '--wait-for-command', '30'])
+    assert f'waiting up to {float(sync_wait) * 1e3:.1f} ms for same-time data' in out, out
+    assert result['published_after_first'] >= 20, result
+    assert result['answered'] >= 0.8 * result['published_after_first'], result
+    commands, waited = _last_report(out)
+    # all after the wait but for one whose wait outlasted the next imu (a loaded machine)
+    assert commands >= result['answered'] and waited >= 0.9 * commands, out[-2000:]
+    if sync_wait != '0.0':
+        # the driver publishes odom, then imu, then takes the time: the wait is after that
+        assert min(result['latency_ms']) >= 15.0, result['latency_ms'][:10]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('stale_after, stale', [('0.25', True), ('5.0', False)])
+def test_stale_after_s_is_how_old_a_topic_may_be_before_the_commands_stop(spawn, tmp_path,
+                                                                          stale_after, stale):
+    """``-p stale_after_s:=...`` on the pid is how old a required topic may be.
+
+    Against a 2 Hz driver, 0.5 s between its messages is stale for 0.25 s (a warning naming
+    both topics, a new episode at each message) and fresh for 5 s (no warning, one episode);
+    each odometry is answered either way.
+    """
+    result, out = _fly(spawn, tmp_path, 'pid', extra=['-p', f'stale_after_s:={stale_after}'],
+                       driver_args=['--duration', '4', '--rate', '2'])
+    assert f"['odom', 'imu'] are fresh (< {float(stale_after):.2f} s)" in out, out
+    assert result['answered'] >= result['published_after_first'] - 1, result
+    episodes = out.count('episode 1: first command at position')
+    if stale:
+        assert "stale observations: ['odom', 'imu']" in out, out[-3000:]
+        assert episodes >= 3, out[-3000:]
+    else:
+        assert 'stale observations' not in out and episodes == 1, out[-3000:]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('param, text', [
+    ('sync_wait_s:=-0.1', 'Parameter sync_wait_s out of range'),
+    ('sync_wait_s:=.nan', 'Parameter sync_wait_s out of range'),
+    ('stale_after_s:=0.0', 'Parameter stale_after_s out of range'),
+    ('stale_after_s:=.nan', 'Parameter stale_after_s out of range'),
+    ('sync_wait_s:=0.5', 'parameter sync_wait_s=0.5 must be below stale_after_s=0.25'),
+])
+def test_a_bad_sync_wait_or_stale_after_is_refused_naming_it(spawn, tmp_path, param, text):
+    """A bad ``sync_wait_s`` or ``stale_after_s`` stops the pid with one line naming it.
+
+    Negative, NaN or too long: exit 2, before any subscription.
+    """
+    agent = spawn(AGENT['pid'] + ['--ros-args', '-r', '__ns:=/uav', '-p', 'mode:=realtime',
+                                  '-p', param], cwd=tmp_path)
+    assert agent.wait(timeout=60) == 2, agent.output[-2000:]
+    errors = [line for line in agent.output.splitlines() if ': error: ' in line]
+    assert len(errors) == 1 and text in errors[0], agent.output[-2000:]
+    assert 'Traceback' not in agent.output and 'answering each odom' not in agent.output
+
+
 @pytest.mark.ros
 def test_pid_flies_the_realtime_sim_on_sim_time(spawn, ros_node):
     """``use_sim_time:=true`` against the sim node in ``mode:=realtime``: the node's clock is the

@@ -64,6 +64,28 @@ def test_an_odom_waits_for_same_time_data_then_takes_the_newest_of_every_topic()
     assert latest.old == 2 and latest.answered == 2
 
 
+def test_a_zero_sync_wait_answers_each_odom_at_once_with_the_newest_of_every_topic():
+    """With ``sync_wait_s`` 0 an odometry is answered as it comes, without a poll.
+
+    The rule before the sync wait: with the imu it finds even if that is stamped earlier; a
+    stale one is given up at once.
+    """
+    odom, imu, *_ = _msgs()
+    latest = LatestObservation(realtime_topics(), 0.25, (0.0, 0.0, 1.7), sync_wait_s=0.0)
+    imu.angular_velocity.x = 0.1
+    latest.add(topics.IMU, _stamped(imu, 900), now=0.00)
+    state = latest.add(topics.ODOM, _stamped(odom, 1000), now=0.01)
+    assert state is not None and state.stamp_ns == 1000 and state.angular_velocity[0] == 0.1
+    assert not latest.waiting and latest.waited == 1 and latest.answered == 1
+    # same-time data already there: answered, not counted as answered without it
+    latest.add(topics.IMU, _stamped(imu, 2000), now=0.05)
+    assert latest.add(topics.ODOM, _stamped(odom, 2000), now=0.05) is not None
+    assert latest.waited == 1 and latest.answered == 2
+    # the imu stops: the next odometry is given up when it comes, none left waiting
+    assert latest.add(topics.ODOM, _stamped(odom, 3000), now=0.4) is None
+    assert not latest.waiting and latest.incomplete == 1
+
+
 def test_a_stale_required_topic_leaves_the_odom_unanswered_and_is_named():
     odom, imu, *_ = _msgs()
     latest = LatestObservation(realtime_topics(), 0.25, (0.0, 0.0, 1.7))

@@ -125,7 +125,8 @@ class LatestObservation:
             self._pending = (stamp, now)
         if self._pending is None:
             return None
-        return self._answer(now, last_command, force=False)
+        # sync_wait_s 0: no wait, the odometry is answered (or given up) at once
+        return self._answer(now, last_command, force=self.sync_wait_s == 0)
 
     @property
     def waiting(self):
@@ -148,8 +149,9 @@ class LatestObservation:
                 self.incomplete += 1
                 self._pending = None
             return None
-        if not force and any(stamp_to_ns(self._msg[t].header.stamp) < stamp
-                             for t in self.required if t != TRIGGER):
+        behind = any(stamp_to_ns(self._msg[t].header.stamp) < stamp
+                     for t in self.required if t != TRIGGER)
+        if behind and not force:
             return None                         # same-time data still on its way
         fresh = {t: m for t, m in self._msg.items()
                  if t == topics.TARGET or now - self._at[t] <= self.stale_after_s}
@@ -163,7 +165,7 @@ class LatestObservation:
         self.last_trigger_at = self._pending[1]
         self._pending = None
         self.answered += 1
-        if force:
+        if behind:
             self.waited += 1
         return state
 
