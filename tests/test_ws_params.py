@@ -60,20 +60,23 @@ DESCRIBED = {
     'encoder': ([str(NODES['encoder'])], []),
     'pid': ([str(NODES['pid'])], ['-p', 'mode:=realtime']),
     'policy': ([str(NODES['policy'])], ['-p', 'checkpoint:=sc1', '-p', 'mode:=realtime']),
+    # attached to no sim: it waits for sim/reset (spinning) instead of launching a graph
+    'trainer': ([str(NODES['trainer'])], ['-p', 'attach:=true', '-p', 'run_dir:=runs',
+                                          '-p', 'startup_timeout_s:=120.0']),
+    # no driver in /desc: it waits for odometry, then observes (spinning) for duration_s
+    'contract_check': ([str(NODES['contract_check'])], ['-p', 'duration_s:=120.0']),
 }
 
 
-@pytest.mark.ros
-@pytest.mark.parametrize('name', sorted(DESCRIBED))
-def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tmp_path):
-    """README "Configuration": every ROS parameter is declared with a ParameterDescriptor
-    (description, range, read-only for rates and shapes), as ``ros2 param describe`` reads
-    it: asked for through the node's own describe_parameters service."""
+def _described(spawn, ros_node, argv, tmp_path):
+    """Start ``argv`` as /desc/described and return its parameter names and descriptors.
+
+    Asked for through its list_parameters and describe_parameters services; use_sim_time left
+    out.
+    """
     from rcl_interfaces.srv import DescribeParameters, ListParameters
     from conftest import spin_until
-    argv, extra = DESCRIBED[name]
-    proc = spawn(argv + ['--ros-args', '-r', '__ns:=/desc', '-r', '__node:=described', *extra],
-                 cwd=tmp_path)
+    proc = spawn(argv, cwd=tmp_path)
     node = ros_node('describer')
     lister = node.create_client(ListParameters, '/desc/described/list_parameters')
     describer = node.create_client(DescribeParameters, '/desc/described/describe_parameters')
@@ -86,8 +89,19 @@ def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tm
         return future.result()
     names = [n for n in call(lister, ListParameters.Request()).result.names
              if n != 'use_sim_time']
+    return names, call(describer, DescribeParameters.Request(names=names)).descriptors
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', sorted(DESCRIBED))
+def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tmp_path):
+    """README "Configuration": every ROS parameter is declared with a ParameterDescriptor
+    (description, range, read-only for rates and shapes), as ``ros2 param describe`` reads
+    it: asked for through the node's own describe_parameters service."""
+    argv, extra = DESCRIBED[name]
+    names, descriptors = _described(spawn, ros_node, argv + [
+        '--ros-args', '-r', '__ns:=/desc', '-r', '__node:=described', *extra], tmp_path)
     assert len(names) >= 4, names
-    descriptors = call(describer, DescribeParameters.Request(names=names)).descriptors
     assert [d.name for d in descriptors] == names
     assert [d.name for d in descriptors if not d.description.strip()] == []
     ranged = {d.name for d in descriptors if d.floating_point_range or d.integer_range}
@@ -100,3 +114,46 @@ def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tm
         assert {'physics_hz', 'control_hz', 'camera_hz'} <= read_only & ranged
     if name == 'encoder':
         assert 'code_size' in read_only & ranged
+    if name == 'trainer':
+        assert {'seed', 'total_steps', 'vehicles'} <= ranged
+    if name == 'contract_check':
+        assert 'duration_s' in ranged
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', ['recorder', 'player'])
+def test_the_recorder_and_the_player_describe_every_parameter(spawn, ros_node, name, tmp_path):
+    """The recorder and the player declare every parameter with a described, read-only descriptor.
+
+    README "Configuration" for the bag nodes, asked for over their own services while they
+    run (the player serves them from a thread while it plays); the recorder's parameters are
+    the keys of config/recorder.yaml.
+    """
+    import yaml
+    if name == 'recorder':
+        names, found = _described(spawn, ros_node, [
+            str(ROOT / 'install/uav_bag/lib/uav_bag/recorder'), '--ros-args', '-r',
+            '__ns:=/desc', '-r', '__node:=described', '-p', 'output_dir:=bags'], tmp_path)
+        descriptors = [(d.name, d.description, d.read_only) for d in found]
+        shipped = yaml.safe_load((ROOT / 'config' / 'recorder.yaml').read_text())
+        assert sorted(set(names) - {'start_type_description_service'}) == sorted(
+            shipped['/**']['ros__parameters'])      # rclpy's own parameter aside
+    else:       # two messages 1 s apart, looped: the player keeps playing while it is asked
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import String
+        from uav_bag import BagWriter
+        writer = BagWriter(str(tmp_path / 'one'), 'one')
+        channel = writer.add_topic('/one', 'std_msgs/msg/String')
+        for t_ns in (1, 1_000_000_001):
+            writer.write(channel, serialize_message(String(data='x')), t_ns)
+        writer.close()
+        names, found = _described(spawn, ros_node, [
+            str(ROOT / 'install/uav_bag/lib/uav_bag/player'), '--ros-args', '-r', '__ns:=/desc',
+            '-r', '__node:=described', '-p', f'bag:={tmp_path / "one"}', '-p', 'loop:=true',
+            '-p', 'wait_for_subscribers:=false'], tmp_path)
+        descriptors = [(d.name, d.description, d.read_only) for d in found]
+        assert {'bag', 'rate', 'include', 'exclude', 'remap', 'clock_mode', 'loop'} <= set(names)
+    assert len(names) >= 10, names
+    assert [d[0] for d in descriptors] == names
+    assert [d[0] for d in descriptors if not d[1].strip()] == []
+    assert [d[0] for d in descriptors if not d[2]] == []       # all read-only

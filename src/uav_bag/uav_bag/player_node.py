@@ -6,9 +6,11 @@ the previous ``queue_depth / 2`` messages of its topic (a subscriber needs that 
 nothing). Topics are filtered by regex and renamed by ``remap``; ``clock_mode`` decides what
 happens to ``/clock``. The message class comes from the schema name
 (``pkg/msg/Type`` -> ``from pkg.msg import Type``); payloads are published as bytes, never
-deserialized. Exits when the bag is played (unless ``loop``).
+deserialized. Exits when the bag is played (unless ``loop``). While it plays, a background
+thread spins the node, so its parameter services answer (``ros2 param list /player``).
 """
 import sys
+import threading
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -127,7 +129,38 @@ class PlayerNode(Node):
                                    f'{lonely}; playing anyway')
 
     def play(self) -> None:
-        """Play the bag (``loop``: forever); returns when done or on shutdown."""
+        """Play the bag (``loop``: forever); returns when done or on shutdown.
+
+        The node's services (parameters, type description) are served meanwhile by an
+        executor on a thread of its own; the playback itself publishes from this thread.
+        """
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        done = threading.Event()
+        server = threading.Thread(target=self._serve, args=(executor, done), daemon=True,
+                                  name='player-services')
+        server.start()
+        try:
+            self._play()
+        finally:
+            done.set()
+            server.join(timeout=5.0)
+            executor.remove_node(self)
+            executor.shutdown(timeout_sec=0.0)
+
+    def _serve(self, executor, done) -> None:
+        import rclpy
+        from uav_common.node_main import is_shutdown_error
+        while not done.is_set() and rclpy.ok(context=self.context):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001 - the stop itself, else said and ended
+                if not is_shutdown_error(exc, rclpy.ok(context=self.context)):
+                    self.get_logger().error(f'parameter services stopped: {exc!r}')
+                return
+
+    def _play(self) -> None:
         import rclpy
         cfg = self.config
         if cfg.wait_for_subscribers:
