@@ -232,6 +232,38 @@ def test_trainer_sc1_demos_config_trains_on_the_packaged_demonstrations(spawn, t
     assert all(torch.isfinite(p).all() for p in learner.sac.actor.parameters())
 
 
+@pytest.mark.ros
+def test_a_bare_trainer_key_of_a_parameter_file_does_not_reach_the_trainer(spawn, tmp_path):
+    """A parameter file keyed with a bare ``trainer:`` is not applied to the trainer.
+
+    README "Known limits": the node is /uav/trainer, so a parameter file keyed ``trainer:``
+    (rcl reads it as /trainer) does not match it and its parameters are not applied, a typo
+    among them not refused either; ``/**/trainer:`` does. Attached to no sim, each trainer
+    makes its run directory and stops waiting for sim/reset: no graph is launched.
+    """
+    exe = str(ROOT / 'install/uav_agent/lib/uav_agent/trainer')
+    runs = tmp_path / 'runs'
+    outputs = {}
+    for key, run_name in (('trainer', 'bare'), ('/**/trainer', 'keyed')):
+        params = tmp_path / f'{run_name}.yaml'
+        body = {'run_name': run_name}
+        if key == 'trainer':
+            body['total_step'] = 3                  # a typo: refused where the key matches
+        params.write_text(yaml.safe_dump({key: {'ros__parameters': body}}))
+        trainer = spawn([exe, '--ros-args', '--params-file', str(params), '-p', 'attach:=true',
+                         '-p', f'run_dir:={runs}', '-p', 'startup_timeout_s:=1.0'],
+                        cwd=tmp_path)
+        assert trainer.wait(timeout=120) == 1, trainer.output[-3000:]
+        outputs[key] = trainer.output
+        assert '[uav.trainer]: no sim/reset service within 1 s' in trainer.output, \
+            trainer.output[-3000:]
+        assert 'launched the graph' not in trainer.output
+    assert 'unknown parameters' not in outputs['trainer']
+    made = sorted(p.name for p in runs.iterdir())
+    assert 'bare' not in made and 'keyed' in made, made
+    assert len(made) == 2, made       # the bare-keyed run got a generated name instead
+
+
 def test_recovery_demos_for_another_config_records_in_its_boosted_map(tmp_path):
     """recovery_demos.py --config (README, "Demonstrations"): the demonstrations are made for
     the named trainer config, here the boosted map: the search may command up to PWM 100, the

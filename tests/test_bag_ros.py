@@ -225,6 +225,47 @@ def test_kill9_leaves_every_complete_chunk_and_repair_recovers_it(tmp_path):
     assert len(list(BagReader(report.output).raw_messages())) == len(on_disk)
 
 
+def test_exclude_regexes_keep_topics_out_of_the_bag_and_win_over_include(tmp_path):
+    """A recorder ``exclude`` regex keeps its topics out of the bag, the others are recorded.
+
+    config/recorder.yaml's ``exclude``: a topic matching an exclude regex is never recorded,
+    even where an include regex matches it too; the other included topics are.
+    """
+    from rclpy.duration import Duration
+    from std_msgs.msg import String
+    rec = _recorder(tmp_path, 'ex', '-p', f"include:=['{PREFIX}/ex/.*']",
+                    '-p', f"exclude:=['{PREFIX}/ex/drop.*','{PREFIX}/ex/other']")
+    ctx, node = _context_node('bag_test_ex')
+    names = ('keep', 'keep2', 'drop', 'drop_too', 'other')
+    try:
+        rec.wait_line('recording to', 30)
+        # the excluded publishers come first: they are in the graph before the recorder
+        # subscribes to the kept ones
+        pubs = {n: node.create_publisher(String, f'{PREFIX}/ex/{n}', _reliable())
+                for n in reversed(names)}
+        kept = {f'{PREFIX}/ex/{n}': pubs[n] for n in ('keep', 'keep2')}
+        _wait_subscribed(node, rec, kept)
+        for i in range(10):
+            for n, pub in pubs.items():
+                pub.publish(String(data=f'{n} {i}'))
+        for pub in kept.values():
+            assert pub.wait_for_all_acked(Duration(seconds=10))
+        time.sleep(0.3)  # the recorder drains what was acknowledged into its queues
+        subscribed = [n for n in names if pubs[n].get_subscription_count()]
+        assert subscribed == ['keep', 'keep2'], subscribed   # nobody took the excluded ones
+        rec.signal(signal.SIGINT)
+        assert rec.wait(20) == 0, rec.output
+    finally:
+        _close(ctx, node)
+        rec.kill()
+    info = bag_info(tmp_path / 'ex')
+    assert info.complete
+    assert sorted(info.topics) == sorted(kept), sorted(info.topics)
+    assert all(info.topics[t].message_count == 10 for t in kept)
+    assert 'recording /bagtest/ex/drop' not in rec.output
+    assert 'recording /bagtest/ex/other' not in rec.output
+
+
 def test_missing_bag_and_parameter_typo_are_named(tmp_path):
     missing = tmp_path / 'nothing_here'
     player = Proc(['ros2', 'run', 'uav_bag', 'player', '--ros-args', '-p', f'bag:={missing}'])

@@ -174,6 +174,9 @@ def test_a_killed_sc2_encoder_stops_the_launcher_at_once_naming_it(spawn, tmp_pa
     (GOOD.replace('      name: listener2', '      name: listener2\n      env: [{name: P, value: '
                   '$(find-pkg-prefix no_such_pkg)}]'),
      'launch[3].node.env[0].value: $(find-pkg-prefix no_such_pkg): package not found'),
+    (GOOD.replace('      name: listener2', '      name: listener2\n      param: [{from: '
+                  '$(find-pkg-share no_such_pkg)/config/p.yaml}]'),
+     'launch[3].node.param[0].from: $(find-pkg-share no_such_pkg): package not found'),
 ])
 def test_bad_launch_files_give_one_line_naming_file_and_key(tmp_path, text, key):
     import subprocess
