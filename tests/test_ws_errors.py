@@ -8,6 +8,8 @@ LIB = ROOT / 'install'
 TRAINER = str(LIB / 'uav_agent/lib/uav_agent/trainer')
 SIM = str(LIB / 'uav_sim/lib/uav_sim/sim_node')
 POLICY = str(LIB / 'uav_agent/lib/uav_agent/policy')
+RECORDER = str(LIB / 'uav_bag/lib/uav_bag/recorder')
+PLAYER = str(LIB / 'uav_bag/lib/uav_bag/player')
 
 
 def _cases(tmp):
@@ -33,12 +35,16 @@ def _cases(tmp):
         'bad rates': ([SIM, '--ros-args', '-p', 'physics_hz:=250'], 'physics_hz'),
         'corrupt checkpoint': ([POLICY, '--ros-args', '-p', f'checkpoint:={corrupt}'],
                                str(corrupt)),
+        'recorder queue out of range': ([RECORDER, '--ros-args', '-p', 'queue_depth:=0'],
+                                        'Parameter queue_depth out of range'),
+        'player rate out of range': ([PLAYER, '--ros-args', '-p', 'bag:=/nope', '-p',
+                                      'rate:=-1.0'], 'Parameter rate out of range'),
     }
 
 
 CASES = ['missing config', 'wrong parameter type', 'unknown start', 'malformed params file',
          'bad config value', 'unknown config key', 'unknown scenario', 'bad rates',
-         'corrupt checkpoint']
+         'corrupt checkpoint', 'recorder queue out of range', 'player rate out of range']
 
 
 @pytest.mark.ros

@@ -153,6 +153,10 @@ def test_the_recorder_and_the_player_describe_every_parameter(spawn, ros_node, n
             '-p', 'wait_for_subscribers:=false'], tmp_path)
         descriptors = [(d.name, d.description, d.read_only) for d in found]
         assert {'bag', 'rate', 'include', 'exclude', 'remap', 'clock_mode', 'loop'} <= set(names)
+    # every number carries its range (README, "Configuration"), the bools and texts none
+    numeric = {d.name for d in found if d.type in (2, 3)}     # PARAMETER_INTEGER, _DOUBLE
+    ranged = {d.name for d in found if d.floating_point_range or d.integer_range}
+    assert numeric and ranged == numeric, (numeric, ranged)
     assert len(names) >= 10, names
     assert [d[0] for d in descriptors] == names
     assert [d[0] for d in descriptors if not d[1].strip()] == []

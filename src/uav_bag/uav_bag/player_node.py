@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -23,7 +23,7 @@ from uav_bag.errors import BagError
 from uav_bag.qos_yaml import parse_qos
 from uav_bag.reader import BagReader, message_class
 from uav_common import topics
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import described, reject_unknown_parameters, run_node
 from uav_common.qos import clock_qos
 
 
@@ -61,14 +61,14 @@ class PlayerNode(Node):
         d = PlayerConfig()
         sa = ParameterType.PARAMETER_STRING_ARRAY
 
-        def p(name, default, description, **kw):
-            return self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True, **kw)).value
+        def p(name, default, description, between=None, **kw):
+            return self.declare_parameter(name, default, described(
+                description, default, between, **kw)).value
 
         return PlayerConfig(
             bag=p('bag', d.bag, 'bag file or directory to play'),
             rate=p('rate', d.rate, 'speed factor on recorded time; 0 = as fast as subscribers '
-                   'acknowledge'),
+                   'acknowledge', between=(0.0, 1000.0)),
             include=tuple(p('include', [''], 'regexes (full match) of topics to play', type=sa)),
             exclude=tuple(p('exclude', [''], 'regexes (full match) of topics not to play',
                             type=sa)),
@@ -80,10 +80,12 @@ class PlayerNode(Node):
             wait_for_subscribers=p('wait_for_subscribers', d.wait_for_subscribers,
                                    'wait for a subscriber on every played topic first'),
             wait_timeout_s=p('wait_timeout_s', d.wait_timeout_s,
-                             'longest wait for subscribers [s]'),
-            queue_depth=p('queue_depth', d.queue_depth, 'publisher queue depth [messages]'),
+                             'longest wait for subscribers [s]', between=(0.0, 3600.0)),
+            queue_depth=p('queue_depth', d.queue_depth, 'publisher queue depth [messages]',
+                          between=(1, 1_000_000)),
             ack_timeout_s=p('ack_timeout_s', d.ack_timeout_s,
-                            'rate 0: longest wait for one acknowledgement [s]'),
+                            'rate 0: longest wait for one acknowledgement [s]',
+                            between=(0.001, 3600.0)),
         )
 
     def _qos(self, offered: str) -> QoSProfile:

@@ -33,7 +33,7 @@ from uav_bag.errors import BagError
 from uav_bag.qos_yaml import dump_qos, QosSpec
 from uav_bag.reader import message_class
 from uav_bag.writer import BagWriter, WriterConfig
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import described, reject_unknown_parameters, run_node
 
 _POLICY_ENUMS = (('history', HistoryPolicy), ('reliability', ReliabilityPolicy),
                  ('durability', DurabilityPolicy), ('liveliness', LivelinessPolicy))
@@ -113,8 +113,8 @@ class RecorderNode(Node):
         self._discover()
 
     # -- parameters --------------------------------------------------------------------------
-    def _declare(self, name, default, description, **ranges):
-        desc = ParameterDescriptor(description=description, read_only=True, **ranges)
+    def _declare(self, name, default, description, between=None):
+        desc = described(description, default, between)
         return self.declare_parameter(name, default, desc).value
 
     def _read_config(self) -> RecorderConfig:
@@ -137,24 +137,30 @@ class RecorderNode(Node):
                     type=sa, read_only=True,
                     description='regexes (full match) of topics not to record')).value),
             discovery_period_s=self._declare('discovery_period_s', d.discovery_period_s,
-                                             'graph polling period for new topics [s]'),
+                                             'graph polling period for new topics [s]',
+                                             between=(0.001, 60.0)),
             queue_depth=self._declare('queue_depth', d.queue_depth,
-                                      'subscription queue depth [messages]'),
+                                      'subscription queue depth [messages]',
+                                      between=(1, 1_000_000)),
             take_period_s=self._declare('take_period_s', d.take_period_s,
                                         'take queued messages every this often [s]; 0 = one '
-                                        'callback per message'),
+                                        'callback per message', between=(0.0, 1.0)),
         )
         writer = WriterConfig(
             compression=self._declare('compression', w.compression,
                                       "chunk compression: 'zstd' (level 3), 'lz4' or 'none'"),
             chunk_size=self._declare('chunk_size', w.chunk_size,
-                                     'chunk size before compression [bytes]'),
+                                     'chunk size before compression [bytes]',
+                                     between=(1024, 2**31 - 1)),
             chunk_max_age_s=self._declare('chunk_max_age_s', w.chunk_max_age_s,
-                                          'close a chunk at this age [s]: bounds a crash loss'),
+                                          'close a chunk at this age [s]: bounds a crash loss',
+                                          between=(0.001, 3600.0)),
             max_file_bytes=self._declare('max_file_bytes', w.max_file_bytes,
-                                         'split files at this size [bytes]; 0 = never'),
+                                         'split files at this size [bytes]; 0 = never',
+                                         between=(0, 2**62)),
             max_file_duration_s=self._declare('max_file_duration_s', w.max_file_duration_s,
-                                              'split files at this log-time span [s]; 0 = never'),
+                                              'split files at this log-time span [s]; 0 = never',
+                                              between=(0.0, 1e9)),
             fsync=self._declare('fsync', w.fsync, 'fsync every chunk (power-loss safety)'),
         )
         return RecorderConfig(writer=writer, **values)

@@ -10,6 +10,25 @@ _ARGV = {'argv': None}
 """The arguments :func:`run_node` gave ``rclpy.init`` (the overrides come from them)."""
 
 
+def described(description, default=None, between=None, read_only=True, **kw):
+    """Return a read-only ``ParameterDescriptor`` with ``description`` and the range ``between``.
+
+    ``between`` (lo, hi): the inclusive range rcl checks at declaration, an integer range for
+    an int ``default``, a floating-point one otherwise; ``kw``: more descriptor fields (e.g.
+    ``type``).
+    """
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    desc = ParameterDescriptor(description=description, read_only=read_only, **kw)
+    if between is not None:
+        lo, hi = between
+        if isinstance(default, int) and not isinstance(default, bool):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                            to_value=float(hi), step=0.0)]
+    return desc
+
+
 def reject_unknown_parameters(node, argv=None) -> None:
     """Raise ValueError naming overrides the node never declared (rclpy ignores them silently).
 
