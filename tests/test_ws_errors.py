@@ -10,6 +10,7 @@ SIM = str(LIB / 'uav_sim/lib/uav_sim/sim_node')
 POLICY = str(LIB / 'uav_agent/lib/uav_agent/policy')
 RECORDER = str(LIB / 'uav_bag/lib/uav_bag/recorder')
 PLAYER = str(LIB / 'uav_bag/lib/uav_bag/player')
+CONTRACT = str(LIB / 'uav_common/lib/uav_common/contract_check')
 
 
 def _cases(tmp):
@@ -39,12 +40,15 @@ def _cases(tmp):
                                         'Parameter queue_depth out of range'),
         'player rate out of range': ([PLAYER, '--ros-args', '-p', 'bag:=/nope', '-p',
                                       'rate:=-1.0'], 'Parameter rate out of range'),
+        'contract check PWM out of range': ([CONTRACT, '--ros-args', '-p', 'hover_pwm:=150.0'],
+                                            'Parameter hover_pwm out of range'),
     }
 
 
 CASES = ['missing config', 'wrong parameter type', 'unknown start', 'malformed params file',
          'bad config value', 'unknown config key', 'unknown scenario', 'bad rates',
-         'corrupt checkpoint', 'recorder queue out of range', 'player rate out of range']
+         'corrupt checkpoint', 'recorder queue out of range', 'player rate out of range',
+         'contract check PWM out of range']
 
 
 @pytest.mark.ros

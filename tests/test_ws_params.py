@@ -116,8 +116,11 @@ def test_every_parameter_is_declared_with_a_descriptor(spawn, ros_node, name, tm
         assert 'code_size' in read_only & ranged
     if name == 'trainer':
         assert {'seed', 'total_steps', 'vehicles'} <= ranged
-    if name == 'contract_check':
-        assert 'duration_s' in ranged
+    if name == 'contract_check':    # every number; hover_pwm within the PWM range
+        assert {'duration_s', 'min_rate_hz', 'hover_pwm', 'command_timeout_s',
+                'discovery_s'} <= ranged
+        pwm = [d.floating_point_range[0] for d in descriptors if d.name == 'hover_pwm'][0]
+        assert (pwm.from_value, pwm.to_value) == (0.0, 100.0)
 
 
 @pytest.mark.ros

@@ -12,13 +12,12 @@ import sys
 import time
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from uav_common import contract, qos, topics
 from uav_common.convert import fill_command, stamp_to_ns
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import described, reject_unknown_parameters, run_node
 
 _OBSERVE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                       reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -35,19 +34,20 @@ class ContractCheck(Node):
         """Declare the parameters; subscribe to every driver topic (best-effort: sees all)."""
         super().__init__('contract_check')
 
-        def p(name, default, description, **kw):
-            return self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True, **kw)).value
+        def p(name, default, description, between=None):
+            return self.declare_parameter(name, default,
+                                          described(description, default, between)).value
         self.mode = p('mode', 'realtime', 'realtime | lockstep (the mode the agent will use)')
-        self.duration_s = p('duration_s', 3.0, 'observation window [s]', floating_point_range=[
-            FloatingPointRange(from_value=0.5, to_value=600.0)])
-        self.min_rate_hz = p('min_rate_hz', 5.0, 'lowest acceptable odometry rate [Hz]')
+        self.duration_s = p('duration_s', 3.0, 'observation window [s]', (0.5, 600.0))
+        self.min_rate_hz = p('min_rate_hz', 5.0, 'lowest acceptable odometry rate [Hz]',
+                             (0.1, 1000.0))
         self.hover_pwm = p('hover_pwm', 9.0, 'PWM [%] sent on all motors while observing '
                            '(9.0 hovers the thesis airframe; 0 = send nothing, skip the '
-                           'timeout check)')
+                           'timeout check)', (0.0, 100.0))
         self.timeout_s = p('command_timeout_s', 1.0, 'real time: the driver must cut the '
-                           'motors within this many seconds without a command')
-        self.discovery_s = p('discovery_s', 10.0, 'wait this long for the driver\'s odometry')
+                           'motors within this many seconds without a command', (0.05, 60.0))
+        self.discovery_s = p('discovery_s', 10.0, 'wait this long for the driver\'s odometry',
+                             (0.1, 600.0))
         reject_unknown_parameters(self)
         if self.mode not in qos.MODES:
             raise ValueError(f'parameter mode={self.mode!r}: expected one of {qos.MODES}')
