@@ -53,8 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2t, sc3, sc3apg, '
-            'sc3t') in bad.stderr
+    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2t, sc3, '
+            'sc3apg, sc3t') in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -108,16 +108,18 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2t', 'sc3',
-                'sc3apg', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2apg', 'sc2t',
+                'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
 
-def _flies_its_card_row(name, scenario):
+def _flies_its_card_row(name, scenario, config_scenario=None):
     """Fly packaged ``name`` on its card's 100 seeded episodes; assert the card's row.
 
-    Returns (its config, the 100 trajectories)."""
+    ``config_scenario``: the scenario and stage of its config when not ``scenario`` (an actor
+    tuned in another stage's world keeps its start's config). Returns (its config, the 100
+    trajectories)."""
     import re
     from uav_agent import checkpoint
     from uav_agent.evaluation import metrics, protocol
@@ -128,7 +130,8 @@ def _flies_its_card_row(name, scenario):
                     re.M)
     assert row, card[:2000]
     _, cfg, _, meta = checkpoint.load_actor(name)
-    assert cfg.scenario == scenario and cfg.observation.stage == scenario
+    kept = config_scenario or scenario
+    assert cfg.scenario == kept and cfg.observation.stage == kept
     assert meta['env_steps'] > 0 and 'obs_mean' in meta
     world = World(WorldConfig(scenario=scenario, airframe=cfg.airframe, rangers=True))
     specs = protocol.build_protocol(protocol.ProtocolConfig(scenario=scenario, sampled=100))
@@ -238,6 +241,30 @@ def test_packaged_sc3apg_flies_the_sc3_protocol_as_its_model_card_says():
     scene = load_scene('SC3')
     kinds = Counter(episode_strata(t, scene)[2] for t in trajs)
     assert (kinds['person'], kinds['obstacle'], kinds['arena']) == (14, 6, 2), kinds
+
+
+def test_packaged_sc2apg_flies_the_sc2_protocol_as_its_model_card_says():
+    """sc2apg (sc3apg tuned by analytic policy gradients in SC2's world, the detour charged
+    1,600 x): the card's row on the 100 seeded SC2 episodes; sc3apg's config (stage SC3: the
+    rangers, no image codes); path efficiency 84.0 % (sc3apg 74.5 %); its collisions by the
+    body first hit (9 obstacles, 1 arena fixture) and its ends within the first second."""
+    from collections import Counter
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends, episode_strata
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc2apg', 'SC2', config_scenario='SC3')
+    assert cfg == checkpoint.load_actor('sc3apg')[1]
+    meta = checkpoint.load_actor('sc2apg')[3]
+    assert meta['apg']['iteration'] == 150 and meta['apg']['args']['policy'] == 'sc3apg'
+    assert meta['apg']['args']['scenario'] == 'SC2'
+    assert meta['apg']['args']['detour_weight'] == 1600.0
+    kinds = Counter(episode_strata(t, load_scene('SC2'))[2] for t in trajs)
+    assert (kinds['obstacle'], kinds['arena'], kinds['person']) == (9, 1, 0), kinds
+    assert early_ends(trajs) == {'collision': 2, 'too_far': 0, 'outside_arena': 10}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.mean['path_efficiency'] == pytest.approx(0.8404, abs=5e-4)
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
