@@ -153,10 +153,13 @@ class PlayerNode(Node):
 
     def _serve(self, executor, done) -> None:
         import rclpy
+        from rclpy.executors import ExternalShutdownException
         from uav_common.node_main import is_shutdown_error
         while not done.is_set() and rclpy.ok(context=self.context):
             try:
                 executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:     # Ctrl-C while it waited: the stop itself
+                return
             except Exception as exc:  # noqa: BLE001 - the stop itself, else said and ended
                 if not is_shutdown_error(exc, rclpy.ok(context=self.context)):
                     self.get_logger().error(f'parameter services stopped: {exc!r}')

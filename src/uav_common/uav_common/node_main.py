@@ -11,11 +11,11 @@ _ARGV = {'argv': None}
 
 
 def described(description, default=None, between=None, read_only=True, **kw):
-    """Return a read-only ``ParameterDescriptor`` with ``description`` and the range ``between``.
+    """Return a ``ParameterDescriptor`` with ``description`` and the range ``between``.
 
-    ``between`` (lo, hi): the inclusive range rcl checks at declaration, an integer range for
-    an int ``default``, a floating-point one otherwise; ``kw``: more descriptor fields (e.g.
-    ``type``).
+    Read-only unless ``read_only`` is false. ``between`` (lo, hi): the inclusive range rcl
+    checks at declaration, an integer range for an int ``default``, a floating-point one
+    otherwise; ``kw``: more descriptor fields (e.g. ``type``).
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     desc = ParameterDescriptor(description=description, read_only=read_only, **kw)
