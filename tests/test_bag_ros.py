@@ -317,6 +317,8 @@ def test_player_loops_and_publishes_clock_from_log_time(tmp_path):
             f'got {cmds}; player:\n{player.output[-3000:]}'
         player.signal(signal.SIGINT)
         assert player.wait(20) == 0, player.output
+        # its parameter-service thread stops with it, quietly
+        assert 'Traceback' not in player.output and 'ERROR' not in player.output, player.output
     finally:
         player.kill()
         _close(ctx, node)
