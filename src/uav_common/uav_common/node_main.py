@@ -15,14 +15,15 @@ def described(description, default=None, between=None, read_only=True, **kw):
 
     Read-only unless ``read_only`` is false. ``between`` (lo, hi): the inclusive range rcl
     checks at declaration, an integer range for an int ``default``, a floating-point one
-    otherwise; ``kw``: more descriptor fields (e.g. ``type``).
+    otherwise; ``kw``: more descriptor fields (e.g. ``type``). The one home of the parameter
+    ranges of the sim, recorder, player and contract check.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     desc = ParameterDescriptor(description=description, read_only=read_only, **kw)
     if between is not None:
         lo, hi = between
         if isinstance(default, int) and not isinstance(default, bool):
-            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                             to_value=float(hi), step=0.0)]

@@ -37,7 +37,7 @@ from uav_common import qos, topics
 from uav_common.cdr import clock_bytes, command_from_wire, TfWire, WireStepMessages
 from uav_common.convert import set_stamp, start_from_request
 from uav_common.hot_loop import HOUSEKEEPING_PERIOD, spin_hot
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import described, reject_unknown_parameters, run_node
 
 #: ``scene/people`` is published this often while people walk [s of sim time] (5 Hz: a viewer
 #: sees them move; the per-step cost stays off the lock-step loop)
@@ -47,17 +47,12 @@ PEOPLE_PERIOD_NS = int(PEOPLE_PERIOD_S * 1e9)
 
 def _descriptor(description, read_only=True, int_range=None, float_range=None,
                 choices=None):
-    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor)
-    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if int_range is not None:
+        desc = described(description, 0, int_range, read_only=read_only)
+    else:
+        desc = described(description, 0.0, float_range, read_only=read_only)
     if choices:
         desc.additional_constraints = f'one of {list(choices)}'
-    if int_range is not None:
-        desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
-                                           step=1)]
-    if float_range is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
-                                                        to_value=float(float_range[1]),
-                                                        step=0.0)]
     return desc
 
 
