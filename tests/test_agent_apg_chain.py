@@ -55,3 +55,23 @@ def test_a_run_whose_curve_holds_no_check_is_named(tmp_path):
                            str(tmp_path / 'x.png')], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 1 and f'{empty}: curve.csv holds no check' in done.stderr
+
+
+def test_alternatives_from_one_start_are_each_drawn_from_iteration_0(tmp_path):
+    """``--alternatives``: runs from one actor (other seeds), not a chain; each from 0."""
+    sys.path.insert(0, str(ROOT / 'scripts'))
+    try:
+        import plot_apg_chain
+    finally:
+        sys.path.remove(str(ROOT / 'scripts'))
+    a = _run(tmp_path / 's4', [(0, 150, 0.62), (50, 154, 0.65), (100, 161, 0.69)], best=100)
+    b = _run(tmp_path / 's5', [(0, 150, 0.62), (50, 148, 0.63)], best=0)
+    runs = plot_apg_chain.alternatives([a, b])
+    assert runs[0][1:] == ([(0, 75.0), (50, 77.0), (100, 80.5)], 100)
+    assert runs[1][1:] == ([(0, 75.0), (50, 74.0)], 0)             # not after a's 100
+    out = tmp_path / 'seeds.png'
+    done = subprocess.run([sys.executable, str(SCRIPT), str(a), str(b), '--alternatives',
+                           '--out', str(out)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f'wrote {out}: 2 runs' in done.stdout
+    assert out.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -53,8 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2t, sc3, '
-            'sc3apg, sc3t') in bad.stderr
+    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2apgb, sc2t, '
+            'sc3, sc3apg, sc3t') in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -108,8 +108,8 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
-    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2apg', 'sc2t',
-                'sc3', 'sc3apg', 'sc3t')
+    policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2apg',
+                'sc2apgb', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -265,6 +265,36 @@ def test_packaged_sc2apg_flies_the_sc2_protocol_as_its_model_card_says():
     assert early_ends(trajs) == {'collision': 2, 'too_far': 0, 'outside_arena': 10}
     _, summary = metrics.evaluate_episodes(trajs)
     assert summary.mean['path_efficiency'] == pytest.approx(0.8404, abs=5e-4)
+
+
+def test_packaged_sc2apgb_flies_the_sc2_protocol_as_its_model_card_says():
+    """sc2apgb (sc2apg with its PWM map boosted above a = 0.9 to PWM 100, tuned so in SC2's
+    world): the card's row on the 100 seeded SC2 episodes; sc2apg's config but the boosted
+    map; path efficiency 85.3 % (the SC2 target, >= 85 %); its 7 collisions all with
+    obstacles and after the first second, its 8 exits all within it."""
+    import dataclasses
+    from collections import Counter
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends, episode_strata
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc2apgb', 'SC2', config_scenario='SC3')
+    start = checkpoint.load_actor('sc2apg')[1]
+    assert start.pwm_map.boost_from == 0.0
+    assert cfg.pwm_map.boost_from == 0.9 and cfg.pwm_map.boost_pwm == 100.0
+    assert cfg == dataclasses.replace(start, pwm_map=cfg.pwm_map)
+    assert cfg.pwm_map == dataclasses.replace(start.pwm_map, boost_from=0.9)
+    meta = checkpoint.load_actor('sc2apgb')[3]
+    args = meta['apg']['args']
+    assert meta['apg']['iteration'] == 200 and args['policy'] == 'sc2apg'
+    assert (args['scenario'], args['boost'], args['seed']) == ('SC2', 0.9, 400000)
+    kinds = Counter(episode_strata(t, load_scene('SC2'))[2] for t in trajs)
+    assert (kinds['obstacle'], kinds['arena'], kinds['person']) == (7, 0, 0), kinds
+    assert early_ends(trajs) == {'collision': 0, 'too_far': 0, 'outside_arena': 8}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.mean['path_efficiency'] == pytest.approx(0.853, abs=5e-4)
+    assert summary.mean['path_efficiency'] >= 0.85
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
