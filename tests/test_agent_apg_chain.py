@@ -8,6 +8,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'scripts' / 'plot_apg_chain.py'
 
 
+def _module():
+    sys.path.insert(0, str(ROOT / 'scripts'))
+    try:
+        import plot_apg_chain
+    finally:
+        sys.path.remove(str(ROOT / 'scripts'))
+    return plot_apg_chain
+
+
 def _run(path, rows, best, val=200):
     path.mkdir()
     (path / 'curve.csv').write_text('iteration,successes,spl\n' + ''.join(
@@ -17,11 +26,7 @@ def _run(path, rows, best, val=200):
 
 
 def test_each_run_is_drawn_after_the_previous_runs_selected_iteration(tmp_path):
-    sys.path.insert(0, str(ROOT / 'scripts'))
-    try:
-        import plot_apg_chain
-    finally:
-        sys.path.remove(str(ROOT / 'scripts'))
+    plot_apg_chain = _module()
     a = _run(tmp_path / 'a', [(0, 190, 0.80), (50, 191, 0.81), (100, 189, 0.82)], best=50)
     b = _run(tmp_path / 'b', [(0, 191, 0.81), (50, 192, 0.83)], best=50)
     c = _run(tmp_path / 'c', [(0, 96, 0.83)], best=0, val=100)
@@ -59,11 +64,7 @@ def test_a_run_whose_curve_holds_no_check_is_named(tmp_path):
 
 def test_alternatives_from_one_start_are_each_drawn_from_iteration_0(tmp_path):
     """``--alternatives``: runs from one actor (other seeds), not a chain; each from 0."""
-    sys.path.insert(0, str(ROOT / 'scripts'))
-    try:
-        import plot_apg_chain
-    finally:
-        sys.path.remove(str(ROOT / 'scripts'))
+    plot_apg_chain = _module()
     a = _run(tmp_path / 's4', [(0, 150, 0.62), (50, 154, 0.65), (100, 161, 0.69)], best=100)
     b = _run(tmp_path / 's5', [(0, 150, 0.62), (50, 148, 0.63)], best=0)
     runs = plot_apg_chain.alternatives([a, b])
