@@ -55,6 +55,17 @@ def alternatives(runs):
     return out
 
 
+def _plot_chain(ax, runs):
+    for i, (run, points) in enumerate(chain(runs)):
+        its, succ, spl = zip(*points)
+        ax.axvline(its[0], color='0.8', lw=0.8)
+        ax.plot(its, succ, 'o-', color='C0', label='success %' if i == 0 else None)
+        ax.plot(its, spl, 's--', color='C1', label='SPL x 100' if i == 0 else None)
+        ax.annotate(Path(run).name, (its[0], max(succ) + 0.5), fontsize=7, color='0.4')
+    ax.set_xlabel('APG iterations along the chain (each run from the previous best)')
+    ax.legend(loc='lower right')
+
+
 def _plot_alternatives(ax, runs):
     for i, (run, points, best) in enumerate(alternatives(runs)):
         its, succ = zip(*points)
@@ -62,6 +73,7 @@ def _plot_alternatives(ax, runs):
         ax.plot([best], [dict(points)[best]], '*', color=f'C{i % 10}', ms=12)
     ax.set_xlabel("APG iterations from the common start (star: each run's selected check)")
     ax.set_ylabel('check success %')
+    ax.legend(loc='upper left', fontsize=8)
 
 
 def main(argv=None):
@@ -76,19 +88,9 @@ def main(argv=None):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 3.8))
-    if args.alternatives:
-        _plot_alternatives(ax, args.runs)
-    for i, (run, points) in enumerate([] if args.alternatives else chain(args.runs)):
-        its, succ, spl = zip(*points)
-        ax.axvline(its[0], color='0.8', lw=0.8)
-        ax.plot(its, succ, 'o-', color='C0', label='success %' if i == 0 else None)
-        ax.plot(its, spl, 's--', color='C1', label='SPL x 100' if i == 0 else None)
-        ax.annotate(Path(run).name, (its[0], max(succ) + 0.5), fontsize=7, color='0.4')
-    if not args.alternatives:
-        ax.set_xlabel('APG iterations along the chain (each run from the previous best)')
+    (_plot_alternatives if args.alternatives else _plot_chain)(ax, args.runs)
     ax.set_title(args.title or f'{len(args.runs)} train_apg.py runs', fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(loc='upper left' if args.alternatives else 'lower right', fontsize=8)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(f'wrote {args.out}: {len(args.runs)} runs')

@@ -16,7 +16,7 @@ def described(description, default=None, between=None, read_only=True, **kw):
     Read-only unless ``read_only`` is false. ``between`` (lo, hi): the inclusive range rcl
     checks at declaration, an integer range for an int ``default``, a floating-point one
     otherwise; ``kw``: more descriptor fields (e.g. ``type``). The one home of the parameter
-    ranges of the sim, recorder, player and contract check.
+    ranges of the sim, encoder, recorder, player and contract check.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     desc = ParameterDescriptor(description=description, read_only=read_only, **kw)

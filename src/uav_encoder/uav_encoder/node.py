@@ -17,13 +17,12 @@ import numpy as np
 
 from uav_common import topics
 from uav_common.hot_loop import spin_hot
-from uav_common.node_main import reject_unknown_parameters, run_node
+from uav_common.node_main import described, reject_unknown_parameters, run_node
 from uav_encoder.config import EncoderNodeConfig, field_docs
 
 
 def _make_node():
-    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                    ParameterType)
+    from rcl_interfaces.msg import ParameterType
     from rclpy.node import Node
     from sensor_msgs.msg import Image
     import torch
@@ -36,10 +35,9 @@ def _make_node():
 
     ranges = {'code_size': (0, 32), 'pending_stamps': (1, 1000), 'online_batch_size': (1, 256),
               'online_max_epochs': (1, 10000), 'online_queue_batches': (1, 100),
-              'online_worker_nice': (0, 19),
-              'torch_threads': (1, 64)}
-    franges = {'online_loss_threshold': (0.0, 1.0), 'online_lr': (1e-8, 1.0),
-               'log_period': (0.1, 3600.0)}
+              'online_worker_nice': (0, 19), 'torch_threads': (1, 64),
+              'online_loss_threshold': (0.0, 1.0), 'online_lr': (1e-8, 1.0),
+              'log_period': (0.1, 3600.0)}
     read_write = {'log_period'}
 
     class EncoderNode(Node):
@@ -94,23 +92,16 @@ def _make_node():
             values = {}
             for f in fields(EncoderNodeConfig):
                 default = f.default
-                desc = ParameterDescriptor(description=docs[f.name],
-                                           read_only=f.name not in read_write)
                 if isinstance(default, bool):
-                    desc.type = ParameterType.PARAMETER_BOOL
+                    kind = ParameterType.PARAMETER_BOOL
                 elif isinstance(default, int):
-                    desc.type = ParameterType.PARAMETER_INTEGER
-                    if f.name in ranges:
-                        lo, hi = ranges[f.name]
-                        desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+                    kind = ParameterType.PARAMETER_INTEGER
                 elif isinstance(default, float):
-                    desc.type = ParameterType.PARAMETER_DOUBLE
-                    if f.name in franges:
-                        lo, hi = franges[f.name]
-                        desc.floating_point_range = [FloatingPointRange(
-                            from_value=lo, to_value=hi, step=0.0)]
+                    kind = ParameterType.PARAMETER_DOUBLE
                 else:
-                    desc.type = ParameterType.PARAMETER_STRING
+                    kind = ParameterType.PARAMETER_STRING
+                desc = described(docs[f.name], default, ranges.get(f.name),
+                                 read_only=f.name not in read_write, type=kind)
                 values[f.name] = self.declare_parameter(f.name, default, desc).value
             return EncoderNodeConfig(**values)
 
