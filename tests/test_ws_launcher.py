@@ -54,6 +54,25 @@ def _pid_of(launch_output, node):
     raise AssertionError(f'no start line for {node}')
 
 
+def _sigint_and_wait(proc, within):
+    """SIGINT the launcher, then its exit code within ``within`` s. A graph still up then fails
+    the test with every started node's Python stacks (run_node's SIGUSR1) in the output."""
+    proc.signal(signal.SIGINT)
+    t0 = time.monotonic()
+    while proc.popen.poll() is None and time.monotonic() - t0 < within:
+        time.sleep(0.05)
+    if proc.popen.poll() is None:
+        for line in proc.output.splitlines():
+            if line.startswith('[launch] started '):
+                try:
+                    os.kill(int(line.split('(pid ')[1].split(')')[0]), signal.SIGUSR1)
+                except ProcessLookupError:
+                    pass
+        time.sleep(1.0)
+        pytest.fail(f'not stopped {within:g} s after SIGINT; output:\n{proc.output[-8000:]}')
+    return proc.wait(timeout=1)
+
+
 @pytest.mark.ros
 def test_three_nodes_prefixed_then_sigint_stops_all_within_5s(spawn, tmp_path):
     _, proc = _launch(spawn, tmp_path, GOOD)
@@ -62,20 +81,7 @@ def test_three_nodes_prefixed_then_sigint_stops_all_within_5s(spawn, tmp_path):
                         and '[listener2] [INFO]' in o and 'received' in o, timeout=40)
     pids = [_pid_of(out, n) for n in ('talker', 'listener', 'listener2')]
     assert '[listener] [INFO]' in out and '[uav.listener]' in out  # namespace applied
-    t0 = time.monotonic()
-    proc.signal(signal.SIGINT)
-    while proc.popen.poll() is None and time.monotonic() - t0 < 5.0:
-        time.sleep(0.05)
-    if proc.popen.poll() is None:   # a node hangs: its stacks (run_node's SIGUSR1) say where
-        for pid in pids:
-            try:
-                os.kill(pid, signal.SIGUSR1)
-            except ProcessLookupError:
-                pass
-        time.sleep(1.0)
-        pytest.fail(f'not stopped 5 s after SIGINT; output:\n{proc.output[-8000:]}')
-    rc = proc.wait(timeout=1)
-    assert rc == 0
+    assert _sigint_and_wait(proc, 5.0) == 0
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
@@ -255,8 +261,7 @@ def test_find_pkg_prefix_gives_a_real_node_the_packages_install_prefix(spawn, tm
     with open(f'/proc/{_pid_of(out, "sim")}/environ', 'rb') as f:
         env = dict(item.split(b'=', 1) for item in f.read().split(b'\0') if b'=' in item)
     assert env[b'UAV_SIM_PREFIX'].decode() == str(ROOT / 'install' / 'uav_sim')
-    proc.signal(signal.SIGINT)
-    assert proc.wait(timeout=20) == 0
+    assert _sigint_and_wait(proc, 20) == 0
 
 
 def _standard_form_errors(data, where='launch'):
@@ -347,8 +352,7 @@ def test_demo_runs_in_another_namespace_given_as_a_launch_argument(spawn, tmp_pa
     out = proc.wait_for(lambda o: o.count('[launch] started') == 3 and 'received' in o,
                         timeout=40)
     assert '[other.listener]' in out and '__ns:=/other' in out
-    proc.signal(signal.SIGINT)
-    assert proc.wait(timeout=20) == 0
+    assert _sigint_and_wait(proc, 20) == 0
     assert '[launch] all nodes exited' in proc.output
 
 
@@ -563,6 +567,44 @@ def test_run_node_counts_a_failed_take_after_shutdown_as_a_clean_stop():
 
 
 @pytest.mark.ros
+def test_run_node_cleans_up_only_once_the_signal_thread_has_shut_the_context_down():
+    """rclpy handles SIGINT on a thread of its own that shuts the context down after Python's
+    KeyboardInterrupt is raised; a node destroyed before that raced the thread and hung for good
+    (a demo talker in CI). run_node destroys the node only once the context is down; a
+    KeyboardInterrupt that no signal follows still ends in a clean exit."""
+    import subprocess
+    code = '''if True:
+        import threading, rclpy
+        from uav_common.node_main import run_node
+        seen = []
+
+        def make():
+            node = rclpy.create_node('stopper')
+            destroy = node.destroy_node
+
+            def recorded():
+                seen.append(rclpy.ok())
+                destroy()
+            node.destroy_node = recorded
+            return node
+
+        def signalled(node):
+            # the signal's order: KeyboardInterrupt at once, the context down a little later
+            threading.Timer(0.3, rclpy.shutdown).start()
+            raise KeyboardInterrupt
+
+        def no_signal(node):
+            raise KeyboardInterrupt
+        print(run_node(make, [], spin=signalled), run_node(make, [], spin=no_signal), *seen)
+        '''
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    # destroyed after the shutdown the first time; without one, destroyed anyway
+    assert out.stdout.split() == ['0', '0', 'False', 'True'], out.stdout + out.stderr[-2000:]
+
+
+@pytest.mark.ros
 def test_make_demo_runs_the_demo_launch_file_and_stops_cleanly():
     """The README's ``make demo``: the standard-form demo.yaml for 8 s, then SIGINT, exit 0."""
     import subprocess
@@ -595,5 +637,4 @@ def test_sigusr1_prints_a_nodes_python_stacks_and_it_runs_on(spawn, tmp_path):
     out = proc.wait_for(lambda o: 'most recent call first' in o and 'spin' in o, timeout=10)
     assert '[listener] ' in out.split('most recent call first')[0].splitlines()[-1]
     os.kill(listener, 0)    # still alive
-    proc.signal(signal.SIGINT)
-    assert proc.wait(timeout=10) == 0
+    assert _sigint_and_wait(proc, 10) == 0

@@ -4,6 +4,7 @@ Init, spin, clean shutdown on Ctrl-C or SIGTERM (:func:`run_node`); unknown para
 (:func:`reject_unknown_parameters`).
 """
 import sys
+import time
 
 
 _ARGV = {'argv': None}
@@ -114,6 +115,33 @@ def is_shutdown_error(exc, context_ok):
     return not context_ok and (_is_rcl_error(exc) or _is_shutdown_take(exc))
 
 
+SIGNAL_SHUTDOWN_WAIT_S = 2.0
+"""How long :func:`run_node` waits for rclpy's signal thread before it cleans up [s]."""
+
+
+def await_signal_shutdown(context_ok, timeout=SIGNAL_SHUTDOWN_WAIT_S):
+    """Wait until the context is shut down, at most ``timeout`` seconds; True if it is.
+
+    rclpy (Jazzy) handles SIGINT/SIGTERM on a thread of its own: it first triggers every
+    executor's signal guard condition, reading a list that the main thread frees when it
+    destroys an executor, and only then shuts the contexts down. Meanwhile the Python handler
+    raises KeyboardInterrupt in the main thread at once. A node that cleaned up straight away
+    could free that list and its guard conditions under the signal thread. It then hung for
+    good: a demo talker outlived SIGINT and SIGTERM in CI. Once the context is down, the
+    signal thread is done with them. ``context_ok`` is ``rclpy.ok``; a KeyboardInterrupt that
+    came from no signal costs ``timeout``; a second SIGINT meanwhile is the same stop.
+    """
+    end = time.monotonic() + timeout
+    while context_ok():
+        if time.monotonic() >= end:
+            return False
+        try:
+            time.sleep(0.005)
+        except KeyboardInterrupt:     # a second SIGINT: the same stop, keep waiting
+            pass
+    return True
+
+
 def run_node(make_node, args=None, spin=None, input_errors=()):
     """Create a node with ``make_node()``, spin it until shutdown, clean up. Returns exit code.
 
@@ -128,7 +156,8 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
     types, e.g. the bag package's ``BagError``). Other exceptions propagate
     after cleanup so the process exits non-zero with a traceback. ``kill -USR1 <pid>`` prints
     every thread's Python stack to stderr (a node that hangs, e.g. in shutdown, says where), as
-    a crash in native code does (faulthandler).
+    a crash in native code does (faulthandler). On a stop, the cleanup waits until rclpy's
+    signal thread has shut the context down (:func:`await_signal_shutdown`).
     """
     import faulthandler
     import os
@@ -156,7 +185,7 @@ def run_node(make_node, args=None, spin=None, input_errors=()):
         else:
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        await_signal_shutdown(rclpy.ok)
     except Exception as exc:
         # a node driving its own loop can publish just after SIGINT/SIGTERM shut the context
         # down ("publisher's context is invalid", an RCLError), or a take under way fails
