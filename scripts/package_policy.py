@@ -302,13 +302,15 @@ def _apg_card(args, run, cfg, meta):
         (a.get('detour_weight'), f'; {a.get("detour_weight", 0):g} x each step\'s '
                                  'detour (its length less the distance it gains on the '
                                  'target) charged')) if on)
+    soup = meta.get('soup')
+    seeds = 'its `--seed`' if soup else a['seed']
     rows = [
         ('command', f'`{args.command}`'), ('date', date),
         ('started from', f'`{a["policy"]}` ({kept})'),
         ('method', 'analytic policy gradients through the rigid model of the airframe '
                    '(`uav_agent.apg`, `scripts/train_apg.py`): the deterministic actor flown '
                    f'{a["horizon"]} steps from batches of {a["batch"]} training-distribution '
-                   f'starts (pool of {a["draws"]}, seeds {a["seed"]}..{later}; '
+                   f'starts (pool of {a["draws"]}, seeds {seeds}..{later}; '
                    f'{100 * a["edge_fraction"]:g} % of each batch from {focus}), loss minus '
                    f'{a.get("reward_weight", 1.0):g} x the stage reward with a barrier '
                    f'({a["margin"]} m) for the terminal penalty{extras}, anchored (w = '
@@ -321,8 +323,20 @@ def _apg_card(args, run, cfg, meta):
                       f'{summary["checks"][0]["successes"]})'),
         ('critics', 'the start\'s (not trained here): the next stage can start from them'),
         ('file', f'`{out.name}`, {out.stat().st_size // 1024} KB')]
-    lines = [f'# Packaged policy `{args.name}`: {scenario}, `{a["policy"]}` fine-tuned '
-             'through the rigid model', '', 'Fly it:', '',
+    if soup:           # scripts/soup_actors.py: the mean of several runs' best actors
+        parts = [f'`{i["run"]}` (seed {i["seed"]}, iteration {i["iteration"]}, '
+                 f'{i["successes"]}/{i["val"]})' for i in soup['ingredients']]
+        rows[3] = (rows[3][0], 'a model soup (`scripts/soup_actors.py`): the mean of the '
+                   f'weights of the best actors of {len(parts)} runs of one recipe that '
+                   f'differ only in `--seed`: {", ".join(parts)}; each run: ' + rows[3][1])
+        rows[4] = ('selection', f'the soup flown on the runs\' {soup["val"]} check draws '
+                                f'(seeds {soup["val_seed"]}..) in PyBullet: '
+                                f'{summary["best_successes"]}/{soup["val"]} (the start '
+                                f'{summary["checks"][0]["successes"]})')
+    tuned = (f'the mean of {len(soup["ingredients"])} tunings of `{a["policy"]}`' if soup
+             else f'`{a["policy"]}` fine-tuned')
+    lines = [f'# Packaged policy `{args.name}`: {scenario}, {tuned} through the rigid model',
+             '', 'Fly it:', '',
              f'    ros2 run uav_agent evaluate --policy {args.name} --scenario {scenario} '
              f'--episodes {args.episodes} --out report', '', '| field | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]

@@ -53,8 +53,8 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
                          timeout=240)
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
-    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2apgb, sc2t, '
-            'sc3, sc3apg, sc3t') in bad.stderr
+    assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2apgb, '
+            'sc2apgs, sc2t, sc3, sc3apg, sc3t') in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -109,7 +109,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
     policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2apg',
-                'sc2apgb', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
+                'sc2apgb', 'sc2apgs', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -294,6 +294,32 @@ def test_packaged_sc2apgb_flies_the_sc2_protocol_as_its_model_card_says():
     assert early_ends(trajs) == {'collision': 0, 'too_far': 0, 'outside_arena': 8}
     _, summary = metrics.evaluate_episodes(trajs)
     assert summary.mean['path_efficiency'] == pytest.approx(0.853, abs=5e-4)
+    assert summary.mean['path_efficiency'] >= 0.85
+
+
+def test_packaged_sc2apgs_flies_the_sc2_protocol_as_its_model_card_says():
+    """sc2apgs (a model soup: the mean of the weights of sc2apgb and of the 160 run of its
+    recipe, scripts/soup_actors.py): the card's row on the 100 seeded SC2 episodes; sc2apgb's
+    config; 5 % collisions and path efficiency 85.5 % (SC2's targets: <= 5 %, >= 85 %); its 5
+    collisions all with obstacles and after the first second, its 7 exits all within it."""
+    from collections import Counter
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends, episode_strata
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc2apgs', 'SC2', config_scenario='SC3')
+    assert cfg == checkpoint.load_actor('sc2apgb')[1]
+    meta = checkpoint.load_actor('sc2apgs')[3]
+    assert [(i['seed'], i['iteration'], i['successes']) for i in meta['soup']['ingredients']] \
+        == [(300000, 150, 160), (400000, 200, 161)]
+    assert meta['apg']['args']['policy'] == 'sc2apg'
+    kinds = Counter(episode_strata(t, load_scene('SC2'))[2] for t in trajs)
+    assert (kinds['obstacle'], kinds['arena'], kinds['person']) == (5, 0, 0), kinds
+    assert early_ends(trajs) == {'collision': 0, 'too_far': 0, 'outside_arena': 7}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.rates['collision_rate'] <= 0.05
+    assert summary.mean['path_efficiency'] == pytest.approx(0.855, abs=5e-4)
     assert summary.mean['path_efficiency'] >= 0.85
 
 

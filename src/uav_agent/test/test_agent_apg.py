@@ -237,6 +237,43 @@ def test_replace_actor_keeps_everything_but_the_weights(tmp_path):
         replace_actor('sc1', tmp_path / 'other.pt', actor, config=other)
 
 
+def test_average_actors_is_the_mean_of_the_weights_of_actors_that_fly_alike(tmp_path):
+    """A model soup: each weight the mean of the ingredients'; all else the first's. An actor
+    with another PWM map or observation is refused, naming its file and what differs."""
+    import dataclasses
+
+    from uav_agent.checkpoint import average_actors, load_actor, replace_actor
+    from uav_agent.errors import CheckpointError
+    actor, config, pwm, _ = load_actor('sc1')
+    paths = []
+    for i, shift in enumerate((0.25, -0.5, 1.0)):
+        tuned = load_actor('sc1')[0]
+        with torch.no_grad():
+            for p in tuned.parameters():
+                p += shift * (i + 1)
+        paths.append(replace_actor('sc1', tmp_path / f'tuned{i}.pt', tuned,
+                                   meta={'apg': {'iteration': i}}))
+    soup, config2, pwm2, meta = average_actors(paths)
+    shift = (0.25 * 1 - 0.5 * 2 + 1.0 * 3) / 3
+    for (name, got), want in zip(soup.state_dict().items(), actor.state_dict().values()):
+        torch.testing.assert_close(got, want + shift, msg=name)
+    assert config2 == config and pwm2 == pwm and meta == {'apg': {'iteration': 0}}
+    assert not soup.training
+    with pytest.raises(CheckpointError, match='at least two'):
+        average_actors(paths[:1])
+    boosted = dataclasses.replace(config, pwm_map=dataclasses.replace(
+        config.pwm_map, boost_from=0.9, boost_pwm=100.0))
+    other = replace_actor('sc1', tmp_path / 'boosted.pt', actor, config=boosted)
+    with pytest.raises(CheckpointError, match=rf'{other}: cannot be averaged with '
+                                              rf'{paths[0]}: they differ in pwm_map$'):
+        average_actors([paths[0], other])
+    clipped = dataclasses.replace(config, observation=dataclasses.replace(
+        config.observation, position_clip=1.5))
+    other = replace_actor('sc1', tmp_path / 'clipped.pt', actor, config=clipped)
+    with pytest.raises(CheckpointError, match='differ in observation, observation layout$'):
+        average_actors([paths[1], other])
+
+
 def test_the_model_ends_the_packaged_actors_early_failures_as_pybullet_does():
     """sc1 from 100 training-distribution draws (seeds 300000..), 30 steps: the rollouts that
     reach a negative clearance in the model are the episodes PyBullet ends, but for at most 3."""

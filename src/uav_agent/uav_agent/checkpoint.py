@@ -8,6 +8,7 @@ the previous checkpoint intact. Loading checks the format name, the format versi
 observation layout id, and raises :class:`CheckpointError` naming the file and the mismatch.
 """
 import copy
+from dataclasses import fields
 import json
 import os
 from pathlib import Path
@@ -143,6 +144,40 @@ def replace_actor(source, path, actor: Actor, meta=None, config: AgentConfig = N
         data['config'] = to_json(config)
         data['layout_id'] = layout_id(config.observation)
     return _atomic_save(data, path)
+
+
+def average_actors(paths):
+    """A uniform model soup: one actor whose weights are the mean of the actors at ``paths``.
+
+    Returns (actor in eval mode, AgentConfig, PwmMap params, meta dict), all but the weights
+    the first checkpoint's. Averaging weights only makes sense for actors fine-tuned from one
+    start, whose weights stay in one basin (Wortsman et al. 2022, "Model soups"); here the
+    actors must at least fly alike but for their weights: the same config (the trainer's
+    bookkeeping section aside), PWM map and observation layout. A checkpoint that differs is
+    refused with a :class:`CheckpointError` naming it and what differs.
+    """
+    paths = list(paths)
+    if len(paths) < 2:
+        raise CheckpointError(f'a soup takes at least two actor checkpoints, got {len(paths)}')
+    loaded = [load_actor(p) for p in paths]
+    first, config, pwm, meta = loaded[0]
+    layout = layout_id(config.observation)
+    for path, (_, cfg, pwm_i, _) in zip(paths[1:], loaded[1:]):
+        differ = [f.name for f in fields(AgentConfig) if f.name != 'trainer'
+                  and getattr(cfg, f.name) != getattr(config, f.name)]
+        if layout_id(cfg.observation) != layout:
+            differ.append('observation layout')
+        if tuple(pwm_i) != tuple(pwm):
+            differ.append('PWM map parameters')
+        if differ:
+            raise CheckpointError(f'{path}: cannot be averaged with {paths[0]}: they '
+                                  f'differ in {", ".join(differ)}')
+    states = [a.state_dict() for a, _, _, _ in loaded]
+    soup = copy.deepcopy(first)
+    soup.load_state_dict({k: torch.stack([s[k] for s in states]).mean(dim=0)
+                          for k in states[0]})
+    soup.eval()
+    return soup, config, pwm, meta
 
 
 def load_start(path):

@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""Average the best actors of several train_apg.py runs from one start (a model soup).
+
+    python scripts/soup_actors.py runs/apg/s2boost runs/apg/s2boost_s4 \\
+        --out runs/apg/s2boost_soup
+
+Each run is an output directory of ``scripts/train_apg.py`` (its ``actor.pt``, the run's best,
+and ``summary.json``); all must have started from the same actor with the same recipe options
+that change what is flown (``--scenario``, ``--boost``, ``--position-clip``), and their actors
+must fly alike but for the weights (``uav_agent.checkpoint.average_actors`` refuses others,
+naming the file). The mean of their weights is written to ``<out>/actor.pt`` (the first run's
+config, critics and metadata, plus a ``soup`` entry naming every ingredient and its check) and
+flown in PyBullet on the check draws the runs were selected on (they must share them:
+``--val``, ``--val-seed``). ``<out>`` then reads as a train_apg.py output
+(``summary.json``, ``start.pt`` where the runs flew a changed start), so
+``scripts/package_policy.py <out> --apg`` packages it.
+"""
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+import shutil
+import sys
+import time
+
+
+def _run(path):
+    run = Path(path)
+    for name in ('actor.pt', 'summary.json'):
+        if not (run / name).is_file():
+            sys.exit(f'{run}: no {name} (not an output directory of train_apg.py)')
+    try:
+        summary = json.loads((run / 'summary.json').read_text())
+        summary['best_successes'], summary['checks'][0]['successes']
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        sys.exit(f'{run}/summary.json: not a train_apg.py summary ({exc!r})')
+    return run, summary
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('runs', nargs='+', help='train_apg.py output directories (two or more)')
+    parser.add_argument('--out', required=True, help='output directory of the soup')
+    args = parser.parse_args(argv)
+    if len(args.runs) < 2:
+        parser.error('a soup takes two or more runs')
+
+    from uav_agent.checkpoint import average_actors, load_actor, replace_actor
+    from uav_agent.errors import CheckpointError
+    from uav_agent.evaluation import protocol
+    from uav_agent.evaluation.metrics import evaluate_episodes
+    from uav_sim.world import World, WorldConfig
+
+    runs = [_run(r) for r in args.runs]
+    metas = []
+    for run, _ in runs:
+        try:
+            metas.append(load_actor(run / 'actor.pt')[3])
+        except CheckpointError as exc:
+            sys.exit(f'soup_actors: {exc}')
+        if 'args' not in metas[-1].get('apg', {}):
+            sys.exit(f'{run}/actor.pt: not written by train_apg.py (no apg metadata)')
+    first = metas[0]['apg']['args']
+    same = ('policy', 'scenario', 'boost', 'position_clip', 'val', 'val_seed')
+    for (run, _), meta in zip(runs[1:], metas[1:]):
+        a = meta['apg']['args']
+        differ = [k for k in same if a.get(k) != first.get(k)]
+        if differ:
+            sys.exit(f'{run}: started otherwise than {runs[0][0]} '
+                     f'({", ".join(f"--{k.replace(chr(95), chr(45))}" for k in differ)} '
+                     'differ): a soup averages actors tuned from one start, checked alike')
+    try:
+        soup, config, _, _ = average_actors([run / 'actor.pt' for run, _ in runs])
+    except CheckpointError as exc:
+        sys.exit(f'soup_actors: {exc}')
+    val, val_seed = first['val'], first['val_seed']
+    ingredients = [dict(run=str(run), iteration=meta['apg']['iteration'],
+                        seed=meta['apg']['args']['seed'], successes=summary['best_successes'],
+                        val=summary.get('val'))
+                   for (run, summary), meta in zip(runs, metas)]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = runs[0][0] / 'start.pt'
+    if started.is_file():                      # the start as the runs flew it (e.g. boosted)
+        shutil.copyfile(started, out / 'start.pt')
+    meta = dict(metas[0], soup=dict(ingredients=ingredients, val=val, val_seed=val_seed))
+    replace_actor(runs[0][0] / 'actor.pt', out / 'actor.pt', soup, meta=meta)
+
+    began = time.monotonic()
+    print(f'soup of {len(runs)} actors: ' + ', '.join(
+        f'{i["run"]} (iteration {i["iteration"]}, {i["successes"]}/{i["val"]})'
+        for i in ingredients), flush=True)
+    task = dataclasses.replace(config.task, terminate_outside_arena=True)
+    world = World(WorldConfig(scenario=first['scenario'], airframe=config.airframe,
+                              rangers=True))
+    try:
+        specs = protocol.build_protocol(protocol.ProtocolConfig(
+            scenario=first['scenario'], sampled=val, seed=val_seed))
+        per, _ = evaluate_episodes(protocol.run_in_process(
+            protocol.ActorPolicy(out / 'actor.pt'), specs, world, task))
+    finally:
+        world.close()
+    successes = int(sum(p['success'] for p in per))
+    spl = float(sum(p['spl'] for p in per) / len(per))
+    (out / 'summary.json').write_text(json.dumps(
+        {'start': first['policy'], 'soup': ingredients, 'best_iteration': None,
+         'best_successes': successes, 'best_spl': spl, 'val': val, 'val_seed': val_seed,
+         'checks': [runs[0][1]['checks'][0], dict(
+             iteration=None, successes=successes, spl=spl)]}, indent=1))
+    print(f'check of the soup: {successes}/{val} successes, SPL {spl:.3f} (draws seeded '
+          f'{val_seed}..; the best ingredient {max(i["successes"] for i in ingredients)}); '
+          f'{time.monotonic() - began:.0f} s -> {out / "actor.pt"}', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
