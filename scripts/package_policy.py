@@ -4,9 +4,10 @@
     python scripts/package_policy.py runs/sc0-main-s1 --name sc0 \\
         --command "make train RUN=sc0-main-s1"
 
-``--apg``: ``<run>`` is an output directory of ``scripts/train_apg.py``; its best actor
-(critics inside, from the file it started from) is packaged, and the card compares it with the
-actor it started from and the PID on the same episodes.
+``--apg``: ``<run>`` is an output directory of ``scripts/train_apg.py`` (or of
+``scripts/soup_actors.py``, which averages several); its best actor (critics inside, from the
+file it started from) is packaged, and the card compares it with the actor it started from and
+the PID on the same episodes.
 
 Copies ``<run>/actor.pt`` (the last actor) to ``src/uav_agent/uav_agent/data/policies/<name>.pt``
 (``--out-dir DIR``: to DIR instead)
@@ -326,9 +327,11 @@ def _apg_card(args, run, cfg, meta):
     if soup:           # scripts/soup_actors.py: the mean of several runs' best actors
         parts = [f'`{i["run"]}` (seed {i["seed"]}, iteration {i["iteration"]}, '
                  f'{i["successes"]}/{i["val"]})' for i in soup['ingredients']]
+        differ = ', '.join(f'`--{k.replace("_", "-")}`' for k in soup.get('differ', []))
         rows[3] = (rows[3][0], 'a model soup (`scripts/soup_actors.py`): the mean of the '
-                   f'weights of the best actors of {len(parts)} runs of one recipe that '
-                   f'differ only in `--seed`: {", ".join(parts)}; each run: ' + rows[3][1])
+                   f'weights of the best actors of {len(parts)} runs from one start, of one '
+                   f'recipe but for {differ or "nothing"}: {", ".join(parts)}; each run: '
+                   + rows[3][1])
         rows[4] = ('selection', f'the soup flown on the runs\' {soup["val"]} check draws '
                                 f'(seeds {soup["val_seed"]}..) in PyBullet: '
                                 f'{summary["best_successes"]}/{soup["val"]} (the start '

@@ -83,7 +83,11 @@ def main(argv=None):
     started = runs[0][0] / 'start.pt'
     if started.is_file():                      # the start as the runs flew it (e.g. boosted)
         shutil.copyfile(started, out / 'start.pt')
-    meta = dict(metas[0], soup=dict(ingredients=ingredients, val=val, val_seed=val_seed))
+    # the train_apg.py options the runs differ in (the card names them)
+    differ = sorted({k for m in metas[1:] for k, v in m['apg']['args'].items()
+                     if k != 'out' and v != first.get(k)})
+    meta = dict(metas[0], soup=dict(ingredients=ingredients, val=val, val_seed=val_seed,
+                                    differ=differ))
     replace_actor(runs[0][0] / 'actor.pt', out / 'actor.pt', soup, meta=meta)
 
     began = time.monotonic()

@@ -66,8 +66,9 @@ def test_a_soup_of_two_runs_is_their_mean_actor_checked_and_packaged(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     card = (cards / 'soup.md').read_text()
     assert card.startswith('# Packaged policy `soup`: SC2, the mean of 2 tunings of `sc2apg`')
+    assert meta['soup']['differ'] == ['seed']
     assert (f'| method | a model soup (`scripts/soup_actors.py`): the mean of the weights of the '
-            f'best actors of 2 runs of one recipe that differ only in `--seed`: `{a}` (seed '
+            f'best actors of 2 runs from one start, of one recipe but for `--seed`: `{a}` (seed '
             f'300000, iteration 200, 3/4), `{b}` (seed 400000, iteration 200, 3/4); each run: '
             'analytic policy gradients') in card
     assert (f"| selection | the soup flown on the runs' 4 check draws (seeds 900000..) in "
