@@ -126,9 +126,9 @@ def await_signal_shutdown(context_ok, timeout=SIGNAL_SHUTDOWN_WAIT_S):
     executor's signal guard condition, reading a list that the main thread frees when it
     destroys an executor, and only then shuts the contexts down. Meanwhile the Python handler
     raises KeyboardInterrupt in the main thread at once. A node that cleaned up straight away
-    could free that list and its guard conditions under the signal thread. It then hung for
-    good: a demo talker outlived SIGINT and SIGTERM in CI. Once the context is down, the
-    signal thread is done with them. ``context_ok`` is ``rclpy.ok``; a KeyboardInterrupt that
+    could free that list and its guard conditions under the signal thread, which may then
+    hang for good (the likely cause of a demo talker that outlived SIGINT and SIGTERM in CI).
+    Once the context is down, the signal thread is done with them. ``context_ok`` is ``rclpy.ok``; a KeyboardInterrupt that
     came from no signal costs ``timeout``; a second SIGINT meanwhile is the same stop.
     """
     end = time.monotonic() + timeout
