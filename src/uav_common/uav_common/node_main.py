@@ -128,8 +128,9 @@ def await_signal_shutdown(context_ok, timeout=SIGNAL_SHUTDOWN_WAIT_S):
     raises KeyboardInterrupt in the main thread at once. A node that cleaned up straight away
     could free that list and its guard conditions under the signal thread, which may then
     hang for good (the likely cause of a demo talker that outlived SIGINT and SIGTERM in CI).
-    Once the context is down, the signal thread is done with them. ``context_ok`` is ``rclpy.ok``; a KeyboardInterrupt that
-    came from no signal costs ``timeout``; a second SIGINT meanwhile is the same stop.
+    Once the context is down, the signal thread is done with them. ``context_ok`` is
+    ``rclpy.ok``; a KeyboardInterrupt that came from no signal costs ``timeout``; a second
+    SIGINT meanwhile is the same stop.
     """
     end = time.monotonic() + timeout
     while context_ok():
