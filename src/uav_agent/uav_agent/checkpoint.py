@@ -147,7 +147,7 @@ def replace_actor(source, path, actor: Actor, meta=None, config: AgentConfig = N
 
 
 def average_actors(paths):
-    """A uniform model soup: one actor whose weights are the mean of the actors at ``paths``.
+    """Average the actors at ``paths`` into one: a uniform model soup, the mean of each weight.
 
     Returns (actor in eval mode, AgentConfig, PwmMap params, meta dict), all but the weights
     the first checkpoint's. Averaging weights only makes sense for actors fine-tuned from one
