@@ -64,10 +64,9 @@ def main(argv=None):
     same = ('policy', 'scenario', 'boost', 'position_clip', 'val', 'val_seed')
     for (run, _), meta in zip(runs[1:], metas[1:]):
         a = meta['apg']['args']
-        differ = [k for k in same if a.get(k) != first.get(k)]
+        differ = ['--' + k.replace('_', '-') for k in same if a.get(k) != first.get(k)]
         if differ:
-            sys.exit(f'{run}: started otherwise than {runs[0][0]} '
-                     f'({", ".join(f"--{k.replace(chr(95), chr(45))}" for k in differ)} '
+            sys.exit(f'{run}: started otherwise than {runs[0][0]} ({", ".join(differ)} '
                      'differ): a soup averages actors tuned from one start, checked alike')
     try:
         soup, config, _, _ = average_actors([run / 'actor.pt' for run, _ in runs])
