@@ -96,3 +96,37 @@ def test_a_directory_that_is_no_train_apg_output_is_named(tmp_path):
     assert f'{empty}: no actor.pt (not an output directory of train_apg.py)' in done.stderr
     done = _soup(a, '--out', tmp_path / 'soup')
     assert done.returncode == 2 and 'a soup takes two or more runs' in done.stderr
+
+
+def test_a_checkpoint_written_by_train_apg_is_an_ingredient_checked_first(tmp_path):
+    from uav_agent.checkpoint import load_actor
+    a = _run(tmp_path / 'a', 0.01, seed=300000)
+    c = _run(tmp_path / 'c', -0.03, seed=500000) / 'actor.pt'     # the file alone, no summary
+    out = tmp_path / 'soup'
+    done = _soup(a, c, '--out', out)
+    assert done.returncode == 0, done.stderr[-3000:]
+    soup, _, _, meta = load_actor(out / 'actor.pt')
+    base = load_actor('sc2apgb')[0]
+    for (name, got), want in zip(soup.state_dict().items(), base.state_dict().values()):
+        torch.testing.assert_close(got, want - 0.01, msg=name)
+    checked = meta['soup']['ingredients'][1]
+    assert (checked['run'], checked['seed'], checked['val']) == (str(c), 500000, 4)
+    assert f'check of {c}: {checked["successes"]}/4 successes' in done.stdout
+    assert 0 <= checked['successes'] <= 4
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['checks'][0] == {'iteration': 0, 'successes': 2, 'spl': 0.4}
+
+
+def test_checkpoints_alone_or_not_from_train_apg_are_refused(tmp_path):
+    a = _run(tmp_path / 'a', 0.0)
+    b = _run(tmp_path / 'b', 0.0)
+    done = _soup(a / 'actor.pt', b / 'actor.pt', '--out', tmp_path / 'soup')
+    assert done.returncode == 1
+    assert 'no run directory among the ingredients' in done.stderr
+    done = _soup(a, 'sc0', '--out', tmp_path / 'soup')
+    assert done.returncode == 1
+    assert 'sc0: not written by train_apg.py (no apg metadata)' in done.stderr
+    done = _soup(a, 'no_such_policy', '--out', tmp_path / 'soup')
+    assert done.returncode == 1
+    assert 'no_such_policy: no such checkpoint file, and no packaged policy' in done.stderr
+    assert not (tmp_path / 'soup').exists()
