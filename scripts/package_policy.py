@@ -302,7 +302,9 @@ def _apg_card(args, run, cfg, meta):
         (a.get('critic'), '; plus the start\'s soft-Q critics\' value at the horizon'),
         (a.get('detour_weight'), f'; {a.get("detour_weight", 0):g} x each step\'s '
                                  'detour (its length less the distance it gains on the '
-                                 'target) charged')) if on)
+                                 'target) charged'),
+        (a.get('progress_weight'), f'; {a.get("progress_weight", 0):g} x the distance each '
+                                   'step gains on the target (unclipped) credited')) if on)
     soup = meta.get('soup')
     seeds = 'its `--seed`' if soup else a['seed']
     rows = [

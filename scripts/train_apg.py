@@ -7,7 +7,8 @@ of ``--batch`` of them ``--horizon`` steps through ``uav_agent.apg.TorchRigidMod
 actor in the loop (rangers cast analytically against the scene, ``uav_sim.rigid_model.
 StaticRangers``) and takes one Adam step on minus the discounted stage reward with a barrier in
 place of the terminal penalty (``--reward-weight`` x the reward: 0 = survival alone;
-``--detour-weight`` x each step's length less the distance it gains on the target), plus
+``--detour-weight`` x each step's length less the distance it gains on the target; minus
+``--progress-weight`` x the distance it gains, unclipped, so that a stall costs), plus
 ``--anchor`` x the squared distance to the start actor's actions on states of its own
 PyBullet flights that survived (of ``--anchor-draws``). A share ``--edge-fraction`` of each
 batch comes from a focus set: the starts within 1 m of the flight limit (``--focus edge``)
@@ -66,6 +67,10 @@ def main(argv=None):
     parser.add_argument('--detour-weight', type=float, default=0.0,
                         help='per metre of detour each step: its length less the distance it '
                              'gains on the target (what path efficiency and SPL count; 0: off)')
+    parser.add_argument('--progress-weight', type=float, default=0.0,
+                        help='per metre gained on the target each step, credited while the '
+                             'rollout lives (the distance unclipped: beyond the stage '
+                             "reward's clip a stall in front of a body then costs; 0: off)")
     parser.add_argument('--draws', type=int, default=2000)
     parser.add_argument('--seed', type=int, default=300000)
     parser.add_argument('--anchor-draws', type=int, default=200)
@@ -124,11 +129,11 @@ def main(argv=None):
     if min(args.iterations, args.batch, args.horizon, args.draws, args.val, args.check_every,
            args.log_every, args.mine_every) < 1 or args.lr <= 0 or args.anchor < 0 \
             or not 0 <= args.edge_fraction <= 1 or args.reward_weight < 0 \
-            or args.detour_weight < 0 \
+            or args.detour_weight < 0 or args.progress_weight < 0 \
             or not 0 <= args.boost < 1 or args.flight_starts < 0 or args.refresh < 0:
         parser.error('counts must be >= 1, --lr > 0, --anchor >= 0, --reward-weight >= 0, '
-                     '--detour-weight >= 0, --edge-fraction in [0, 1], --boost in [0, 1), '
-                     '--flight-starts >= 0, --refresh >= 0')
+                     '--detour-weight >= 0, --progress-weight >= 0, --edge-fraction in [0, 1], '
+                     '--boost in [0, 1), --flight-starts >= 0, --refresh >= 0')
     if args.refresh and not args.flight_starts:
         parser.error('--refresh takes the later states of its flights: give --flight-starts')
     refreshes = (args.iterations - 1) // args.mine_every if args.refresh else 0
@@ -188,7 +193,8 @@ def main(argv=None):
         sys.exit(f'{args.policy}: {exc}')
     apg = ApgConfig(horizon=args.horizon, barrier_margin=args.margin,
                     anchor_weight=args.anchor, gamma=config.sac.gamma,
-                    reward_weight=args.reward_weight, detour_weight=args.detour_weight)
+                    reward_weight=args.reward_weight, detour_weight=args.detour_weight,
+                    progress_weight=args.progress_weight)
 
     def flown(policy, first_seed, count):
         specs = protocol.build_protocol(protocol.ProtocolConfig(

@@ -54,7 +54,7 @@ def test_evaluate_cli_takes_the_packaged_name(tmp_path):
     assert bad.returncode == 2
     assert 'sc9: no such checkpoint file, and no packaged policy' in bad.stderr
     assert ('packaged: sc0, sc1, sc1apg, sc1apgc, sc1apgd, sc1apgh, sc2, sc2apg, sc2apgb, '
-            'sc2apgs, sc2t, sc3, sc3apg, sc3t') in bad.stderr
+            'sc2apgf, sc2apgs, sc2t, sc3, sc3apg, sc3t') in bad.stderr
     assert 'Traceback' not in bad.stderr
 
 
@@ -109,7 +109,7 @@ def test_packaged_policy_is_installed_with_the_package(tmp_path):
     wheel, = (tmp_path / 'whl').glob('uav_agent-*.whl')
     names = set(zipfile.ZipFile(wheel).namelist())
     policies = ('sc0', 'sc1', 'sc1apg', 'sc1apgc', 'sc1apgd', 'sc1apgh', 'sc2', 'sc2apg',
-                'sc2apgb', 'sc2apgs', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
+                'sc2apgb', 'sc2apgf', 'sc2apgs', 'sc2t', 'sc3', 'sc3apg', 'sc3t')
     assert {f'uav_agent/data/policies/{n}.{ext}' for n in policies
             for ext in ('pt', 'md')} <= names
 
@@ -321,6 +321,30 @@ def test_packaged_sc2apgs_flies_the_sc2_protocol_as_its_model_card_says():
     assert summary.rates['collision_rate'] <= 0.05
     assert summary.mean['path_efficiency'] == pytest.approx(0.855, abs=5e-4)
     assert summary.mean['path_efficiency'] >= 0.85
+
+
+def test_packaged_sc2apgf_flies_the_sc2_protocol_as_its_model_card_says():
+    """sc2apgf (the seed-1300000 run of sc2apgb's recipe, chosen among six SC2 actors on
+    1,000 draws never used before): the card's row on the 100 seeded SC2 episodes; sc2apgb's
+    config; its 7 collisions all with obstacles, one within the first second, its 7 exits all
+    within it; path efficiency 84.6 %."""
+    from collections import Counter
+
+    from uav_agent import checkpoint
+    from uav_agent.evaluation import metrics
+    from uav_agent.evaluation.strata import early_ends, episode_strata
+    from uav_sim.scene import load_scene
+    cfg, trajs = _flies_its_card_row('sc2apgf', 'SC2', config_scenario='SC3')
+    assert cfg == checkpoint.load_actor('sc2apgb')[1]
+    meta = checkpoint.load_actor('sc2apgf')[3]
+    args = meta['apg']['args']
+    assert meta['apg']['iteration'] == 200 and args['policy'] == 'sc2apg'
+    assert (args['scenario'], args['boost'], args['seed']) == ('SC2', 0.9, 1300000)
+    kinds = Counter(episode_strata(t, load_scene('SC2'))[2] for t in trajs)
+    assert (kinds['obstacle'], kinds['arena'], kinds['person']) == (7, 0, 0), kinds
+    assert early_ends(trajs) == {'collision': 1, 'too_far': 0, 'outside_arena': 7}
+    _, summary = metrics.evaluate_episodes(trajs)
+    assert summary.mean['path_efficiency'] == pytest.approx(0.8464, abs=5e-4)
 
 
 @pytest.mark.parametrize('name, start', [('sc2', 'sc1'), ('sc2t', 'sc2')])
@@ -571,14 +595,16 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
                            capture_output=True, text=True, timeout=120)
     assert clip0.returncode == 2 and '--position-clip must be > 0 [m], got 0.0' in clip0.stderr
     # SC3 with its people walking in the model, from later states of the anchor flights too,
-    # each step's detour charged, the open-loop rescues of its failed starts as a teacher
+    # each step's detour charged and its progress credited, the open-loop rescues of its failed
+    # starts as a teacher
     walking = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
                               '--policy', 'sc3t', '--scenario', 'SC3', '--out',
                               str(tmp_path / 'p'), '--iterations', '2', '--batch', '8',
                               '--horizon', '30', '--draws', '10', '--anchor-draws', '2',
                               '--val', '2', '--focus', 'risk', '--mine-every', '1',
                               '--flight-starts', '50', '--refresh', '2', '--check-every', '2',
-                              '--detour-weight', '2', '--rescue', '1', '--rescue-max', '2',
+                              '--detour-weight', '2', '--progress-weight', '3',
+                              '--rescue', '1', '--rescue-max', '2',
                               '--rescue-restarts', '8', '--rescue-iterations', '8',
                               '--rescue-steps', '3'],
                              capture_output=True, text=True, timeout=300)
@@ -617,6 +643,7 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
     assert "the scene's people walk their paths in the model" in text
     assert "2 x each step's detour (its length less the distance it gains on the target) " \
            'charged' in text
+    assert '3 x the distance each step gains on the target (unclipped) credited' in text
     assert re.search(r'^\| `walked` \| \d+ % \|', text, re.M) and 'Scores on 2 seeded SC3' in text
     # and of a run with --boost and --position-clip: its start is scored as the run flew it
     text = card_of(tmp_path / 'b', 'clipped')
@@ -639,6 +666,11 @@ def test_train_apg_fine_tunes_through_the_model_and_checks_in_pybullet(tmp_path)
                              str(out), '--detour-weight', '-1'], capture_output=True, text=True,
                             timeout=120)
     assert detour.returncode == 2 and '--detour-weight >= 0' in detour.stderr, detour.stderr
+    progress = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'),
+                               '--out', str(out), '--progress-weight', '-1'],
+                              capture_output=True, text=True, timeout=120)
+    assert progress.returncode == 2 and '--progress-weight >= 0' in progress.stderr, \
+        progress.stderr
     on_test = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'train_apg.py'), '--out',
                               str(out), '--val-seed', '50'], capture_output=True, text=True,
                              timeout=120)

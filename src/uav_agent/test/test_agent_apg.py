@@ -453,6 +453,76 @@ def test_the_detour_term_charges_a_step_its_length_less_the_distance_it_gains():
         ApgConfig(detour_weight=-1.0)
 
 
+def test_the_progress_credit_pays_the_distance_gained_unclipped_and_stops_at_an_end():
+    """A hovering actor coasting at 1 m/s along +x, 6 m from its target (beyond the 2.5 m
+    clip, where the stage reward is flat): the loss falls by P x sum gamma^k x distance gained
+    / H for a target ahead and grows by as much for one behind; the credit adds to the detour
+    charge; a rollout that flies out of the limit gets no credit after its end; a negative
+    weight is refused."""
+    airframe, bounds, pwm_map, config, actor, _ = _flying_out()
+    task = TaskConfig(distance_clip=2.5, terminal_penalty=100.0)
+    model, observe = TorchRigidModel(airframe), TorchObservation(config)
+    horizon = 8
+    plain_cfg = ApgConfig(horizon=horizon, lookahead_s=0.0)
+    cfg = ApgConfig(horizon=horizon, lookahead_s=0.0, progress_weight=5.0)
+    both_cfg = ApgConfig(horizon=horizon, lookahead_s=0.0, progress_weight=5.0,
+                         detour_weight=3.0)
+    detour_cfg = ApgConfig(horizon=horizon, lookahead_s=0.0, detour_weight=3.0)
+    q0 = torch.tensor([[0., 0, 0, 1]])
+
+    def starts(x, target):
+        return Starts(torch.tensor([[x, 2.0, 1.5]]), q0, torch.tensor([[1.0, 0.0, 0.0]]),
+                      torch.zeros(1, 3), torch.tensor([target]), torch.zeros(1, 4),
+                      torch.full((1, 10), float('inf')))
+
+    def path_of(x, steps):
+        p, q, v, w = torch.tensor([[x, 2.0, 1.5]]), q0, torch.tensor([[1.0, 0, 0]]), \
+            torch.zeros(1, 3)
+        out = [p]
+        for _ in range(steps):
+            p, q, v, w = model.step(p, q, v, w, pwm_map.to_pwm_torch(torch.zeros(1, 4)))
+            out.append(p)
+        return torch.cat(out)
+    path = path_of(0.0, horizon)
+    discount = cfg.gamma ** torch.arange(horizon, dtype=torch.float32)
+    got = {}
+    for name, target in (('ahead', [6.0, 2.0, 1.5]), ('behind', [-6.0, 2.0, 1.5])):
+        dist = (torch.tensor([target]) - path).norm(dim=1)
+        want = -5.0 * (discount * (dist[:-1] - dist[1:])).sum() / horizon
+        plain = rollout_loss(actor, model, observe, pwm_map, task, bounds,
+                             starts(0.0, target), plain_cfg)[0].item()
+        credited, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
+                                          starts(0.0, target), cfg)
+        assert not ended.any()
+        got[name] = credited.item() - plain
+        assert got[name] == pytest.approx(want.item(), abs=1e-5), name
+        both = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts(0.0, target),
+                            both_cfg)[0].item()
+        detour = rollout_loss(actor, model, observe, pwm_map, task, bounds,
+                              starts(0.0, target), detour_cfg)[0].item()
+        assert both - plain == pytest.approx(got[name] + detour - plain, abs=1e-5), name
+    assert got['ahead'] < -0.01 and got['behind'] == pytest.approx(-got['ahead'], rel=0.01)
+    # 0.1 m inside the +x face of the limit at 1 m/s: it ends within the horizon, and only the
+    # steps before its end are credited
+    edge = bounds.xmax - 0.1
+    target = [bounds.xmax + 6.0, 2.0, 1.5]
+    plain, ended, _ = rollout_loss(actor, model, observe, pwm_map, task, bounds,
+                                   starts(edge, target), plain_cfg)
+    credited = rollout_loss(actor, model, observe, pwm_map, task, bounds, starts(edge, target),
+                            cfg)[0]
+    assert ended.all()
+    out = path_of(edge, horizon)
+    k_end = int(torch.nonzero(out[1:, 0] > bounds.xmax)[0])     # the step that leaves
+    dist = (torch.tensor([target]) - out).norm(dim=1)
+    gains = discount * (dist[:-1] - dist[1:])
+    want = -5.0 * gains[:k_end + 1].sum() / horizon
+    assert k_end < horizon - 1
+    assert (credited - plain).item() == pytest.approx(want.item(), abs=1e-5)
+    assert abs(want.item()) < 0.9 * abs(5.0 * gains.sum().item() / horizon)
+    with pytest.raises(AgentConfigError, match='bad ApgConfig'):
+        ApgConfig(progress_weight=-1.0)
+
+
 def test_rescue_finds_a_sequence_that_survives_where_the_actor_flies_out():
     """Two vehicles flying out at the +x face under the hover actor: one 0.6 m inside at
     1 m/s (the actor leaves within the horizon; a rescue exists), one 0.02 m inside at 3 m/s

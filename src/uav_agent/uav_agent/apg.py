@@ -302,12 +302,18 @@ class ApgConfig:
     """Per metre of detour, charged each step: the step's length less the distance to the
     target it gains (0 on a straight line at the target, whatever the speed), so a flight's
     sum is its path less its progress, what path efficiency and SPL count (0: off)."""
+    progress_weight: float = 0.0
+    """Per metre gained on the target, credited each step while the rollout lives (0: off).
+    Beyond the task's ``distance_clip`` the stage reward is flat, and the detour charge is 0
+    for a vehicle that stalls, so a stall in front of a body costs nothing there; this credit
+    makes it cost (the true distance, not clipped). No credit after an end: an end forfeits
+    the progress it would have made."""
 
     def __post_init__(self):
         """Check values."""
         if self.horizon < 1 or self.barrier_margin <= 0 or self.lookahead_s < 0 \
                 or self.anchor_weight < 0 or not 0 < self.gamma <= 1 or self.reward_weight < 0 \
-                or self.detour_weight < 0:
+                or self.detour_weight < 0 or self.progress_weight < 0:
             raise AgentConfigError(f'uav_agent.apg: bad ApgConfig {self}')
 
 
@@ -426,7 +432,8 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
     added discounted, weighted as the reward, for the rollouts still alive (SHAC's form).
     Returns (loss, ended, closest): loss a scalar, minus the mean
     discounted return per step with the barrier in place of the terminal penalty (and each
-    step's detour charged, ``config.detour_weight``); ended (N,)
+    step's detour charged, ``config.detour_weight``, and its progress credited,
+    ``config.progress_weight``); ended (N,)
     bool, which rollouts reached a negative clearance within the horizon (a model-side count
     of failures); closest (N,) [m], each rollout's smallest clearance up to its end (for
     picking the starts at risk).
@@ -455,11 +462,11 @@ def rollout_loss(actor, model, observe, pwm_map, task, bounds, starts, config: A
         p_next, q, v, w = model.step(p, q, v, w, pwm_map.to_pwm_torch(a))
         length = torch.sqrt(((p_next - p) ** 2).sum(1) + 1e-12)
         path = path + length
-        if config.detour_weight:
+        if config.detour_weight or config.progress_weight:
             gained = (torch.sqrt(((target - p) ** 2).sum(1) + 1e-12)
                       - torch.sqrt(((target - p_next) ** 2).sum(1) + 1e-12))
-            total = total - discount * (~ended).float() * config.detour_weight * (
-                length - gained)
+            total = total - discount * (~ended).float() * (
+                config.detour_weight * (length - gained) - config.progress_weight * gained)
         p, last = p_next, a
         c = clearance(p, q, bounds, hull, obstacles, floor)
         if people is not None:
